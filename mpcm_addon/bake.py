@@ -1,0 +1,189 @@
+"""The MPCM bake: provider -> matchers -> bundles, frame by frame.
+
+``bake_iter`` is a generator in the style of ``bpy_extras.anim_utils``: it yields
+its progress (0..1) every few frames so a modal operator can show a bar and cancel,
+and returns a ``BakeResult``. ``bake`` drives it to the end.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Generator
+
+import numpy as np
+
+from . import metrics
+from .bundles import BundleParams, DiscreteBundles
+from .dofs import DofLayout
+from .matchers import SOLVERS, Matcher
+from .provider import SPEED_RANGE, Provider
+from .skeleton import Motion, Skeleton
+from .stepper import MODES, OnlineStepper
+
+PROGRESS_STEPS = 100
+
+
+class SettingsError(ValueError):
+    """Settings that cannot be baked; the message says which and why."""
+
+
+@dataclass
+class BakeSettings:
+    mode: str = "mpcm"  # "mpcm" or "baseline" (bundles chase the reference directly)
+    solver: str = "exact"  # matcher solver: "exact", "gd" or "cg"
+    iterations: int = 10  # gd/cg iterations per frame
+    weight: float = 4.0  # bundle weight (mass) M for every DOF
+    spring: float = 1.0  # spring constant k
+    damping: float = 0.3  # damping c
+    speed: float = 1.0  # playback speed of the capture, 0.5-2.0
+    velocity_weight: float = 1.0  # matcher weight of velocity vs position error
+    bone_weights: dict[str, float] = field(default_factory=dict)  # per-bone weight overrides
+
+    def validate(self, bone_names: list[str] | None = None) -> None:
+        def need(ok: bool, message: str) -> None:
+            if not ok:
+                raise SettingsError(message)
+
+        need(self.mode in MODES, f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        need(self.solver in SOLVERS, f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
+        need(int(self.iterations) >= 1, f"iterations must be at least 1, got {self.iterations}")
+        for name in ("weight", "spring", "damping", "velocity_weight"):
+            value = getattr(self, name)
+            need(np.isfinite(value) and value > 0.0 if name == "weight" else np.isfinite(value) and value >= 0.0,
+                 f"{name} must be {'positive' if name == 'weight' else 'non-negative'} and finite, got {value}")
+        need(SPEED_RANGE[0] <= self.speed <= SPEED_RANGE[1],
+             f"speed must be between {SPEED_RANGE[0]} and {SPEED_RANGE[1]}, got {self.speed}")
+        for bone, value in self.bone_weights.items():
+            need(np.isfinite(value) and value > 0.0, f"weight of bone {bone!r} must be positive, got {value}")
+            if bone_names is not None:
+                need(bone in bone_names, f"bone weight given for unknown bone {bone!r}")
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class BakeResult:
+    motion: Motion  # the result, one frame per time stamp
+    dofs: np.ndarray  # (T, n) result DOFs
+    time_stamps: np.ndarray  # (T,) source frame of every output frame
+    metrics: dict  # {"result"|"baseline"|"reference": {metric: value}}
+    timings: dict  # seconds: "setup", "steps", "metrics"; "per_frame_ms"
+    settings: dict
+    dof_count: int
+
+
+def dof_weights(skeleton: Skeleton, layout: DofLayout, settings: BakeSettings) -> np.ndarray:
+    by_bone = np.full(skeleton.bone_count, float(settings.weight))
+    for name, value in settings.bone_weights.items():
+        by_bone[skeleton.index(name)] = value
+    return by_bone[layout.bone_of_dof]
+
+
+def bake_iter(
+    skeleton: Skeleton,
+    motion: Motion,
+    rot_bones,
+    loc_bones,
+    settings: BakeSettings,
+) -> Generator[float, None, BakeResult]:
+    """Bake ``motion``; yields progress in [0, 1), returns a ``BakeResult``."""
+    settings.validate(skeleton.names)
+    t0 = time.perf_counter()
+    layout = DofLayout.fit(motion, rot_bones, loc_bones)
+    reference_dofs = layout.encode(motion)
+    provider = Provider(reference_dofs, motion.fps, settings.speed)
+    stamps = provider.time_stamps()
+    obs = provider.observe(stamps)  # (T, 2, n)
+    dt = 1.0 / motion.fps
+    bundles = DiscreteBundles.build(
+        dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping)
+    )
+    steppers = [OnlineStepper(bundles, None, "baseline")]
+    if settings.mode == "mpcm":
+        matcher = Matcher(bundles, dt, settings.solver, int(settings.iterations), settings.velocity_weight)
+        steppers.insert(0, OnlineStepper(bundles, matcher, "mpcm"))
+    frames = len(stamps)
+    tracks = np.empty((len(steppers), frames, layout.size))
+    for k, stepper in enumerate(steppers):
+        stepper.reset(obs[0])
+        tracks[k, 0] = obs[0, 0]
+    t1 = time.perf_counter()
+    chunk = max(1, frames // PROGRESS_STEPS)
+    for t in range(1, frames):
+        now, target = obs[t - 1], obs[t]
+        for k, stepper in enumerate(steppers):
+            tracks[k, t] = stepper.step(now, target)[0]
+        if t % chunk == 0:
+            yield t / frames
+    t2 = time.perf_counter()
+    result_dofs, baseline_dofs = tracks[0], tracks[-1]
+    reference = obs[:, 0]
+    result = layout.decode(result_dofs, motion)
+    scores = evaluate(
+        skeleton,
+        layout,
+        motion,
+        {"result": result_dofs, "baseline": baseline_dofs, "reference": reference},
+        reference,
+        result,
+    )
+    t3 = time.perf_counter()
+    return BakeResult(
+        motion=result,
+        dofs=result_dofs,
+        time_stamps=stamps,
+        metrics=scores,
+        timings={
+            "setup": t1 - t0,
+            "steps": t2 - t1,
+            "metrics": t3 - t2,
+            "per_frame_ms": 1000.0 * (t2 - t1) / max(1, frames - 1) / len(steppers),
+        },
+        settings=settings.as_dict(),
+        dof_count=layout.size,
+    )
+
+
+def evaluate(
+    skeleton: Skeleton,
+    layout: DofLayout,
+    template: Motion,
+    tracks: dict[str, np.ndarray],
+    reference: np.ndarray,
+    decoded: Motion | None = None,
+) -> dict[str, dict[str, float]]:
+    """Discontinuity and delay of each DOF track, on DOFs and on joint positions."""
+    size = skeleton.size()
+    fps = template.fps
+    ref_points = None
+    out: dict[str, dict[str, float]] = {}
+    for name in ("reference", "result", "baseline"):
+        dofs = tracks[name]
+        motion = decoded if (name == "result" and decoded is not None) else layout.decode(dofs, template)
+        points = skeleton.points(motion.quats, motion.locs) / size
+        if name == "reference":
+            ref_points = points
+        lag_dof = metrics.delay(dofs, reference)
+        lag_pos = metrics.delay(points, ref_points)
+        out[name] = {
+            "discontinuity": metrics.discontinuity(dofs),
+            "delay_frames": lag_dof,
+            "delay_seconds": lag_dof / fps,
+            "position_discontinuity": metrics.discontinuity(points),
+            "position_delay_frames": lag_pos,
+            "position_delay_seconds": lag_pos / fps,
+            "position_error": float(np.sqrt(np.mean(np.sum((points - ref_points) ** 2, axis=-1)))),
+        }
+    return out
+
+
+def bake(skeleton: Skeleton, motion: Motion, rot_bones, loc_bones, settings: BakeSettings) -> BakeResult:
+    """Run ``bake_iter`` to completion."""
+    gen = bake_iter(skeleton, motion, rot_bones, loc_bones, settings)
+    while True:
+        try:
+            next(gen)
+        except StopIteration as stop:
+            return stop.value

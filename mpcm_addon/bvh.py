@@ -1,0 +1,260 @@
+"""BVH reading and writing, faithful enough for a drop-in replacement.
+
+The writer keeps the hierarchy text as read (joint names, OFFSET tokens, channel
+lists, the ``Frame Time`` token) and rewrites only the motion values. Rotations are
+written as the Euler triple nearest to a reference row (normally the source's own
+row), so a plain read -> write reproduces the file's poses and even its angle
+wrap-arounds.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .rotations import euler_nearest, quat_from_euler
+from .skeleton import Motion, Skeleton
+
+
+class BvhError(ValueError):
+    """A BVH file that cannot be read; the message names the file and the problem."""
+
+
+@dataclass
+class BvhJoint:
+    name: str
+    parent: int
+    offset_text: list[str]
+    channels: list[str]
+    end_offset_text: list[str] | None = None
+
+    @property
+    def offset(self) -> np.ndarray:
+        return np.array([float(v) for v in self.offset_text])
+
+    def rotation_seq(self) -> str:
+        return "".join(c[0].upper() for c in self.channels if c.lower().endswith("rotation"))
+
+
+@dataclass
+class BvhFile:
+    joints: list[BvhJoint]
+    frame_time_text: str
+    values: np.ndarray  # (F, C) raw channel values as in the file (degrees, file units)
+    declared_frames: int
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def frame_time(self) -> float:
+        return float(self.frame_time_text)
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time
+
+    def channel_columns(self) -> list[np.ndarray]:
+        cols, start = [], 0
+        for joint in self.joints:
+            cols.append(np.arange(start, start + len(joint.channels)))
+            start += len(joint.channels)
+        return cols
+
+    # --- conversion to the engine's skeleton and motion -------------------------------
+    def skeleton(self) -> Skeleton:
+        count = len(self.joints)
+        tips = np.full((count, 3), np.nan)
+        for i, joint in enumerate(self.joints):
+            if joint.end_offset_text is not None:
+                tips[i] = [float(v) for v in joint.end_offset_text]
+        return Skeleton(
+            names=[j.name for j in self.joints],
+            parents=np.array([j.parent for j in self.joints]),
+            rest_rotation=np.repeat(np.eye(3)[None], count, axis=0),
+            rest_offset=np.array([j.offset for j in self.joints]),
+            tips=tips,
+            up_axis=1,
+        )
+
+    def animated_bones(self) -> tuple[list[int], list[int]]:
+        """Joints with rotation channels, and joints whose position channels move."""
+        rot, loc = [], []
+        for i, (joint, cols) in enumerate(zip(self.joints, self.channel_columns())):
+            if len(joint.rotation_seq()) == 3:
+                rot.append(i)
+            pos_cols = [c for c, name in zip(cols, joint.channels) if name.lower().endswith("position")]
+            if pos_cols and (i == 0 or np.ptp(self.values[:, pos_cols], axis=0).max() > 0.0):
+                loc.append(i)
+        return rot, loc
+
+    def motion(self) -> Motion:
+        frames, count = len(self.values), len(self.joints)
+        quats = np.zeros((frames, count, 4))
+        quats[..., 3] = 1.0
+        locs = np.zeros((frames, count, 3))
+        for i, (joint, cols) in enumerate(zip(self.joints, self.channel_columns())):
+            rot_cols = [c for c, n in zip(cols, joint.channels) if n.lower().endswith("rotation")]
+            if len(rot_cols) == 3:
+                quats[:, i] = quat_from_euler(np.radians(self.values[:, rot_cols]), joint.rotation_seq())
+            for c, n in zip(cols, joint.channels):
+                if n.lower().endswith("position"):
+                    axis = "xyz".index(n[0].lower())
+                    locs[:, i, axis] = self.values[:, c] - joint.offset[axis]
+        return Motion(quats, locs, self.fps)
+
+    def values_for(self, motion: Motion, near: np.ndarray | None = None) -> np.ndarray:
+        """Channel values ``(F, C)`` for ``motion``; Euler triples nearest to ``near`` rows."""
+        frames = motion.frame_count
+        out = np.zeros((frames, self.values.shape[1]))
+        for i, (joint, cols) in enumerate(zip(self.joints, self.channel_columns())):
+            rot_cols = [c for c, n in zip(cols, joint.channels) if n.lower().endswith("rotation")]
+            if len(rot_cols) == 3:
+                ref = None if near is None else np.radians(near[:, rot_cols])
+                out[:, rot_cols] = np.degrees(euler_nearest(motion.quats[:, i], joint.rotation_seq(), ref))
+            for c, n in zip(cols, joint.channels):
+                if n.lower().endswith("position"):
+                    axis = "xyz".index(n[0].lower())
+                    out[:, c] = motion.locs[:, i, axis] + joint.offset[axis]
+        return out
+
+
+def _fail(path: str, message: str) -> BvhError:
+    return BvhError(f"{os.path.basename(path)}: {message}")
+
+
+def read_bvh(path: str) -> BvhFile:
+    """Parse a BVH file. Extra data rows beyond ``Frames:`` are kept and noted."""
+    try:
+        with open(path, "r", encoding="utf-8", errors="replace") as handle:
+            text = handle.read()
+    except OSError as exc:
+        raise _fail(path, f"cannot read ({exc.strerror})") from None
+    head, sep, motion_text = text.partition("MOTION")
+    if not sep or "HIERARCHY" not in head:
+        raise _fail(path, "not a BVH file (no HIERARCHY/MOTION sections)")
+    tokens = head.split()
+    joints: list[BvhJoint] = []
+    stack: list[int] = []
+    pos = tokens.index("HIERARCHY") + 1
+    pending_end = False
+    try:
+        while pos < len(tokens):
+            tok = tokens[pos]
+            if tok in ("ROOT", "JOINT"):
+                joints.append(BvhJoint(tokens[pos + 1], stack[-1] if stack else -1, [], []))
+                pos += 2
+            elif tok == "End":
+                pending_end = True
+                pos += 2
+            elif tok == "{":
+                stack.append(-2 if pending_end else len(joints) - 1)
+                pos += 1
+            elif tok == "}":
+                stack.pop()
+                pending_end = False
+                pos += 1
+            elif tok == "OFFSET":
+                values = tokens[pos + 1:pos + 4]
+                [float(v) for v in values]
+                if stack and stack[-1] == -2:
+                    joints[_last_joint(stack)].end_offset_text = values
+                else:
+                    joints[-1].offset_text = values
+                pos += 4
+            elif tok == "CHANNELS":
+                count = int(tokens[pos + 1])
+                joints[-1].channels = tokens[pos + 2:pos + 2 + count]
+                pos += 2 + count
+            else:
+                raise _fail(path, f"unexpected token {tok!r} in HIERARCHY")
+    except (IndexError, ValueError) as exc:
+        if isinstance(exc, BvhError):
+            raise
+        raise _fail(path, "malformed HIERARCHY section") from None
+    if not joints or stack:
+        raise _fail(path, "malformed HIERARCHY section (no joints or unbalanced braces)")
+    for joint in joints:
+        if len(joint.offset_text) != 3:
+            raise _fail(path, f"joint {joint.name!r} has no OFFSET")
+        seq = joint.rotation_seq()
+        if len(seq) not in (0, 3) or len(set(seq)) != len(seq):
+            raise _fail(path, f"joint {joint.name!r} has unsupported rotation channels {joint.channels}")
+
+    lines = motion_text.splitlines()
+    meta = {}
+    body_start = None
+    for i, line in enumerate(lines):
+        stripped = line.strip()
+        if stripped.startswith("Frames:"):
+            meta["frames"] = stripped.split(":", 1)[1].strip()
+        elif stripped.startswith("Frame Time:"):
+            meta["time"] = stripped.split(":", 1)[1].strip()
+            body_start = i + 1
+            break
+    if "frames" not in meta or body_start is None:
+        raise _fail(path, "MOTION section lacks 'Frames:' or 'Frame Time:'")
+    try:
+        declared = int(meta["frames"])
+        frame_time = float(meta["time"])
+    except ValueError:
+        raise _fail(path, "unreadable 'Frames:' or 'Frame Time:' value") from None
+    if not frame_time > 0.0:
+        raise _fail(path, f"frame time must be positive, got {meta['time']}")
+    channel_count = sum(len(j.channels) for j in joints)
+    rows = [line.split() for line in lines[body_start:] if line.strip()]
+    for number, row in enumerate(rows):
+        if len(row) != channel_count:
+            raise _fail(path, f"motion row {number + 1} has {len(row)} values, expected {channel_count}")
+    try:
+        values = np.array(rows, dtype=np.float64).reshape(len(rows), channel_count)
+    except ValueError:
+        raise _fail(path, "motion data contains non-numeric values") from None
+    if not np.all(np.isfinite(values)):
+        raise _fail(path, "motion data contains non-finite values")
+    notes = []
+    if len(values) < declared:
+        raise _fail(path, f"declares {declared} frames but holds {len(values)} data rows (truncated)")
+    if len(values) > declared:
+        notes.append(f"declares {declared} frames but holds {len(values)} data rows; all rows are used")
+    if len(values) < 2:
+        raise _fail(path, "needs at least 2 frames of motion")
+    return BvhFile(joints, meta["time"], values, declared, notes)
+
+
+def _last_joint(stack: list[int]) -> int:
+    return next(i for i in reversed(stack) if i >= 0)
+
+
+def write_bvh(path: str, bvh: BvhFile, values: np.ndarray) -> None:
+    """Write ``bvh``'s hierarchy with new motion ``values`` ``(F, C)``."""
+    children: dict[int, list[int]] = {}
+    for i, joint in enumerate(bvh.joints):
+        children.setdefault(joint.parent, []).append(i)
+    out = ["HIERARCHY"]
+
+    def emit(i: int, depth: int) -> None:
+        joint, pad = bvh.joints[i], "\t" * depth
+        out.append(f"{pad}{'ROOT' if joint.parent < 0 else 'JOINT'} {joint.name}")
+        out.append(pad + "{")
+        out.append(f"{pad}\tOFFSET {' '.join(joint.offset_text)}")
+        if joint.channels:
+            out.append(f"{pad}\tCHANNELS {len(joint.channels)} {' '.join(joint.channels)}")
+        for child in children.get(i, []):
+            emit(child, depth + 1)
+        if joint.end_offset_text is not None:
+            out.append(f"{pad}\tEnd Site")
+            out.append(pad + "\t{")
+            out.append(f"{pad}\t\tOFFSET {' '.join(joint.end_offset_text)}")
+            out.append(pad + "\t}")
+        out.append(pad + "}")
+
+    for root in children.get(-1, []):
+        emit(root, 0)
+    out += ["MOTION", f"Frames: {len(values)}", f"Frame Time: {bvh.frame_time_text}"]
+    rows = np.char.mod("%.6f", np.round(values, 6) + 0.0)
+    out += [" ".join(row) for row in rows]
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w", encoding="utf-8", newline="\n") as handle:
+        handle.write("\n".join(out) + "\n")
+    os.replace(tmp, path)

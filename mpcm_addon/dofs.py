@@ -1,0 +1,85 @@
+"""Pose <-> DOF vector: the one place motion becomes the engine's flat arrays.
+
+Every animated bone rotation gives 3 DOFs, the continuous rotation vector relative to
+the bone's mean rotation over the clip; every animated bone location gives 3 DOFs,
+relative to its mean. Centring on the mean keeps the bundles' springs (which pull
+toward zero) neutral and keeps rotation vectors far from their 2 pi singularity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .rotations import (
+    mean_quat,
+    quat_conjugate,
+    quat_multiply,
+    quat_to_continuous_rotvec,
+    rotvec_to_quat,
+)
+from .skeleton import Motion, Skeleton
+
+
+@dataclass
+class DofLayout:
+    rot_bones: np.ndarray  # (R,) bones whose rotation is animated
+    loc_bones: np.ndarray  # (L,) bones whose location is animated
+    ref_quat: np.ndarray  # (R, 4) per-bone rotation reference
+    ref_loc: np.ndarray  # (L, 3) per-bone location reference
+
+    @classmethod
+    def fit(cls, motion: Motion, rot_bones, loc_bones) -> "DofLayout":
+        rot_bones = np.asarray(rot_bones, dtype=np.int64)
+        loc_bones = np.asarray(loc_bones, dtype=np.int64)
+        return cls(
+            rot_bones,
+            loc_bones,
+            mean_quat(motion.quats[:, rot_bones]),
+            motion.locs[:, loc_bones].mean(axis=0),
+        )
+
+    @property
+    def size(self) -> int:
+        return 3 * (len(self.rot_bones) + len(self.loc_bones))
+
+    @property
+    def bone_of_dof(self) -> np.ndarray:
+        """Bone index owning each DOF, for per-bone settings such as weights."""
+        return np.repeat(np.concatenate((self.rot_bones, self.loc_bones)), 3)
+
+    @property
+    def is_rotation(self) -> np.ndarray:
+        return np.arange(self.size) < 3 * len(self.rot_bones)
+
+    def labels(self, skeleton: Skeleton) -> list[str]:
+        rot = [f"{skeleton.names[b]}:r{a}" for b in self.rot_bones for a in "xyz"]
+        loc = [f"{skeleton.names[b]}:t{a}" for b in self.loc_bones for a in "xyz"]
+        return rot + loc
+
+    def encode(self, motion: Motion) -> np.ndarray:
+        """``(F, n)`` DOF values of ``motion``."""
+        frames = motion.frame_count
+        rel = quat_multiply(quat_conjugate(self.ref_quat), motion.quats[:, self.rot_bones])
+        rot = quat_to_continuous_rotvec(rel).reshape(frames, -1)
+        loc = (motion.locs[:, self.loc_bones] - self.ref_loc).reshape(frames, -1)
+        return np.concatenate((rot, loc), axis=1)
+
+    def decode(self, dofs: np.ndarray, template: Motion) -> Motion:
+        """Motion whose animated channels come from ``dofs`` and the rest from ``template``.
+
+        ``template`` may have a different frame count (a time-warped bake): its first
+        frame supplies the channels the DOFs do not cover.
+        """
+        frames = len(dofs)
+        split = 3 * len(self.rot_bones)
+        if template.frame_count == frames:
+            quats, locs = template.quats.copy(), template.locs.copy()
+        else:
+            quats = np.repeat(template.quats[:1], frames, axis=0)
+            locs = np.repeat(template.locs[:1], frames, axis=0)
+        rel = rotvec_to_quat(dofs[:, :split].reshape(frames, -1, 3))
+        quats[:, self.rot_bones] = quat_multiply(self.ref_quat, rel)
+        locs[:, self.loc_bones] = dofs[:, split:].reshape(frames, -1, 3) + self.ref_loc
+        return Motion(quats, locs, template.fps)

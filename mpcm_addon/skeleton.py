@@ -1,0 +1,100 @@
+"""Skeleton description and vectorised forward kinematics.
+
+A bone's pose in its parent's frame is ``rest ∘ basis``: the rest transform
+(``rest_rotation``, ``rest_offset``) followed by the animated basis (rotation
+quaternion and location). This is Blender's ``matrix_basis`` convention; a BVH joint
+is the special case of identity rest rotation and its OFFSET as rest offset.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .rotations import quat_to_matrix
+
+FK_CHUNK = 4096  # frames per FK chunk: bounds memory on very long takes
+
+
+@dataclass
+class Skeleton:
+    names: list[str]
+    parents: np.ndarray  # (B,) parent index, -1 for roots; parents come first
+    rest_rotation: np.ndarray  # (B, 3, 3) rest rotation in the parent's frame
+    rest_offset: np.ndarray  # (B, 3) rest translation in the parent's frame
+    tips: np.ndarray  # (B, 3) end point in the bone's own frame, NaN where none
+    up_axis: int = 2  # index of the vertical world axis (2: Blender Z, 1: BVH Y)
+    _levels: list[np.ndarray] = field(default_factory=list, repr=False)
+
+    def __post_init__(self) -> None:
+        self.parents = np.asarray(self.parents, dtype=np.int64)
+        if np.any(self.parents >= np.arange(len(self.parents))):
+            raise ValueError("skeleton bones must be ordered parents first")
+        depth = np.zeros(len(self.parents), dtype=np.int64)
+        for i, p in enumerate(self.parents):
+            depth[i] = 0 if p < 0 else depth[p] + 1
+        self._levels = [np.flatnonzero(depth == d) for d in range(depth.max(initial=0) + 1)]
+
+    @property
+    def bone_count(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+    def world_transforms(self, quats: np.ndarray, locs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World rotations ``(F, B, 3, 3)`` and head positions ``(F, B, 3)``.
+
+        Bones at one depth are computed together, so the Python loop runs over tree
+        depth (about 10 for a human), never over bones.
+        """
+        local_rot = np.einsum("bij,fbjk->fbik", self.rest_rotation, quat_to_matrix(quats))
+        local_pos = self.rest_offset + np.einsum("bij,fbj->fbi", self.rest_rotation, locs)
+        world_rot = np.empty_like(local_rot)
+        world_pos = np.empty_like(local_pos)
+        for level in self._levels:
+            par = self.parents[level]
+            roots = par < 0
+            if roots.any():
+                idx = level[roots]
+                world_rot[:, idx] = local_rot[:, idx]
+                world_pos[:, idx] = local_pos[:, idx]
+            idx, par = level[~roots], par[~roots]
+            if len(idx):
+                world_rot[:, idx] = np.einsum("fbij,fbjk->fbik", world_rot[:, par], local_rot[:, idx])
+                world_pos[:, idx] = world_pos[:, par] + np.einsum(
+                    "fbij,fbj->fbi", world_rot[:, par], local_pos[:, idx]
+                )
+        return world_rot, world_pos
+
+    def points(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
+        """World positions ``(F, P, 3)`` of every bone head and every bone tip."""
+        has_tip = ~np.isnan(self.tips[:, 0])
+        out = []
+        for start in range(0, len(quats), FK_CHUNK):
+            rot, pos = self.world_transforms(quats[start:start + FK_CHUNK], locs[start:start + FK_CHUNK])
+            tips = pos[:, has_tip] + np.einsum("fbij,bj->fbi", rot[:, has_tip], self.tips[has_tip])
+            out.append(np.concatenate((pos, tips), axis=1))
+        return np.concatenate(out, axis=0) if out else np.zeros((0, 0, 3))
+
+    def size(self) -> float:
+        """Body size: the largest extent of the rest pose (height for a standing rig)."""
+        one = np.zeros((1, self.bone_count, 4))
+        one[..., 3] = 1.0
+        pts = self.points(one, np.zeros((1, self.bone_count, 3)))[0]
+        extent = float(np.max(pts.max(axis=0) - pts.min(axis=0)))
+        return extent if extent > 0.0 else 1.0
+
+
+@dataclass
+class Motion:
+    """Per-frame basis transforms of every bone: rotations and locations."""
+
+    quats: np.ndarray  # (F, B, 4) scalar-last, relative to the rest pose
+    locs: np.ndarray  # (F, B, 3) in the bone's rest frame
+    fps: float
+
+    @property
+    def frame_count(self) -> int:
+        return len(self.quats)
