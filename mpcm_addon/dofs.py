@@ -1,9 +1,13 @@
 """Pose <-> DOF vector: the one place motion becomes the engine's flat arrays.
 
-Every animated bone rotation gives 3 DOFs, the continuous rotation vector relative to
-the bone's mean rotation over the clip; every animated bone location gives 3 DOFs,
-relative to its mean. Centring on the mean keeps the bundles' springs (which pull
-toward zero) neutral and keeps rotation vectors far from their 2 pi singularity.
+Every animated bone rotation gives 3 DOFs: its rotation relative to the bone's mean
+rotation over the clip, as a swing-twist rotation vector (see
+``rotations.quat_to_swing_twist``). For small rotations this is the plain rotation
+vector; unlike it, it stays continuous through any number of turns about the bone's
+dominant axis (the Bandai kick's hips turn 355 degrees from their mean, where a plain
+rotation vector passes its 2 pi singularity and jumps). Every animated bone location
+gives 3 DOFs relative to its mean. Centring on the mean keeps the bundles' springs
+(which pull toward zero) neutral.
 """
 
 from __future__ import annotations
@@ -13,11 +17,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .rotations import (
+    dominant_axis,
     mean_quat,
+    orthonormal_basis,
     quat_conjugate,
     quat_multiply,
-    quat_to_continuous_rotvec,
-    rotvec_to_quat,
+    quat_to_swing_twist,
+    swing_twist_to_quat,
 )
 from .skeleton import Motion, Skeleton
 
@@ -28,16 +34,20 @@ class DofLayout:
     loc_bones: np.ndarray  # (L,) bones whose location is animated
     ref_quat: np.ndarray  # (R, 4) per-bone rotation reference
     ref_loc: np.ndarray  # (L, 3) per-bone location reference
+    basis: np.ndarray  # (R, 3, 3) rows u, w, twist axis of each rotation's coordinates
 
     @classmethod
     def fit(cls, motion: Motion, rot_bones, loc_bones) -> "DofLayout":
         rot_bones = np.asarray(rot_bones, dtype=np.int64)
         loc_bones = np.asarray(loc_bones, dtype=np.int64)
+        ref = mean_quat(motion.quats[:, rot_bones])
+        rel = quat_multiply(quat_conjugate(ref), motion.quats[:, rot_bones])
         return cls(
             rot_bones,
             loc_bones,
-            mean_quat(motion.quats[:, rot_bones]),
+            ref,
             motion.locs[:, loc_bones].mean(axis=0),
+            orthonormal_basis(dominant_axis(rel)),
         )
 
     @property
@@ -54,7 +64,7 @@ class DofLayout:
         return np.arange(self.size) < 3 * len(self.rot_bones)
 
     def labels(self, skeleton: Skeleton) -> list[str]:
-        rot = [f"{skeleton.names[b]}:r{a}" for b in self.rot_bones for a in "xyz"]
+        rot = [f"{skeleton.names[b]}:{a}" for b in self.rot_bones for a in ("swing_u", "swing_w", "twist")]
         loc = [f"{skeleton.names[b]}:t{a}" for b in self.loc_bones for a in "xyz"]
         return rot + loc
 
@@ -62,7 +72,7 @@ class DofLayout:
         """``(F, n)`` DOF values of ``motion``."""
         frames = motion.frame_count
         rel = quat_multiply(quat_conjugate(self.ref_quat), motion.quats[:, self.rot_bones])
-        rot = quat_to_continuous_rotvec(rel).reshape(frames, -1)
+        rot = quat_to_swing_twist(rel, self.basis).reshape(frames, -1)
         loc = (motion.locs[:, self.loc_bones] - self.ref_loc).reshape(frames, -1)
         return np.concatenate((rot, loc), axis=1)
 
@@ -79,7 +89,7 @@ class DofLayout:
         else:
             quats = np.repeat(template.quats[:1], frames, axis=0)
             locs = np.repeat(template.locs[:1], frames, axis=0)
-        rel = rotvec_to_quat(dofs[:, :split].reshape(frames, -1, 3))
+        rel = swing_twist_to_quat(dofs[:, :split].reshape(frames, -1, 3), self.basis)
         quats[:, self.rot_bones] = quat_multiply(self.ref_quat, rel)
         locs[:, self.loc_bones] = dofs[:, split:].reshape(frames, -1, 3) + self.ref_loc
         return Motion(quats, locs, template.fps)

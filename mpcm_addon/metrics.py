@@ -5,7 +5,9 @@
   available for worst-frame reports.
 * Delay: the time shift (frames, sub-frame by parabolic refinement) that best aligns
   a result with its reference, ``argmin_tau mean || x[t] - y[t - tau] ||^2``;
-  positive means the result lags.
+  positive means the result lags. Periodic motion (a walk cycle) has a minimum at
+  every period; the one nearest zero lag is taken among those whose error is within
+  10% (of the gap between the best and the median lag error) of the best.
 """
 
 from __future__ import annotations
@@ -45,7 +47,11 @@ def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None)
         else:
             d = x[: frames + lag] - y[-lag:]
         err[i] = np.mean(np.sum(d * d, axis=1))
-    best = int(np.argmin(err))
+    interior = np.flatnonzero((err[1:-1] <= err[:-2]) & (err[1:-1] <= err[2:])) + 1
+    candidates = np.concatenate(([int(np.argmin(err))], interior))
+    tolerance = err.min() + 0.1 * (np.median(err) - err.min())
+    good = candidates[err[candidates] <= tolerance]
+    best = int(good[np.argmin(np.abs(lags[good]))])
     shift = 0.0
     if 0 < best < len(lags) - 1:
         a, b, c = err[best - 1], err[best], err[best + 1]

@@ -95,26 +95,53 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
     return q * np.array([-1.0, -1.0, -1.0, 1.0])
 
 
-def quat_to_continuous_rotvec(quat: np.ndarray) -> np.ndarray:
-    """Rotation vectors ``(T, ..., 3)`` of quaternions ``(T, ..., 4)``, continuous in time.
+def dominant_axis(quat: np.ndarray) -> np.ndarray:
+    """Per-bone axis of largest rotation spread, ``(..., 3)`` from ``(T, ..., 4)``.
 
-    A rotation vector is defined up to ``axis * 2 pi k``; the principal one jumps where
-    the angle passes 180 degrees. Keeping the axis sign continuous and unwrapping the
-    signed angle picks, frame by frame, the representative nearest the previous one,
-    so the result may exceed pi in length (a hip turning 190 degrees stays at 190).
+    The top eigenvector of the scatter of principal rotation vectors: the vertical
+    for a turning hip, the long axis for a twisting forearm.
     """
-    principal = Rotation.from_quat(quat.reshape(-1, 4)).as_rotvec().reshape(quat.shape[:-1] + (3,))
-    angle = np.linalg.norm(principal, axis=-1)
-    safe = np.where(angle > 1e-12, angle, 1.0)
-    axis = principal / safe[..., None]
-    if len(axis) > 1:
-        dots = np.einsum("t...i,t...i->t...", axis[1:], axis[:-1])
-        sign = np.ones(angle.shape)
-        sign[1:] = np.cumprod(np.where(dots < 0.0, -1.0, 1.0), axis=0)
-        axis = axis * sign[..., None]
-        angle = np.unwrap(angle * sign, axis=0)
-    return axis * angle[..., None]
+    v = Rotation.from_quat(quat.reshape(-1, 4)).as_rotvec().reshape(quat.shape[:-1] + (3,))
+    scatter = np.einsum("t...i,t...j->...ij", v, v) + np.eye(3) * 1e-12
+    return np.linalg.eigh(scatter)[1][..., :, -1]
 
 
-def rotvec_to_quat(rotvec: np.ndarray) -> np.ndarray:
-    return Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_quat().reshape(rotvec.shape[:-1] + (4,))
+def orthonormal_basis(axis: np.ndarray) -> np.ndarray:
+    """Rows ``(u, w, axis)`` of a right-handed basis around each unit ``axis``."""
+    helper = np.where(np.abs(axis[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    u = np.cross(axis, helper)
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    return np.stack((u, np.cross(axis, u), axis), axis=-2)
+
+
+def quat_to_swing_twist(quat: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """Continuous 3-DOF coordinates ``(T, ..., 3)`` of rotations ``(T, ..., 4)``.
+
+    ``q = twist(phi about a) * swing(s)`` with ``s`` perpendicular to ``a`` (the last
+    row of ``basis``). The result is ``(s . u, s . w, phi)``: a rotation vector in the
+    basis for small rotations, while the twist angle is unwrapped in time so any
+    number of turns about ``a`` stays continuous; only a swing of 180 degrees (the
+    bone's axis flipped against its reference) is singular.
+    """
+    q = quat_continuous(quat)
+    axis = basis[..., 2, :]
+    proj = np.einsum("t...i,...i->t...", q[..., :3], axis)
+    phi = 2.0 * np.arctan2(proj, q[..., 3])
+    if len(phi) > 1:
+        phi = np.unwrap(phi, axis=0, period=4.0 * np.pi)
+    half = 0.5 * phi
+    twist = np.concatenate((axis * np.sin(half)[..., None], np.cos(half)[..., None]), axis=-1)
+    swing = quat_multiply(quat_conjugate(twist), q)
+    s = Rotation.from_quat(swing.reshape(-1, 4)).as_rotvec().reshape(swing.shape[:-1] + (3,))
+    su = np.einsum("t...i,...i->t...", s, basis[..., 0, :])
+    sw = np.einsum("t...i,...i->t...", s, basis[..., 1, :])
+    return np.stack((su, sw, phi), axis=-1)
+
+
+def swing_twist_to_quat(coords: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`quat_to_swing_twist`."""
+    s = coords[..., 0:1] * basis[..., 0, :] + coords[..., 1:2] * basis[..., 1, :]
+    swing = Rotation.from_rotvec(s.reshape(-1, 3)).as_quat().reshape(s.shape[:-1] + (4,))
+    half = 0.5 * coords[..., 2]
+    twist = np.concatenate((basis[..., 2, :] * np.sin(half)[..., None], np.cos(half)[..., None]), axis=-1)
+    return quat_multiply(twist, swing)

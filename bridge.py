@@ -1,0 +1,506 @@
+"""Blender <-> engine bridge: the one place Blender data becomes engine arrays and back.
+
+``read_armature`` turns an armature's assigned action (slotted actions, Blender 4.4+)
+into a :class:`~.mpcm_addon.skeleton.Skeleton` and :class:`~.mpcm_addon.skeleton.Motion`;
+``write_action`` turns a bake result into a *new* action, leaving the source untouched;
+``bake_object`` chains the two around the engine's ``bake_iter``.
+
+Keys are read and written in bulk (``foreach_get`` / ``foreach_set``), never one
+``keyframe_insert`` at a time, so a long take costs a few array copies per F-curve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import bpy
+import numpy as np
+from bpy.types import Action, ActionChannelbag, ActionSlot, FCurve, Object
+from bpy_extras import anim_utils
+from scipy.spatial.transform import Rotation
+
+from .mpcm_addon import BakeResult, BakeSettings, SettingsError, __version__
+from .mpcm_addon.bake import bake_iter
+from .mpcm_addon.rotations import euler_nearest, quat_continuous, quat_from_euler
+from .mpcm_addon.skeleton import Motion, Skeleton
+
+__all__ = ("BridgeError", "SourceClip", "read_armature", "write_action", "bake_object")
+
+EULER_MODES = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+# The F-curve property animated by each rotation mode, and its channel count.
+ROTATION_PATHS = {mode: ("rotation_euler", 3) for mode in EULER_MODES}
+ROTATION_PATHS["QUATERNION"] = ("rotation_quaternion", 4)
+ROTATION_PATHS["AXIS_ANGLE"] = ("rotation_axis_angle", 4)
+
+LOCATION_VARIES = 1e-9  # peak-to-peak below this counts as a constant location
+SUFFIX = ".mpcm"
+
+# Keyframe attributes copied verbatim, grouped by the buffer type foreach_* needs.
+KEY_PAIRS = ("co", "handle_left", "handle_right")
+KEY_ENUMS = ("interpolation", "handle_left_type", "handle_right_type", "easing", "type")
+KEY_FLOATS = ("back", "amplitude", "period")
+KEY_BOOLS = ("select_control_point", "select_left_handle", "select_right_handle")
+FCURVE_ATTRS = ("extrapolation", "color_mode", "color", "select", "lock", "mute", "hide", "auto_smoothing")
+
+
+class BridgeError(ValueError):
+    """A problem the user can fix; the message is one line, fit for ``Operator.report``."""
+
+
+@dataclass
+class SourceClip:
+    """An armature's action sampled on integer frames, plus what writing back needs."""
+
+    obj: Object
+    action: Action
+    slot: ActionSlot
+    skeleton: Skeleton
+    motion: Motion
+    rot_bones: np.ndarray  # (R,) bone indices whose rotation is animated
+    loc_bones: np.ndarray  # (L,) bone indices whose location is animated
+    frame_start: int
+    rotation_modes: list[str]  # per bone, the pose bone's rotation_mode
+    # Per rotation DOF bone: raw source channels (F, 3|4) in Blender's index order
+    # (Euler x, y, z; quaternion w, x, y, z; axis-angle angle, x, y, z).
+    source_rotations: dict[int, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def frame_count(self) -> int:
+        return self.motion.frame_count
+
+    @property
+    def bone_names(self) -> list[str]:
+        return self.skeleton.names
+
+
+# -----------------------------------------------------------------------------
+# Small helpers
+
+
+def bone_path(name: str, prop: str) -> str:
+    """F-curve data path of pose bone ``name``'s property ``prop``."""
+    return f'pose.bones["{bpy.utils.escape_identifier(name)}"].{prop}'
+
+
+def _euler_order(mode: str) -> list[int]:
+    """Indices (into x, y, z) of the angles in the order SciPy's lower-case ``seq`` wants."""
+    return ["XYZ".index(axis) for axis in mode]
+
+
+def _linear_enum() -> int:
+    return bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
+
+
+def _scene_fps(obj: Object) -> float:
+    scene = obj.users_scene[0] if obj.users_scene else bpy.context.scene
+    return scene.render.fps / scene.render.fps_base
+
+
+def _ordered_bones(obj: Object) -> list[bpy.types.Bone]:
+    """Armature bones, parents before children (depth first, Blender's order kept)."""
+    out: list[bpy.types.Bone] = []
+    stack = [bone for bone in reversed(obj.data.bones) if bone.parent is None]
+    while stack:
+        bone = stack.pop()
+        out.append(bone)
+        stack.extend(reversed(bone.children))
+    return out
+
+
+def _skeleton(bones: list[bpy.types.Bone]) -> Skeleton:
+    index = {bone.name: i for i, bone in enumerate(bones)}
+    count = len(bones)
+    parents = np.full(count, -1, dtype=np.int64)
+    rest_rotation = np.empty((count, 3, 3))
+    rest_offset = np.empty((count, 3))
+    tips = np.full((count, 3), np.nan)
+    for i, bone in enumerate(bones):
+        rest = bone.matrix_local
+        if bone.parent is not None:
+            parents[i] = index[bone.parent.name]
+            rest = bone.parent.matrix_local.inverted() @ rest
+        rest = np.array(rest)
+        rest_rotation[i] = rest[:3, :3]
+        rest_offset[i] = rest[:3, 3]
+        if not bone.children:
+            tips[i] = (0.0, bone.length, 0.0)
+    return Skeleton([b.name for b in bones], parents, rest_rotation, rest_offset, tips, up_axis=2)
+
+
+def _sample(fcurve: FCurve, frames: np.ndarray) -> np.ndarray:
+    """Values of ``fcurve`` on ``frames`` (integers), in bulk when keys sit on every frame."""
+    keys = fcurve.keyframe_points
+    if len(keys) == len(frames) and not len(fcurve.modifiers):
+        co = np.empty(2 * len(keys), dtype=np.float32)
+        keys.foreach_get("co", co)
+        # One key per frame: key values are exactly what evaluation would return.
+        if np.array_equal(co[0::2], frames.astype(np.float32)):
+            return co[1::2].astype(np.float64)
+    return np.array([fcurve.evaluate(float(f)) for f in frames], dtype=np.float64)
+
+
+def _channels(curves: dict[tuple[str, int], FCurve], path: str, static, frames: np.ndarray) -> np.ndarray:
+    """``(F, len(static))`` samples of ``path``; channels without a curve hold ``static``."""
+    out = np.empty((len(frames), len(static)))
+    for i, value in enumerate(static):
+        fcurve = curves.get((path, i))
+        out[:, i] = _sample(fcurve, frames) if fcurve is not None else value
+    return out
+
+
+def _to_quats(mode: str, values: np.ndarray) -> np.ndarray:
+    """Blender rotation channels ``(..., 3|4)`` of ``mode`` to scalar-last quaternions."""
+    if mode == "QUATERNION":
+        norm = np.linalg.norm(values, axis=-1, keepdims=True)
+        # Blender normalises before use; a zero quaternion acts as the identity.
+        safe = np.where(norm > 1e-12, values / np.where(norm > 1e-12, norm, 1.0), [1.0, 0.0, 0.0, 0.0])
+        return safe[..., [1, 2, 3, 0]]
+    if mode == "AXIS_ANGLE":
+        axis = values[..., 1:]
+        norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+        rotvec = np.where(norm > 1e-12, axis / np.where(norm > 1e-12, norm, 1.0), 0.0) * values[..., :1]
+        return Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_quat().reshape(values.shape[:-1] + (4,))
+    return quat_from_euler(values[..., _euler_order(mode)], mode.lower())
+
+
+def _fcurve_lookup(channelbag: ActionChannelbag) -> dict[tuple[str, int], FCurve]:
+    return {(fc.data_path, fc.array_index): fc for fc in channelbag.fcurves}
+
+
+# -----------------------------------------------------------------------------
+# Reading
+
+
+def read_armature(obj: Object) -> SourceClip:
+    """Sample the action assigned to armature ``obj`` on every integer frame of its range.
+
+    Raises :class:`BridgeError` when there is nothing bakeable: no action or slot, no
+    bone curves, fewer than two frames, or values that are not finite.
+    """
+    if obj is None or obj.type != 'ARMATURE':
+        raise BridgeError("the active object must be an armature")
+    anim_data = obj.animation_data
+    action = anim_data.action if anim_data else None
+    if action is None:
+        raise BridgeError(f"armature '{obj.name}' has no action assigned")
+    if anim_data.use_tweak_mode:
+        raise BridgeError(f"armature '{obj.name}' is in NLA tweak mode; exit it before baking")
+    slot = anim_data.action_slot
+    channelbag = anim_utils.action_get_channelbag_for_slot(action, slot)
+    if channelbag is None or not any(fc.data_path.startswith("pose.bones[") for fc in channelbag.fcurves):
+        raise BridgeError(f"action '{action.name}' has no bone animation for armature '{obj.name}'")
+
+    first, last = (int(round(f)) for f in action.frame_range)
+    frames = np.arange(first, last + 1)
+    if len(frames) < 2:
+        raise BridgeError(f"action '{action.name}' spans {len(frames)} frame; at least 2 are needed")
+
+    bones = _ordered_bones(obj)
+    skeleton = _skeleton(bones)
+    curves = _fcurve_lookup(channelbag)
+    count, frame_count = len(bones), len(frames)
+    quats = np.empty((frame_count, count, 4))
+    locs = np.empty((frame_count, count, 3))
+    modes: list[str] = []
+    rot_bones: list[int] = []
+    loc_bones: list[int] = []
+    source_rotations: dict[int, np.ndarray] = {}
+
+    for i, bone in enumerate(bones):
+        pose_bone = obj.pose.bones[bone.name]
+        mode = pose_bone.rotation_mode
+        modes.append(mode)
+        prop, width = ROTATION_PATHS[mode]
+        rot_path = bone_path(bone.name, prop)
+        values = _channels(curves, rot_path, tuple(getattr(pose_bone, prop)), frames)
+        loc_path = bone_path(bone.name, "location")
+        location = _channels(curves, loc_path, tuple(pose_bone.location), frames)
+        if not (np.all(np.isfinite(values)) and np.all(np.isfinite(location))):
+            raise BridgeError(f"bone '{bone.name}' has non-finite animation values in '{action.name}'")
+        quats[:, i] = _to_quats(mode, values)
+        locs[:, i] = location
+        if any((rot_path, k) in curves for k in range(width)):
+            rot_bones.append(i)
+            source_rotations[i] = values
+        has_loc = any((loc_path, k) in curves for k in range(3))
+        # Roots carry the body's travel even when still; other bones only if they move.
+        if has_loc and (bone.parent is None or np.ptp(location, axis=0).max() > LOCATION_VARIES):
+            loc_bones.append(i)
+
+    if not rot_bones and not loc_bones:
+        raise BridgeError(f"action '{action.name}' animates no bone rotation or location")
+    return SourceClip(
+        obj=obj,
+        action=action,
+        slot=slot,
+        skeleton=skeleton,
+        motion=Motion(quats, locs, _scene_fps(obj)),
+        rot_bones=np.array(rot_bones, dtype=np.int64),
+        loc_bones=np.array(loc_bones, dtype=np.int64),
+        frame_start=first,
+        rotation_modes=modes,
+        source_rotations=source_rotations,
+    )
+
+
+# -----------------------------------------------------------------------------
+# Result -> Blender channel values
+
+
+def _nearest_source_frames(clip: SourceClip, stamps: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(stamps).astype(np.int64), 0, clip.frame_count - 1)
+
+
+def _rotation_channels(clip: SourceClip, quats: np.ndarray, nearest: np.ndarray) -> dict[int, np.ndarray]:
+    """Per rotation DOF bone, ``(T, 3|4)`` channel values in the bone's own mode.
+
+    Each is chosen close to the source at the nearest source frame, so writing the
+    unchanged motion gives back the source curves, and made continuous in time.
+    """
+    out: dict[int, np.ndarray] = {}
+    for mode in sorted({clip.rotation_modes[b] for b in clip.rot_bones}):
+        bones = [b for b in clip.rot_bones if clip.rotation_modes[b] == mode]
+        q = quats[:, bones]  # (T, n, 4) scalar-last
+        near = np.stack([clip.source_rotations[b][nearest] for b in bones], axis=1)
+        if mode == "QUATERNION":
+            wxyz = quat_continuous(q[..., [3, 0, 1, 2]], axis=0)
+            # Match the source's sign at the first frame; continuity carries it on.
+            flip = np.where(np.einsum("ni,ni->n", wxyz[0], near[0]) < 0.0, -1.0, 1.0)
+            values = wxyz * flip[None, :, None]
+        elif mode == "AXIS_ANGLE":
+            values = _axis_angle(quat_continuous(q[..., [3, 0, 1, 2]], axis=0), near)
+        else:
+            order = _euler_order(mode)
+            angles = euler_nearest(q, mode.lower(), near=near[..., order])
+            values = np.empty_like(angles)
+            values[..., order] = angles
+            values = np.unwrap(values, axis=0)
+        for k, b in enumerate(bones):
+            out[b] = values[:, k]
+    return out
+
+
+def _axis_angle(wxyz: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """``(angle, x, y, z)`` of quaternions ``wxyz``, axis signs following ``near``."""
+    vec = wxyz[..., 1:]
+    length = np.linalg.norm(vec, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(length[..., 0], wxyz[..., 0])
+    ref = near[..., 1:]
+    ref_len = np.linalg.norm(ref, axis=-1, keepdims=True)
+    ref = np.where(ref_len > 1e-12, ref / np.where(ref_len > 1e-12, ref_len, 1.0), [0.0, 1.0, 0.0])
+    # No rotation: any axis will do, keep the source's so curves stay flat.
+    axis = np.where(length > 1e-12, vec / np.where(length > 1e-12, length, 1.0), ref)
+    sign = np.where(np.einsum("...i,...i->...", axis, ref) < 0.0, -1.0, 1.0)
+    return np.concatenate(((angle * sign)[..., None], axis * sign[..., None]), axis=-1)
+
+
+# -----------------------------------------------------------------------------
+# Writing
+
+
+def _write_keys(fcurve: FCurve, frames: np.ndarray, values: np.ndarray, linear: int) -> None:
+    """Fill an empty F-curve with linear keys, in bulk."""
+    keys = fcurve.keyframe_points
+    keys.add(len(frames))
+    co = np.empty(2 * len(frames), dtype=np.float32)
+    co[0::2] = frames
+    co[1::2] = values
+    keys.foreach_set("co", co)
+    keys.foreach_set("interpolation", np.full(len(frames), linear, dtype=np.int32))
+    fcurve.update()  # well-formed handles, should someone switch to Bezier later
+
+
+def _copy_fcurve(src: FCurve, dst: FCurve, time_scale: float, frame_start: int) -> None:
+    """Copy keys, handles and settings of ``src`` into the empty ``dst``, in bulk.
+
+    ``time_scale`` other than 1 retimes the keys about ``frame_start`` (a bake at a
+    speed other than 1 changes the clip's length, and unbaked curves must follow).
+    """
+    count = len(src.keyframe_points)
+    dst.keyframe_points.add(count)
+    for name in KEY_PAIRS:
+        buf = np.empty(2 * count, dtype=np.float32)
+        src.keyframe_points.foreach_get(name, buf)
+        if time_scale != 1.0:
+            buf[0::2] = frame_start + (buf[0::2] - frame_start) * time_scale
+        dst.keyframe_points.foreach_set(name, buf)
+    for names, dtype in ((KEY_ENUMS, np.int32), (KEY_FLOATS, np.float32), (KEY_BOOLS, bool)):
+        for name in names:
+            buf = np.empty(count, dtype=dtype)
+            src.keyframe_points.foreach_get(name, buf)
+            dst.keyframe_points.foreach_set(name, buf)
+    for name in FCURVE_ATTRS:
+        setattr(dst, name, getattr(src, name))
+    for modifier in src.modifiers:
+        _copy_modifier(modifier, dst.modifiers.new(type=modifier.type))
+    # No update(): it would recompute automatic handles and the copy must stay exact.
+
+
+def _copy_modifier(src: bpy.types.FModifier, dst: bpy.types.FModifier) -> None:
+    """Copy the plain (non-collection) settings of an F-curve modifier."""
+    for prop in src.bl_rna.properties:
+        if prop.is_readonly or prop.type in {'POINTER', 'COLLECTION'} or prop.identifier == "rna_type":
+            continue
+        try:
+            setattr(dst, prop.identifier, getattr(src, prop.identifier))
+        except (AttributeError, TypeError, ValueError):
+            pass  # settings some modifier types refuse (e.g. array sizes); keep the default
+
+
+def _idprop(value: Any) -> Any:
+    """``value`` as something ``ID[...] = value`` stores: dicts, lists, str, int, float."""
+    if isinstance(value, dict):
+        return {str(k): _idprop(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_idprop(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, bool):
+        return int(value)
+    return value
+
+
+def _check_result(clip: SourceClip, result: BakeResult) -> tuple[np.ndarray, np.ndarray]:
+    motion = result.motion
+    if motion.quats.ndim != 3 or motion.quats.shape[1:] != (clip.skeleton.bone_count, 4):
+        raise BridgeError("bake result does not match the armature's bones")
+    if len(motion.quats) < 1 or len(motion.locs) != len(motion.quats):
+        raise BridgeError("bake result has no frames")
+    quats = motion.quats[:, clip.rot_bones]
+    locs = motion.locs[:, clip.loc_bones]
+    if not (np.all(np.isfinite(quats)) and np.all(np.isfinite(locs))):
+        raise BridgeError("bake produced non-finite values; nothing was written")
+    return quats, locs
+
+
+def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action:
+    """Write ``result`` into a new action ``<source>.mpcm`` and assign it to ``clip.obj``.
+
+    Rotation and location DOF bones get freshly baked linear keys in their own
+    rotation mode; every other F-curve of the source channelbag is copied verbatim.
+    ``metadata`` is stored as ``action["mpcm"]``. On any failure the half-built action
+    is removed and the source stays assigned. On success the source action gets a
+    fake user so it survives losing its last user.
+    """
+    quats, locs = _check_result(clip, result)
+    frame_total = len(result.motion.quats)
+    stamps = getattr(result, "time_stamps", None)
+    stamps = np.arange(frame_total, dtype=np.float64) if stamps is None else np.asarray(stamps, dtype=np.float64)
+    if len(stamps) != frame_total:
+        raise BridgeError("bake result time stamps do not match its frames")
+    frames = clip.frame_start + np.arange(frame_total)
+    # Source frames advance by the speed per output frame; other curves follow.
+    speed = float(stamps[1] - stamps[0]) if frame_total > 1 else 1.0
+    time_scale = 1.0 if abs(speed - 1.0) < 1e-9 or speed <= 0.0 else 1.0 / speed
+
+    source = clip.action
+    anim_data = clip.obj.animation_data
+    channelbag_src = anim_utils.action_get_channelbag_for_slot(source, clip.slot)
+    if channelbag_src is None:
+        raise BridgeError(f"action '{source.name}' lost its animation for '{clip.obj.name}'")
+    rotations = _rotation_channels(clip, quats, _nearest_source_frames(clip, stamps))
+
+    # The properties baked from the result: path -> (bone, (T, width) channel values).
+    baked: dict[str, tuple[str, np.ndarray]] = {}
+    for b in clip.rot_bones:
+        name = clip.bone_names[b]
+        baked[bone_path(name, ROTATION_PATHS[clip.rotation_modes[b]][0])] = (name, rotations[b])
+    for k, b in enumerate(clip.loc_bones):
+        name = clip.bone_names[b]
+        baked[bone_path(name, "location")] = (name, locs[:, k])
+
+    action = bpy.data.actions.new(source.name + SUFFIX)
+    try:
+        slot = action.slots.new(id_type='OBJECT', name=clip.obj.name)
+        channelbag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
+        groups: dict[str, bpy.types.ActionGroup] = {}
+        linear = _linear_enum()
+
+        def new_fcurve(path: str, index: int, group: str | None) -> FCurve:
+            fcurve = channelbag.fcurves.new(path, index=index)
+            if group:
+                if group not in groups:
+                    groups[group] = channelbag.groups.new(group)
+                fcurve.group = groups[group]
+            return fcurve
+
+        def write_baked(path: str) -> None:
+            bone, values = baked.pop(path)
+            for index in range(values.shape[1]):
+                _write_keys(new_fcurve(path, index, bone), frames, values[:, index], linear)
+
+        # Source order is kept; a baked property is written whole where it first appears.
+        for src in channelbag_src.fcurves:
+            if src.data_path in baked:
+                write_baked(src.data_path)
+            elif not channelbag.fcurves.find(src.data_path, index=src.array_index):
+                group = src.group.name if src.group else None
+                _copy_fcurve(src, new_fcurve(src.data_path, src.array_index, group), time_scale, clip.frame_start)
+        for path in list(baked):
+            write_baked(path)
+        if source.use_frame_range:
+            action.use_frame_range = True
+            action.frame_start, action.frame_end = float(frames[0]), float(frames[-1])
+            action.use_cyclic = source.use_cyclic
+        action["mpcm"] = _idprop(metadata)
+
+        old_slot = anim_data.action_slot
+        try:
+            anim_data.action = action
+            anim_data.action_slot = slot
+        except Exception:
+            if anim_data.action != source:
+                anim_data.action = source
+                anim_data.action_slot = old_slot
+            raise
+    except BaseException:
+        bpy.data.actions.remove(action)
+        raise
+    source.use_fake_user = True
+    return action
+
+
+# -----------------------------------------------------------------------------
+# The whole bake
+
+
+def _metadata(clip: SourceClip, result: BakeResult, settings: BakeSettings) -> dict:
+    return {
+        "addon_version": __version__,
+        "source_action": clip.action.name,
+        "frame_start": clip.frame_start,
+        "source_frames": clip.frame_count,
+        "frames": len(result.motion.quats),
+        "fps": clip.motion.fps,
+        "dof_count": result.dof_count,
+        "settings": settings.as_dict(),
+        "metrics": result.metrics,
+        "timings": result.timings,
+    }
+
+
+def bake_object(
+    obj: Object,
+    settings: BakeSettings,
+    progress: Callable[[float], None] | None = None,
+) -> tuple[Action, BakeResult]:
+    """Bake the action assigned to armature ``obj`` into a new assigned action.
+
+    ``progress`` is called with the fraction done (0..1) while the engine runs.
+    Every user-fixable problem, including invalid settings, raises :class:`BridgeError`.
+    """
+    clip = read_armature(obj)
+    try:
+        gen = bake_iter(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, settings)
+        while True:
+            fraction = next(gen)
+            if progress is not None:
+                progress(fraction)
+    except StopIteration as stop:
+        result = stop.value
+    except SettingsError as ex:
+        raise BridgeError(str(ex)) from ex
+    if progress is not None:
+        progress(1.0)
+    return write_action(clip, result, _metadata(clip, result, settings)), result

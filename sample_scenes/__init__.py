@@ -1,0 +1,1 @@
+"""Deterministic builders of ready-to-bake sample scenes (not part of the built extension)."""
