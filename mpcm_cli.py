@@ -3,27 +3,33 @@
     python mpcm_cli.py bake IN.bvh -o OUT.bvh
     blender -b --python-exit-code 1 --python mpcm_cli.py -- bake IN.blend -o OUT.blend
 
-Loads this folder as the package ``mpcm`` and hands the arguments (those after ``--``
-when run inside Blender) to ``cli.main``.
+Loads this folder as the package ``mpcm`` (as Blender loads an extension) and hands
+the arguments (those after ``--`` when run inside Blender) to ``cli.main``. Tests and
+benchmarks use :func:`load_package` the same way.
 """
 
+import importlib
 import importlib.util
 import sys
 from pathlib import Path
 
+PACKAGE = "mpcm"
 
-def _load_package():
-    root = Path(__file__).resolve().parent
-    name = "mpcm"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, root / "__init__.py",
-                                                      submodule_search_locations=[str(root)])
+
+def load_package():
+    """Import the repository root as the package ``mpcm`` and return it."""
+    if PACKAGE not in sys.modules:
+        root = Path(__file__).resolve().parent
+        spec = importlib.util.spec_from_file_location(
+            PACKAGE, root / "__init__.py", submodule_search_locations=[str(root)]
+        )
         module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
+        sys.modules[PACKAGE] = module
         spec.loader.exec_module(module)
-    return importlib.import_module(f"{name}.cli")
+    return sys.modules[PACKAGE]
 
 
 if __name__ == "__main__":
     args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-    sys.exit(_load_package().main(args))
+    load_package()
+    sys.exit(importlib.import_module(f"{PACKAGE}.cli").main(args))

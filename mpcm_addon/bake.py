@@ -120,15 +120,11 @@ def bake_iter(
     t2 = time.perf_counter()
     result_dofs, baseline_dofs = tracks[0], tracks[-1]
     reference = obs[:, 0]
-    result = layout.decode(result_dofs, motion)
-    scores = evaluate(
-        skeleton,
-        layout,
-        motion,
-        {"result": result_dofs, "baseline": baseline_dofs, "reference": reference},
-        reference,
-        result,
-    )
+    named = {"result": result_dofs, "baseline": baseline_dofs, "reference": reference}
+    # One decode of all tracks stacked serves both the metrics and the result.
+    decoded = layout.decode(np.concatenate(list(named.values())), motion)
+    result = Motion(decoded.quats[:frames], decoded.locs[:frames], motion.fps)
+    scores = evaluate(skeleton, decoded, named, reference)
     t3 = time.perf_counter()
     return BakeResult(
         motion=result,
@@ -148,33 +144,35 @@ def bake_iter(
 
 def evaluate(
     skeleton: Skeleton,
-    layout: DofLayout,
-    template: Motion,
+    decoded: Motion,
     tracks: dict[str, np.ndarray],
     reference: np.ndarray,
-    decoded: Motion | None = None,
 ) -> dict[str, dict[str, float]]:
-    """Discontinuity and delay of each DOF track, on DOFs and on joint positions."""
-    size = skeleton.size()
-    fps = template.fps
-    ref_points = None
+    """Discontinuity and delay of each DOF track, on DOFs and on joint positions.
+
+    ``decoded`` holds the poses of all ``tracks`` stacked in order, so FK runs once
+    over the skeleton's depth levels for all of them.
+    """
+    names = list(tracks)
+    frames = len(reference)
+    points = skeleton.points(decoded.quats, decoded.locs) / skeleton.size()
+    points = points.reshape(len(names), frames, -1)
+    ref_points = points[names.index("reference")]
     out: dict[str, dict[str, float]] = {}
-    for name in ("reference", "result", "baseline"):
+    for name, pts in zip(names, points):
         dofs = tracks[name]
-        motion = decoded if (name == "result" and decoded is not None) else layout.decode(dofs, template)
-        points = skeleton.points(motion.quats, motion.locs) / size
-        if name == "reference":
-            ref_points = points
-        lag_dof = metrics.delay(dofs, reference)
-        lag_pos = metrics.delay(points, ref_points)
+        is_ref = name == "reference"  # the reference is its own zero-delay alignment
+        lag_dof = 0.0 if is_ref else metrics.delay(dofs, reference)
+        lag_pos = 0.0 if is_ref else metrics.delay(pts, ref_points)
+        err = pts.reshape(frames, -1, 3) - ref_points.reshape(frames, -1, 3)
         out[name] = {
             "discontinuity": metrics.discontinuity(dofs),
             "delay_frames": lag_dof,
-            "delay_seconds": lag_dof / fps,
-            "position_discontinuity": metrics.discontinuity(points),
+            "delay_seconds": lag_dof / decoded.fps,
+            "position_discontinuity": metrics.discontinuity(pts),
             "position_delay_frames": lag_pos,
-            "position_delay_seconds": lag_pos / fps,
-            "position_error": float(np.sqrt(np.mean(np.sum((points - ref_points) ** 2, axis=-1)))),
+            "position_delay_seconds": lag_pos / decoded.fps,
+            "position_error": float(np.sqrt(np.mean(np.sum(err * err, axis=-1)))),
         }
     return out
 

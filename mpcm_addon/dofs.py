@@ -79,8 +79,9 @@ class DofLayout:
     def decode(self, dofs: np.ndarray, template: Motion) -> Motion:
         """Motion whose animated channels come from ``dofs`` and the rest from ``template``.
 
-        ``template`` may have a different frame count (a time-warped bake): its first
-        frame supplies the channels the DOFs do not cover.
+        ``template`` may have a different frame count (a time-warped bake, or several
+        tracks stacked): its first frame supplies the channels the DOFs do not cover,
+        which are constant by construction of the layout.
         """
         frames = len(dofs)
         split = 3 * len(self.rot_bones)

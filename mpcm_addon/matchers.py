@@ -49,7 +49,7 @@ class Matcher:
         self._h = np.moveaxis(np.einsum("nki,k,nkj->nij", g, w, g), 0, -1)  # (2, 2, n)
         self._gtw = np.moveaxis(g.transpose(0, 2, 1) * w[None, None, :], 0, -1)  # (2, 2, n)
         pinv = np.linalg.pinv(g * sw[None, :, None], rcond=1e-12)  # (n, 2, 2)
-        self._exact = np.moveaxis(pinv * sw[None, None, :], 0, -1)
+        self.exact_map = np.moveaxis(pinv * sw[None, None, :], 0, -1)  # (2, 2, n): delta = P r
         self._step = self.step_scale / np.maximum(np.trace(self._h), 1e-300)
         self.offset = np.zeros((2, n))
 
@@ -62,7 +62,7 @@ class Matcher:
         ``residual`` is ``y_t+1 - Phi x_t - Gamma y_t`` (the miss with no offset).
         """
         if self.solver == "exact":
-            self.offset = (self._exact * residual[None]).sum(axis=1)
+            self.offset = (self.exact_map * residual[None]).sum(axis=1)
             return self.offset
         b = (self._gtw * residual[None]).sum(axis=1)  # G^T W r
         d = self.offset

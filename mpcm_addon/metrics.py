@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import numpy as np
+import scipy.fft
 
 
 def flat(signal: np.ndarray) -> np.ndarray:
@@ -31,22 +32,40 @@ def discontinuity(signal: np.ndarray) -> float:
     return float(per_frame.mean()) if len(per_frame) else 0.0
 
 
-def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None) -> float:
-    """Lag of ``result`` behind ``reference`` in frames."""
+def lag_errors(result: np.ndarray, reference: np.ndarray, max_lag: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mean squared misalignment for every lag in ``[-max_lag, max_lag]``.
+
+    Cross-correlation by FFT plus prefix sums of the energies: O(D F log F) instead
+    of one pass over the data per lag, so a 100,000-frame take is measured in seconds.
+    """
     x, y = flat(result), flat(reference)
     frames = min(len(x), len(y))
     x, y = x[:frames], y[:frames]
+    size = scipy.fft.next_fast_len(2 * frames, real=True)
+    spectrum = np.zeros(size // 2 + 1, dtype=np.complex128)
+    for start in range(0, x.shape[1], 64):  # dimension chunks bound the FFT memory
+        # Transposed copies put time on the contiguous axis, where the FFT is fastest.
+        fx = scipy.fft.rfft(np.ascontiguousarray(x[:, start:start + 64].T), size, axis=-1)
+        fy = scipy.fft.rfft(np.ascontiguousarray(y[:, start:start + 64].T), size, axis=-1)
+        spectrum += (fx * np.conj(fy)).sum(axis=0)
+    corr = scipy.fft.irfft(spectrum, size)
+    ex = np.concatenate(([0.0], np.cumsum(np.sum(x * x, axis=1))))
+    ey = np.concatenate(([0.0], np.cumsum(np.sum(y * y, axis=1))))
+    lags = np.arange(-max_lag, max_lag + 1)
+    pos = np.abs(lags)
+    # lag >= 0 compares x[lag:] with y[:F-lag]; lag < 0 compares x[:F+lag] with y[-lag:].
+    sx = np.where(lags >= 0, ex[frames] - ex[pos], ex[frames - pos])
+    sy = np.where(lags >= 0, ey[frames - pos], ey[frames] - ey[pos])
+    err = (sx + sy - 2.0 * corr[lags % size]) / (frames - pos)
+    return lags, np.maximum(err, 0.0)
+
+
+def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None) -> float:
+    """Lag of ``result`` behind ``reference`` in frames."""
+    frames = min(len(result), len(reference))
     if max_lag is None:
         max_lag = max(1, min(frames // 3, 240))
-    lags = np.arange(-max_lag, max_lag + 1)
-    err = np.empty(len(lags))
-    for i, lag in enumerate(lags):
-        # Lag loop, not a frame loop: each term is one vectorised comparison.
-        if lag >= 0:
-            d = x[lag:] - y[: frames - lag]
-        else:
-            d = x[: frames + lag] - y[-lag:]
-        err[i] = np.mean(np.sum(d * d, axis=1))
+    lags, err = lag_errors(result, reference, max_lag)
     interior = np.flatnonzero((err[1:-1] <= err[:-2]) & (err[1:-1] <= err[2:])) + 1
     candidates = np.concatenate(([int(np.argmin(err))], interior))
     tolerance = err.min() + 0.1 * (np.median(err) - err.min())

@@ -23,9 +23,25 @@ def quat_from_euler(angles: np.ndarray, seq: str) -> np.ndarray:
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
-    """Quaternions ``(..., 4)`` to rotation matrices ``(..., 3, 3)``."""
-    shape = quat.shape[:-1]
-    return Rotation.from_quat(quat.reshape(-1, 4)).as_matrix().reshape(shape + (3, 3))
+    """Unit quaternions ``(..., 4)`` to rotation matrices ``(..., 3, 3)``.
+
+    Written out rather than via ``Rotation`` so FK on long takes needs no reshaping
+    or normalisation passes.
+    """
+    x, y, z, w = np.moveaxis(quat, -1, 0)
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    m = np.empty(quat.shape[:-1] + (3, 3))
+    m[..., 0, 0] = 1.0 - 2.0 * (yy + zz)
+    m[..., 0, 1] = 2.0 * (xy - wz)
+    m[..., 0, 2] = 2.0 * (xz + wy)
+    m[..., 1, 0] = 2.0 * (xy + wz)
+    m[..., 1, 1] = 1.0 - 2.0 * (xx + zz)
+    m[..., 1, 2] = 2.0 * (yz - wx)
+    m[..., 2, 0] = 2.0 * (xz - wy)
+    m[..., 2, 1] = 2.0 * (yz + wx)
+    m[..., 2, 2] = 1.0 - 2.0 * (xx + yy)
+    return m
 
 
 def matrix_to_quat(matrix: np.ndarray) -> np.ndarray:
@@ -38,7 +54,7 @@ def quat_continuous(quat: np.ndarray, axis: int = 0) -> np.ndarray:
     q = np.moveaxis(quat, axis, 0).copy()
     if len(q) < 2:
         return np.moveaxis(q, 0, axis)
-    dots = np.einsum("t...i,t...i->t...", q[1:], q[:-1])
+    dots = (q[1:] * q[:-1]).sum(axis=-1)
     flips = np.cumprod(np.where(dots < 0.0, -1.0, 1.0), axis=0)
     q[1:] *= flips[..., None]
     return np.moveaxis(q, 0, axis)
@@ -70,7 +86,8 @@ def euler_nearest(quat: np.ndarray, seq: str, near: np.ndarray | None = None) ->
 
 def mean_quat(quat: np.ndarray) -> np.ndarray:
     """Chordal L2 mean of quaternions over the first axis, batched over the rest."""
-    m = np.einsum("t...i,t...j->...ij", quat, quat)
+    q = quat.reshape(len(quat), -1, 4).transpose(1, 0, 2)  # (K, T, 4)
+    m = np.matmul(q.transpose(0, 2, 1), q).reshape(quat.shape[1:-1] + (4, 4))
     _, vecs = np.linalg.eigh(m)
     mean = vecs[..., :, -1]
     return mean * np.where(mean[..., 3:4] < 0.0, -1.0, 1.0)
@@ -95,14 +112,33 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
     return q * np.array([-1.0, -1.0, -1.0, 1.0])
 
 
+def quat_log(quat: np.ndarray) -> np.ndarray:
+    """Principal rotation vectors ``(..., 3)`` of unit quaternions ``(..., 4)``."""
+    q = quat * np.where(quat[..., 3:4] < 0.0, -1.0, 1.0)
+    norm = np.linalg.norm(q[..., :3], axis=-1)
+    angle = 2.0 * np.arctan2(norm, q[..., 3])
+    # angle / norm -> 2 as the rotation vanishes; the series keeps it exact near zero.
+    scale = np.where(norm > 1e-8, angle / np.where(norm > 1e-8, norm, 1.0), 2.0 + norm * norm / 3.0)
+    return q[..., :3] * scale[..., None]
+
+
+def quat_exp(rotvec: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(..., 4)`` of rotation vectors ``(..., 3)``."""
+    angle = np.linalg.norm(rotvec, axis=-1)
+    half = 0.5 * angle
+    # sin(half) / angle -> 1/2 as the rotation vanishes.
+    scale = np.where(angle > 1e-8, np.sin(half) / np.where(angle > 1e-8, angle, 1.0), 0.5 - angle * angle / 48.0)
+    return np.concatenate((rotvec * scale[..., None], np.cos(half)[..., None]), axis=-1)
+
+
 def dominant_axis(quat: np.ndarray) -> np.ndarray:
     """Per-bone axis of largest rotation spread, ``(..., 3)`` from ``(T, ..., 4)``.
 
     The top eigenvector of the scatter of principal rotation vectors: the vertical
     for a turning hip, the long axis for a twisting forearm.
     """
-    v = Rotation.from_quat(quat.reshape(-1, 4)).as_rotvec().reshape(quat.shape[:-1] + (3,))
-    scatter = np.einsum("t...i,t...j->...ij", v, v) + np.eye(3) * 1e-12
+    v = quat_log(quat).reshape(len(quat), -1, 3).transpose(1, 0, 2)  # (K, T, 3)
+    scatter = np.matmul(v.transpose(0, 2, 1), v).reshape(quat.shape[1:-1] + (3, 3)) + np.eye(3) * 1e-12
     return np.linalg.eigh(scatter)[1][..., :, -1]
 
 
@@ -125,23 +161,23 @@ def quat_to_swing_twist(quat: np.ndarray, basis: np.ndarray) -> np.ndarray:
     """
     q = quat_continuous(quat)
     axis = basis[..., 2, :]
-    proj = np.einsum("t...i,...i->t...", q[..., :3], axis)
+    proj = (q[..., :3] * axis).sum(axis=-1)
     phi = 2.0 * np.arctan2(proj, q[..., 3])
     if len(phi) > 1:
         phi = np.unwrap(phi, axis=0, period=4.0 * np.pi)
     half = 0.5 * phi
     twist = np.concatenate((axis * np.sin(half)[..., None], np.cos(half)[..., None]), axis=-1)
     swing = quat_multiply(quat_conjugate(twist), q)
-    s = Rotation.from_quat(swing.reshape(-1, 4)).as_rotvec().reshape(swing.shape[:-1] + (3,))
-    su = np.einsum("t...i,...i->t...", s, basis[..., 0, :])
-    sw = np.einsum("t...i,...i->t...", s, basis[..., 1, :])
+    s = quat_log(swing)
+    su = (s * basis[..., 0, :]).sum(axis=-1)
+    sw = (s * basis[..., 1, :]).sum(axis=-1)
     return np.stack((su, sw, phi), axis=-1)
 
 
 def swing_twist_to_quat(coords: np.ndarray, basis: np.ndarray) -> np.ndarray:
     """Inverse of :func:`quat_to_swing_twist`."""
     s = coords[..., 0:1] * basis[..., 0, :] + coords[..., 1:2] * basis[..., 1, :]
-    swing = Rotation.from_rotvec(s.reshape(-1, 3)).as_quat().reshape(s.shape[:-1] + (4,))
+    swing = quat_exp(s)
     half = 0.5 * coords[..., 2]
     twist = np.concatenate((basis[..., 2, :] * np.sin(half)[..., None], np.cos(half)[..., None]), axis=-1)
     return quat_multiply(twist, swing)

@@ -26,6 +26,7 @@ class Skeleton:
     tips: np.ndarray  # (B, 3) end point in the bone's own frame, NaN where none
     up_axis: int = 2  # index of the vertical world axis (2: Blender Z, 1: BVH Y)
     _levels: list[np.ndarray] = field(default_factory=list, repr=False)
+    _size: float | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         self.parents = np.asarray(self.parents, dtype=np.int64)
@@ -49,8 +50,8 @@ class Skeleton:
         Bones at one depth are computed together, so the Python loop runs over tree
         depth (about 10 for a human), never over bones.
         """
-        local_rot = np.einsum("bij,fbjk->fbik", self.rest_rotation, quat_to_matrix(quats))
-        local_pos = self.rest_offset + np.einsum("bij,fbj->fbi", self.rest_rotation, locs)
+        local_rot = np.matmul(self.rest_rotation, quat_to_matrix(quats))
+        local_pos = self.rest_offset + np.matmul(self.rest_rotation, locs[..., None])[..., 0]
         world_rot = np.empty_like(local_rot)
         world_pos = np.empty_like(local_pos)
         for level in self._levels:
@@ -62,10 +63,9 @@ class Skeleton:
                 world_pos[:, idx] = local_pos[:, idx]
             idx, par = level[~roots], par[~roots]
             if len(idx):
-                world_rot[:, idx] = np.einsum("fbij,fbjk->fbik", world_rot[:, par], local_rot[:, idx])
-                world_pos[:, idx] = world_pos[:, par] + np.einsum(
-                    "fbij,fbj->fbi", world_rot[:, par], local_pos[:, idx]
-                )
+                parent_rot = world_rot[:, par]
+                world_rot[:, idx] = np.matmul(parent_rot, local_rot[:, idx])
+                world_pos[:, idx] = world_pos[:, par] + np.matmul(parent_rot, local_pos[:, idx, :, None])[..., 0]
         return world_rot, world_pos
 
     def points(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
@@ -74,12 +74,17 @@ class Skeleton:
         out = []
         for start in range(0, len(quats), FK_CHUNK):
             rot, pos = self.world_transforms(quats[start:start + FK_CHUNK], locs[start:start + FK_CHUNK])
-            tips = pos[:, has_tip] + np.einsum("fbij,bj->fbi", rot[:, has_tip], self.tips[has_tip])
+            tips = pos[:, has_tip] + np.matmul(rot[:, has_tip], self.tips[has_tip, :, None])[..., 0]
             out.append(np.concatenate((pos, tips), axis=1))
         return np.concatenate(out, axis=0) if out else np.zeros((0, 0, 3))
 
     def size(self) -> float:
         """Body size: the largest extent of the rest pose (height for a standing rig)."""
+        if self._size is None:
+            self._size = self._rest_extent()
+        return self._size
+
+    def _rest_extent(self) -> float:
         one = np.zeros((1, self.bone_count, 4))
         one[..., 3] = 1.0
         pts = self.points(one, np.zeros((1, self.bone_count, 3)))[0]

@@ -2,6 +2,11 @@
 
 The batch bake drives this same object frame by frame, so environmental forces and
 a live mode plug into one loop.
+
+For the baseline and for the ``exact`` matcher the whole frame is linear in
+``z = [x, y_now, y_next, f]``, so it is precomputed as one ``(2, 7)`` matrix per DOF
+and a frame is a single batched product (a few microseconds for 100 DOFs). The
+iterative ``gd``/``cg`` matchers run their iterations explicitly.
 """
 
 from __future__ import annotations
@@ -14,6 +19,11 @@ from .matchers import Matcher
 MODES = ("mpcm", "baseline")
 
 
+def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per-DOF product of ``(i, j, n)`` and ``(j, k, n)`` blocks."""
+    return np.einsum("ijn,jkn->ikn", a, b)
+
+
 class OnlineStepper:
     def __init__(self, bundles: DiscreteBundles, matcher: Matcher | None, mode: str = "mpcm") -> None:
         if mode not in MODES:
@@ -23,8 +33,25 @@ class OnlineStepper:
         self.bundles = bundles
         self.matcher = matcher
         self.mode = mode
-        self.state = np.zeros((2, bundles.size))
-        self.desired = np.zeros((2, bundles.size))
+        n = bundles.size
+        self.state = np.zeros((2, n))
+        self._z = np.zeros((7, n))
+        self._linear = self._linear_map()
+
+    def _linear_map(self) -> np.ndarray | None:
+        """``(2, 7, n)`` map from ``[x, y_now, y_next, f]`` to the next state, if linear."""
+        b = self.bundles
+        n = b.size
+        force = b.force[:, None, :]
+        if self.mode == "baseline":
+            # Desired state = the observation itself.
+            return np.concatenate((b.phi, np.zeros((2, 2, n)), b.gamma, force), axis=1)
+        if self.matcher.solver != "exact":
+            return None
+        # delta = P (y_next - free), free = Phi x + Gamma y_now + g f; x+ = free + Gamma delta.
+        g = _matmul(b.gamma, self.matcher.exact_map)
+        keep = np.eye(2)[:, :, None] - g
+        return np.concatenate((_matmul(keep, b.phi), _matmul(keep, b.gamma), g, _matmul(keep, force)), axis=1)
 
     def reset(self, observation: np.ndarray) -> None:
         """Start on the capture: state = observation ``(2, n)``."""
@@ -41,10 +68,15 @@ class OnlineStepper:
         next state meets ``target``; in ``baseline`` mode the bundles chase ``target``
         directly.
         """
-        if self.mode == "baseline":
-            self.desired = target
-        else:
-            free = self.bundles.predict(self.state, now, force)
-            self.desired = now + self.matcher.solve(target - free)
-        self.state = self.bundles.predict(self.state, self.desired, force)
+        if self._linear is not None:
+            z = self._z
+            z[0:2] = self.state
+            z[2:4] = now
+            z[4:6] = target
+            z[6] = 0.0 if force is None else force
+            self.state = np.einsum("ijn,jn->in", self._linear, z)
+            return self.state
+        free = self.bundles.predict(self.state, now, force)
+        desired = now + self.matcher.solve(target - free)
+        self.state = self.bundles.predict(self.state, desired, force)
         return self.state

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import sys
 from pathlib import Path
@@ -18,15 +17,9 @@ if str(ROOT) not in sys.path:
 
 def load_extension():
     """Import the repository root as the package ``mpcm`` (as Blender would)."""
-    if "mpcm" in sys.modules:
-        return sys.modules["mpcm"]
-    spec = importlib.util.spec_from_file_location(
-        "mpcm", ROOT / "__init__.py", submodule_search_locations=[str(ROOT)]
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["mpcm"] = module
-    spec.loader.exec_module(module)
-    return module
+    from mpcm_cli import load_package
+
+    return load_package()
 
 
 def mocap_path(relative: str) -> Path:

@@ -255,3 +255,27 @@ def test_engine_never_imports_blender():
             f"sys.path.insert(0, {str(ROOT)!r}); import mpcm_addon; print(mpcm_addon.__version__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
+
+
+def test_fft_lag_errors_match_direct_computation():
+    rng = np.random.default_rng(5)
+    x, y = rng.normal(size=(200, 7)), rng.normal(size=(200, 7))
+    lags, err = metrics.lag_errors(x, y, 20)
+    for lag, e in zip(lags, err):
+        d = x[lag:] - y[:200 - lag] if lag >= 0 else x[:200 + lag] - y[-lag:]
+        assert e == pytest.approx(np.mean(np.sum(d * d, axis=1)), rel=1e-9)
+
+
+def test_fused_exact_step_equals_explicit_matcher_step():
+    """The precomputed linear frame must equal predict -> solve -> predict."""
+    rng = np.random.default_rng(11)
+    bundles = DiscreteBundles.build(rng.uniform(0.1, 4.0, 9), 1 / 30)
+    stepper = OnlineStepper(bundles, Matcher(bundles, 1 / 30, "exact"), "mpcm")
+    explicit = Matcher(bundles, 1 / 30, "exact")
+    x = rng.normal(size=(2, 9))
+    stepper.reset(x)
+    for _ in range(20):
+        now, target, force = rng.normal(size=(2, 9)), rng.normal(size=(2, 9)), rng.normal(size=9)
+        free = bundles.predict(x, now, force)
+        x = bundles.predict(x, now + explicit.solve(target - free), force)
+        np.testing.assert_allclose(stepper.step(now, target, force), x, atol=1e-12)
