@@ -3,9 +3,10 @@
 * Discontinuity: the mean, over frames, of the norm of the second difference
   ``x[t+1] - 2 x[t] + x[t-1]`` (what a viewer sees as a pop); per-frame values are
   available for worst-frame reports.
-* Delay: the time shift (frames, sub-frame by parabolic refinement) that best aligns
-  a result with its reference, ``argmin_tau mean || x[t] - y[t - tau] ||^2``;
-  positive means the result lags. Periodic motion (a walk cycle) has a minimum at
+* Delay: for every DOF, the time shift (frames, sub-frame by parabolic refinement)
+  that best aligns it with the reference, ``argmin_tau mean (x[t] - y[t - tau])^2``;
+  the delay of a take is the median over the DOFs that move. Positive means the
+  result lags. Periodic motion (a walk cycle) has a minimum at
   every period; the one nearest zero lag is taken among those whose error is within
   10% (of the gap between the best and the median lag error) of the best.
 """
@@ -33,8 +34,9 @@ def discontinuity(signal: np.ndarray) -> float:
 
 
 def lag_errors(result: np.ndarray, reference: np.ndarray, max_lag: int) -> tuple[np.ndarray, np.ndarray]:
-    """Mean squared misalignment for every lag in ``[-max_lag, max_lag]``.
+    """Mean squared misalignment of every dimension for every lag in ``[-max_lag, max_lag]``.
 
+    Returns ``(lags, errors)`` with ``errors`` of shape ``(D, 2 max_lag + 1)``.
     Cross-correlation by FFT plus prefix sums of the energies: O(D F log F) instead
     of one pass over the data per lag, so a 100,000-frame take is measured in seconds.
     """
@@ -42,42 +44,63 @@ def lag_errors(result: np.ndarray, reference: np.ndarray, max_lag: int) -> tuple
     frames = min(len(x), len(y))
     x, y = x[:frames], y[:frames]
     size = scipy.fft.next_fast_len(2 * frames, real=True)
-    spectrum = np.zeros(size // 2 + 1, dtype=np.complex128)
-    for start in range(0, x.shape[1], 64):  # dimension chunks bound the FFT memory
-        # Transposed copies put time on the contiguous axis, where the FFT is fastest.
-        fx = scipy.fft.rfft(np.ascontiguousarray(x[:, start:start + 64].T), size, axis=-1)
-        fy = scipy.fft.rfft(np.ascontiguousarray(y[:, start:start + 64].T), size, axis=-1)
-        spectrum += (fx * np.conj(fy)).sum(axis=0)
-    corr = scipy.fft.irfft(spectrum, size)
-    ex = np.concatenate(([0.0], np.cumsum(np.sum(x * x, axis=1))))
-    ey = np.concatenate(([0.0], np.cumsum(np.sum(y * y, axis=1))))
     lags = np.arange(-max_lag, max_lag + 1)
     pos = np.abs(lags)
-    # lag >= 0 compares x[lag:] with y[:F-lag]; lag < 0 compares x[:F+lag] with y[-lag:].
-    sx = np.where(lags >= 0, ex[frames] - ex[pos], ex[frames - pos])
-    sy = np.where(lags >= 0, ey[frames - pos], ey[frames] - ey[pos])
-    err = (sx + sy - 2.0 * corr[lags % size]) / (frames - pos)
+    err = np.empty((x.shape[1], len(lags)))
+    for start in range(0, x.shape[1], 64):  # dimension chunks bound the FFT memory
+        # Transposed copies put time on the contiguous axis, where the FFT is fastest.
+        xc = np.ascontiguousarray(x[:, start:start + 64].T)
+        yc = np.ascontiguousarray(y[:, start:start + 64].T)
+        corr = scipy.fft.irfft(scipy.fft.rfft(xc, size, axis=-1) * np.conj(scipy.fft.rfft(yc, size, axis=-1)),
+                               size, axis=-1)[:, lags % size]
+        ex = np.concatenate((np.zeros((len(xc), 1)), np.cumsum(xc * xc, axis=1)), axis=1)
+        ey = np.concatenate((np.zeros((len(yc), 1)), np.cumsum(yc * yc, axis=1)), axis=1)
+        # lag >= 0 compares x[lag:] with y[:F-lag]; lag < 0 compares x[:F+lag] with y[-lag:].
+        sx = np.where(lags >= 0, ex[:, frames:frames + 1] - ex[:, pos], ex[:, frames - pos])
+        sy = np.where(lags >= 0, ey[:, frames - pos], ey[:, frames:frames + 1] - ey[:, pos])
+        err[start:start + 64] = (sx + sy - 2.0 * corr) / (frames - pos)
     return lags, np.maximum(err, 0.0)
 
 
-def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None) -> float:
-    """Lag of ``result`` behind ``reference`` in frames."""
+def _best_lags(lags: np.ndarray, err: np.ndarray) -> np.ndarray:
+    """Per row of ``err``: the sub-frame lag of the local minimum nearest zero among the
+    minima within 10% (of the gap from the best to the median error) of the best."""
+    inner = np.zeros(err.shape, dtype=bool)
+    inner[:, 1:-1] = (err[:, 1:-1] <= err[:, :-2]) & (err[:, 1:-1] <= err[:, 2:])
+    low, mid = err.min(axis=1, keepdims=True), np.median(err, axis=1, keepdims=True)
+    good = (inner | (err == low)) & (err <= low + 0.1 * (mid - low))
+    distance = np.where(good, np.abs(lags)[None, :], np.iinfo(np.int64).max)
+    best = np.argmin(distance, axis=1)
+    rows = np.arange(len(err))
+    shift = np.zeros(len(err))
+    ok = (best > 0) & (best < len(lags) - 1)
+    a = err[rows[ok], best[ok] - 1]
+    b = err[rows[ok], best[ok]]
+    c = err[rows[ok], best[ok] + 1]
+    denom = a - 2.0 * b + c
+    shift[ok] = np.where(denom > 0.0, 0.5 * (a - c) / np.where(denom > 0.0, denom, 1.0), 0.0)
+    return lags[best] + shift
+
+
+def delay_per_dimension(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None) -> np.ndarray:
+    """Lag in frames of each dimension of ``result`` behind ``reference``; NaN where
+    the reference does not move (no timing to measure)."""
     frames = min(len(result), len(reference))
     if max_lag is None:
         max_lag = max(1, min(frames // 3, 240))
     lags, err = lag_errors(result, reference, max_lag)
-    interior = np.flatnonzero((err[1:-1] <= err[:-2]) & (err[1:-1] <= err[2:])) + 1
-    candidates = np.concatenate(([int(np.argmin(err))], interior))
-    tolerance = err.min() + 0.1 * (np.median(err) - err.min())
-    good = candidates[err[candidates] <= tolerance]
-    best = int(good[np.argmin(np.abs(lags[good]))])
-    shift = 0.0
-    if 0 < best < len(lags) - 1:
-        a, b, c = err[best - 1], err[best], err[best + 1]
-        denom = a - 2.0 * b + c
-        if denom > 0.0:
-            shift = 0.5 * (a - c) / denom
-    return float(lags[best] + shift)
+    out = _best_lags(lags, err)
+    ref = flat(reference)[:frames]
+    spread = ref.max(axis=0) - ref.min(axis=0)
+    out[spread <= 1e-9 * max(float(spread.max(initial=0.0)), 1e-300)] = np.nan
+    return out
+
+
+def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None) -> float:
+    """Lag of ``result`` behind ``reference`` in frames: the median over moving DOFs
+    of each DOF's own lag, so neither units nor a few large DOFs dominate."""
+    per_dim = delay_per_dimension(result, reference, max_lag)
+    return float(np.nanmedian(per_dim)) if np.any(np.isfinite(per_dim)) else 0.0
 
 
 def summary(signal: np.ndarray, reference: np.ndarray) -> dict[str, float]:

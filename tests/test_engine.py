@@ -261,9 +261,21 @@ def test_fft_lag_errors_match_direct_computation():
     rng = np.random.default_rng(5)
     x, y = rng.normal(size=(200, 7)), rng.normal(size=(200, 7))
     lags, err = metrics.lag_errors(x, y, 20)
-    for lag, e in zip(lags, err):
+    for lag, e in zip(lags, err.T):
         d = x[lag:] - y[:200 - lag] if lag >= 0 else x[:200 + lag] - y[-lag:]
-        assert e == pytest.approx(np.mean(np.sum(d * d, axis=1)), rel=1e-9)
+        np.testing.assert_allclose(e, np.mean(d * d, axis=0), rtol=1e-9)
+
+
+def test_delay_is_the_median_of_per_dof_lags():
+    t = np.arange(400.0)
+    ref = np.stack([np.sin(t / 11.0), np.cos(t / 7.0), 50.0 * np.sin(t / 13.0), np.zeros_like(t)], 1)
+    lags = np.array([2.0, 3.0, 8.0, 0.0])
+    shifted = np.stack([np.sin((t - 2) / 11.0), np.cos((t - 3) / 7.0), 50.0 * np.sin((t - 8) / 13.0),
+                        np.zeros_like(t)], 1)
+    per_dim = metrics.delay_per_dimension(shifted, ref)
+    np.testing.assert_allclose(per_dim[:3], lags[:3], atol=0.05)
+    assert np.isnan(per_dim[3])  # a still DOF has no timing
+    assert metrics.delay(shifted, ref) == pytest.approx(3.0, abs=0.05)
 
 
 def test_fused_exact_step_equals_explicit_matcher_step():

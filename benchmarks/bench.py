@@ -1,0 +1,186 @@
+"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling]``.
+
+Prints tables with the figures the issues ask for; tests check behaviour, this
+checks speed and memory. Real clips are read from ../shared/mocap.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+MOCAP = Path(os.environ.get("MPCM_MOCAP", ROOT.parent / "shared" / "mocap"))
+sys.path.insert(0, str(ROOT))
+
+from mpcm_addon import (  # noqa: E402
+    BakeSettings, DiscreteBundles, Matcher, Motion, OnlineStepper, Provider, Skeleton, bake, read_bvh,
+)
+
+WEIGHTS = (0.15, 1.0, 2.0, 3.0, 4.0)
+PAPER_TABLE1 = {26: (2.04, 17.09), 55: (6.52, 39.45), 73: (10.50, 55.79)}  # ms per frame: GD, CG
+
+
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "MISS"
+
+
+def table3() -> None:
+    print("\n== Paper Table 3: discontinuity and delay vs bundle weight (exact matcher) ==")
+    print("delay in frames (sub-frame), discontinuity = mean |second difference| of the DOF vector")
+    for clip in ("cmu/12_01_walk.bvh", "bandai-namco/dataset-1_kick_normal_001.bvh", "cmu/02_05_punch_strike.bvh"):
+        path = MOCAP / clip
+        if not path.exists():
+            print(f"{clip}: skipped ({path} absent)")
+            continue
+        bvh = read_bvh(str(path))
+        skeleton, motion = bvh.skeleton(), bvh.motion()
+        rot, loc = bvh.animated_bones()
+        print(f"\n{clip}: {len(bvh.values)} frames at {bvh.fps:.0f} fps, "
+              f"{3 * (len(rot) + len(loc))} DOFs (total weight = weight x bundles)")
+        print(f"{'weight':>7} {'total':>7} | {'base disc':>10} {'base delay':>10} | {'mpcm disc':>10} "
+              f"{'mpcm delay':>10} | {'ref disc':>9} | {'pos err':>8}")
+        rows = []
+        for weight in WEIGHTS:
+            m = bake(skeleton, motion, rot, loc, BakeSettings(weight=weight)).metrics
+            rows.append(m)
+            b, r, ref = m["baseline"], m["result"], m["reference"]
+            print(f"{weight:7.2f} {weight * (len(rot) + len(loc)):7.1f} | {b['discontinuity']:10.4f} "
+                  f"{b['delay_frames']:10.3f} | {r['discontinuity']:10.4f} {r['delay_frames']:10.3f} | "
+                  f"{ref['discontinuity']:9.4f} | {r['position_error']:8.5f}")
+        base_delays = [abs(m["baseline"]["delay_frames"]) for m in rows]
+        mpcm_delays = [abs(m["result"]["delay_frames"]) for m in rows]
+        grows = all(b2 >= b1 - 1e-6 for b1, b2 in zip(base_delays, base_delays[1:]))
+        flat = max(mpcm_delays) - min(mpcm_delays) < 0.5
+        ratio = mpcm_delays[-1] / max(base_delays[-1], 1e-12)
+        smooth = all(m["result"]["discontinuity"] <= m["reference"]["discontinuity"] for m in rows)
+        print(f"  baseline delay grows with weight: {verdict(grows)}; mpcm delay flat (spread "
+              f"{max(mpcm_delays) - min(mpcm_delays):.3f} frames): {verdict(flat)}; "
+              f"mpcm/baseline delay at weight 4 = 1/{1 / max(ratio, 1e-12):.0f}: {verdict(ratio <= 0.05)}; "
+              f"mpcm disc <= reference: {verdict(smooth)}")
+
+
+def synthetic_dofs(n: int, frames: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.arange(frames)[:, None] / 120.0
+    return np.sin(t * rng.uniform(1, 8, n) + rng.uniform(0, 6, n)) + 0.01 * rng.normal(size=(frames, n))
+
+
+def time_stepper(n: int, solver: str, iterations: int, frames: int = 3000) -> float:
+    dofs = synthetic_dofs(n, frames)
+    provider = Provider(dofs, 120.0)
+    obs = provider.observe(provider.time_stamps())
+    bundles = DiscreteBundles.build(np.full(n, 4.0), 1 / 120)
+    stepper = OnlineStepper(bundles, Matcher(bundles, 1 / 120, solver, iterations), "mpcm")
+    best = float("inf")
+    for _ in range(3):
+        stepper.reset(obs[0])
+        start = time.perf_counter()
+        for t in range(1, frames):
+            stepper.step(obs[t - 1], obs[t])
+        best = min(best, (time.perf_counter() - start) / (frames - 1))
+    return best * 1000.0
+
+
+def table1() -> None:
+    print("\n== Paper Table 1: engine time per frame (ms), all DOFs stepped together ==")
+    print(f"{'DOFs':>5} | {'exact':>8} | {'gd x10':>8} {'paper GD':>9} | {'cg x10':>8} {'paper CG':>9}")
+    results = {}
+    for n, (paper_gd, paper_cg) in PAPER_TABLE1.items():
+        exact = time_stepper(n, "exact", 1)
+        gd = time_stepper(n, "gd", 10)
+        cg = time_stepper(n, "cg", 10)
+        results[n] = (exact, gd, cg)
+        print(f"{n:5d} | {exact:8.4f} | {gd:8.4f} {paper_gd:9.2f} | {cg:8.4f} {paper_cg:9.2f}")
+    exact55, gd55, cg55 = results[55]
+    print(f"  targets at 55 DOFs: exact <= 0.05 ms: {verdict(exact55 <= 0.05)}; "
+          f"gd/cg at 10 iterations <= 0.5 ms: {verdict(max(gd55, cg55) <= 0.5)}")
+
+
+def e2e() -> None:
+    print("\n== End to end in Blender: 12_01 walk, read action -> bake -> write new action ==")
+    path = MOCAP / "cmu" / "12_01_walk.bvh"
+    if not path.exists():
+        print(f"skipped ({path} absent)")
+        return
+    from mpcm_cli import load_package
+
+    load_package()
+    from mpcm.benchmarks.blender_e2e import compare_with_butterworth
+
+    ours, blender, detail = compare_with_butterworth(str(path))
+    print(f"MPCM bake (read + bake + metrics + write): {ours * 1000:8.2f} ms  [{detail}]")
+    print(f"Blender Butterworth smooth, same F-curves: {blender * 1000:8.2f} ms")
+    print(f"  ratio {ours / blender:.2f}x; target <= 3x: {verdict(ours <= 3 * blender)}")
+
+
+def synthetic_take(frames: int, bones: int = 60, seed: int = 1) -> tuple[Skeleton, Motion, list, list]:
+    """A 60-bone chain-and-branch skeleton with smooth random rotations."""
+    rng = np.random.default_rng(seed)
+    parents = np.array([-1] + [int(rng.integers(max(0, i - 4), i)) for i in range(1, bones)])
+    skeleton = Skeleton(
+        names=[f"bone{i:02d}" for i in range(bones)],
+        parents=parents,
+        rest_rotation=np.repeat(np.eye(3)[None], bones, axis=0),
+        rest_offset=rng.normal(scale=0.1, size=(bones, 3)),
+        tips=np.full((bones, 3), np.nan),
+    )
+    from mpcm_addon.rotations import quat_exp
+
+    t = np.arange(frames)[:, None, None] / 120.0
+    angles = 0.4 * np.sin(t * rng.uniform(0.5, 4, (1, bones, 3)) + rng.uniform(0, 6, (1, bones, 3)))
+    locs = np.zeros((frames, bones, 3))
+    locs[:, 0, 2] = np.arange(frames) / 120.0
+    return skeleton, Motion(quat_exp(angles), locs, 120.0), list(range(bones)), [0]
+
+
+def scaling_child(frames: int) -> None:
+    skeleton, motion, rot, loc = synthetic_take(frames)
+    start = time.perf_counter()
+    result = bake(skeleton, motion, rot, loc, BakeSettings())
+    elapsed = time.perf_counter() - start
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(json.dumps({"frames": frames, "seconds": elapsed, "peak_mb": peak, "timings": result.timings,
+                      "dofs": result.dof_count}))
+
+
+def scaling() -> None:
+    print("\n== Scaling: synthetic 60-bone take (183 DOFs), bake incl. metrics, one process each ==")
+    print(f"{'frames':>8} | {'total s':>8} | {'us/frame':>9} | {'steps s':>8} | {'metrics s':>9} | {'peak RSS MB':>11}")
+    rows = []
+    for frames in (12_500, 25_000, 50_000, 100_000):
+        out = subprocess.run([sys.executable, __file__, "_scale", str(frames)], capture_output=True, text=True)
+        if out.returncode != 0:
+            print(f"{frames:8d} | failed: {out.stderr.strip().splitlines()[-1]}")
+            continue
+        row = json.loads(out.stdout.strip().splitlines()[-1])
+        rows.append(row)
+        print(f"{frames:8d} | {row['seconds']:8.2f} | {1e6 * row['seconds'] / frames:9.1f} | "
+              f"{row['timings']['steps']:8.2f} | {row['timings']['metrics']:9.2f} | {row['peak_mb']:11.0f}")
+    if len(rows) >= 2:
+        per = [r["seconds"] / r["frames"] for r in rows]
+        spread = max(per) / min(per)
+        print(f"  time per frame varies {spread:.2f}x from {rows[0]['frames']} to {rows[-1]['frames']} frames; "
+              f"linear (<= 1.5x): {verdict(spread <= 1.5)}")
+
+
+SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling}
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "_scale":
+        scaling_child(int(sys.argv[2]))
+        sys.exit(0)
+    chosen = sys.argv[1:] or list(SECTIONS)
+    unknown = [c for c in chosen if c not in SECTIONS]
+    if unknown:
+        print(f"bench: unknown section(s) {', '.join(unknown)}; choose from {', '.join(SECTIONS)}", file=sys.stderr)
+        sys.exit(2)
+    for name in chosen:
+        SECTIONS[name]()
