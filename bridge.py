@@ -165,7 +165,8 @@ def _to_quats(mode: str, values: np.ndarray) -> np.ndarray:
 
 
 def _fcurve_lookup(channelbag: ActionChannelbag) -> dict[tuple[str, int], FCurve]:
-    return {(fc.data_path, fc.array_index): fc for fc in channelbag.fcurves}
+    # Muted curves do not animate anything, so they are read as absent.
+    return {(fc.data_path, fc.array_index): fc for fc in channelbag.fcurves if not fc.mute}
 
 
 # -----------------------------------------------------------------------------
@@ -186,7 +187,11 @@ def read_armature(obj: Object) -> SourceClip:
         raise BridgeError(f"armature '{obj.name}' has no action assigned")
     if anim_data.use_tweak_mode:
         raise BridgeError(f"armature '{obj.name}' is in NLA tweak mode; exit it before baking")
+    if obj.pose is None:
+        raise BridgeError(f"armature '{obj.name}' has no pose yet; update the scene first")
     slot = anim_data.action_slot
+    if slot is None:
+        raise BridgeError(f"action '{action.name}' is assigned to '{obj.name}' without a slot")
     channelbag = anim_utils.action_get_channelbag_for_slot(action, slot)
     if channelbag is None or not any(fc.data_path.startswith("pose.bones[") for fc in channelbag.fcurves):
         raise BridgeError(f"action '{action.name}' has no bone animation for armature '{obj.name}'")
@@ -255,8 +260,9 @@ def _nearest_source_frames(clip: SourceClip, stamps: np.ndarray) -> np.ndarray:
 def _rotation_channels(clip: SourceClip, quats: np.ndarray, nearest: np.ndarray) -> dict[int, np.ndarray]:
     """Per rotation DOF bone, ``(T, 3|4)`` channel values in the bone's own mode.
 
-    Each is chosen close to the source at the nearest source frame, so writing the
-    unchanged motion gives back the source curves, and made continuous in time.
+    ``quats`` ``(T, B, 4)`` holds every bone, ``nearest`` the source frame of each output
+    frame. Values are chosen close to the source at that frame, so writing the unchanged
+    motion gives back the source curves, and are made continuous in time.
     """
     out: dict[int, np.ndarray] = {}
     for mode in sorted({clip.rotation_modes[b] for b in clip.rot_bones}):
@@ -317,6 +323,9 @@ def _copy_fcurve(src: FCurve, dst: FCurve, time_scale: float, frame_start: int) 
     ``time_scale`` other than 1 retimes the keys about ``frame_start`` (a bake at a
     speed other than 1 changes the clip's length, and unbaked curves must follow).
     """
+    # F-curve settings first: their RNA updates recompute automatic handles.
+    for name in FCURVE_ATTRS:
+        setattr(dst, name, getattr(src, name))
     count = len(src.keyframe_points)
     dst.keyframe_points.add(count)
     for name in KEY_PAIRS:
@@ -330,8 +339,6 @@ def _copy_fcurve(src: FCurve, dst: FCurve, time_scale: float, frame_start: int) 
             buf = np.empty(count, dtype=dtype)
             src.keyframe_points.foreach_get(name, buf)
             dst.keyframe_points.foreach_set(name, buf)
-    for name in FCURVE_ATTRS:
-        setattr(dst, name, getattr(src, name))
     for modifier in src.modifiers:
         _copy_modifier(modifier, dst.modifiers.new(type=modifier.type))
     # No update(): it would recompute automatic handles and the copy must stay exact.
@@ -361,17 +368,14 @@ def _idprop(value: Any) -> Any:
     return value
 
 
-def _check_result(clip: SourceClip, result: BakeResult) -> tuple[np.ndarray, np.ndarray]:
-    motion = result.motion
-    if motion.quats.ndim != 3 or motion.quats.shape[1:] != (clip.skeleton.bone_count, 4):
+def _check_result(clip: SourceClip, result: BakeResult) -> None:
+    quats, locs = result.motion.quats, result.motion.locs
+    if quats.ndim != 3 or quats.shape[1:] != (clip.skeleton.bone_count, 4) or locs.shape[:2] != quats.shape[:2]:
         raise BridgeError("bake result does not match the armature's bones")
-    if len(motion.quats) < 1 or len(motion.locs) != len(motion.quats):
+    if len(quats) < 1:
         raise BridgeError("bake result has no frames")
-    quats = motion.quats[:, clip.rot_bones]
-    locs = motion.locs[:, clip.loc_bones]
-    if not (np.all(np.isfinite(quats)) and np.all(np.isfinite(locs))):
+    if not (np.all(np.isfinite(quats[:, clip.rot_bones])) and np.all(np.isfinite(locs[:, clip.loc_bones]))):
         raise BridgeError("bake produced non-finite values; nothing was written")
-    return quats, locs
 
 
 def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action:
@@ -383,7 +387,7 @@ def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action
     is removed and the source stays assigned. On success the source action gets a
     fake user so it survives losing its last user.
     """
-    quats, locs = _check_result(clip, result)
+    _check_result(clip, result)
     frame_total = len(result.motion.quats)
     stamps = getattr(result, "time_stamps", None)
     stamps = np.arange(frame_total, dtype=np.float64) if stamps is None else np.asarray(stamps, dtype=np.float64)
@@ -399,16 +403,16 @@ def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action
     channelbag_src = anim_utils.action_get_channelbag_for_slot(source, clip.slot)
     if channelbag_src is None:
         raise BridgeError(f"action '{source.name}' lost its animation for '{clip.obj.name}'")
-    rotations = _rotation_channels(clip, quats, _nearest_source_frames(clip, stamps))
+    rotations = _rotation_channels(clip, result.motion.quats, _nearest_source_frames(clip, stamps))
 
     # The properties baked from the result: path -> (bone, (T, width) channel values).
     baked: dict[str, tuple[str, np.ndarray]] = {}
     for b in clip.rot_bones:
         name = clip.bone_names[b]
         baked[bone_path(name, ROTATION_PATHS[clip.rotation_modes[b]][0])] = (name, rotations[b])
-    for k, b in enumerate(clip.loc_bones):
+    for b in clip.loc_bones:
         name = clip.bone_names[b]
-        baked[bone_path(name, "location")] = (name, locs[:, k])
+        baked[bone_path(name, "location")] = (name, result.motion.locs[:, b])
 
     action = bpy.data.actions.new(source.name + SUFFIX)
     try:
@@ -425,18 +429,20 @@ def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action
                 fcurve.group = groups[group]
             return fcurve
 
-        def write_baked(path: str) -> None:
+        def write_baked(path: str, group: str | None = None) -> None:
             bone, values = baked.pop(path)
             for index in range(values.shape[1]):
-                _write_keys(new_fcurve(path, index, bone), frames, values[:, index], linear)
+                _write_keys(new_fcurve(path, index, group or bone), frames, values[:, index], linear)
 
-        # Source order is kept; a baked property is written whole where it first appears.
+        # Source order and groups are kept; a baked property is written whole where it
+        # first appears.
         for src in channelbag_src.fcurves:
+            group = src.group.name if src.group else None
             if src.data_path in baked:
-                write_baked(src.data_path)
+                write_baked(src.data_path, group)
             elif not channelbag.fcurves.find(src.data_path, index=src.array_index):
-                group = src.group.name if src.group else None
-                _copy_fcurve(src, new_fcurve(src.data_path, src.array_index, group), time_scale, clip.frame_start)
+                dst = new_fcurve(src.data_path, src.array_index, group)
+                _copy_fcurve(src, dst, time_scale, clip.frame_start)
         for path in list(baked):
             write_baked(path)
         if source.use_frame_range:
@@ -448,7 +454,10 @@ def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action
         old_slot = anim_data.action_slot
         try:
             anim_data.action = action
-            anim_data.action_slot = slot
+            # Blender may already have picked the slot by name; re-assigning the slot in
+            # use is redundant (and crashes 5.0.1 for an armature whose pose is unbuilt).
+            if anim_data.action_slot != slot:
+                anim_data.action_slot = slot
         except Exception:
             if anim_data.action != source:
                 anim_data.action = source

@@ -25,6 +25,9 @@ from mpcm_addon import (  # noqa: E402
 )
 
 WEIGHTS = (0.15, 1.0, 2.0, 3.0, 4.0)
+# Frame 0 of these cgspeed conversions is a synthetic T-pose (shared/mocap/cmu/SOURCE.md);
+# the paper's comparison is on captured motion, so the tables start at frame 1.
+TPOSE_FIRST = ("cmu/12_01_walk.bvh", "cmu/01_01_forward_jumps.bvh", "cmu/02_05_punch_strike.bvh")
 PAPER_TABLE1 = {26: (2.04, 17.09), 55: (6.52, 39.45), 73: (10.50, 55.79)}  # ms per frame: GD, CG
 
 
@@ -41,9 +44,12 @@ def table3() -> None:
             print(f"{clip}: skipped ({path} absent)")
             continue
         bvh = read_bvh(str(path))
+        if clip in TPOSE_FIRST:
+            bvh.values = bvh.values[1:]
         skeleton, motion = bvh.skeleton(), bvh.motion()
         rot, loc = bvh.animated_bones()
-        print(f"\n{clip}: {len(bvh.values)} frames at {bvh.fps:.0f} fps, "
+        print(f"\n{clip}: {len(bvh.values)} frames at {bvh.fps:.0f} fps"
+              f"{' (T-pose frame 0 dropped)' if clip in TPOSE_FIRST else ''}, "
               f"{3 * (len(rot) + len(loc))} DOFs (total weight = weight x bundles)")
         print(f"{'weight':>7} {'total':>7} | {'base disc':>10} {'base delay':>10} | {'mpcm disc':>10} "
               f"{'mpcm delay':>10} | {'ref disc':>9} | {'pos err':>8}")

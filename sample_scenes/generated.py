@@ -89,5 +89,6 @@ def write_demo_scene(path: Path) -> Path:
     rig = bpy.context.active_object
     rig.name = "DemoRig"
     rig.animation_data.action.name = "DemoWalk"
+    path.unlink(missing_ok=True)  # a fresh file, not a .blend1 backup of the last demo
     bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=False)
     return path

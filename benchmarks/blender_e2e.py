@@ -1,0 +1,68 @@
+"""End-to-end timing inside Blender: MPCM bake vs Blender's Butterworth smoothing.
+
+Both run in this process on the same imported capture: the MPCM bake reads the action,
+bakes (with metrics) and writes a new action; Butterworth smooths the same F-curves in
+place through a Graph Editor context override, as a user would run it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import addon_utils
+import bpy
+
+from .. import bridge
+from ..mpcm_addon import BakeSettings
+
+REPEATS = 5
+
+
+def _import(path: str) -> bpy.types.Object:
+    addon_utils.enable("io_anim_bvh", default_set=False)
+    bpy.ops.wm.read_factory_settings(use_empty=False)
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)
+    bpy.ops.import_anim.bvh(filepath=path, update_scene_fps=True, update_scene_duration=True)
+    return bpy.context.active_object
+
+
+def _graph_editor_override() -> dict:
+    window = bpy.context.window_manager.windows[0]
+    area = max(window.screen.areas, key=lambda a: a.width * a.height)
+    area.type = 'GRAPH_EDITOR'
+    region = next(r for r in area.regions if r.type == 'WINDOW')
+    return {"window": window, "screen": window.screen, "area": area, "region": region}
+
+
+def compare_with_butterworth(path: str) -> tuple[float, float, str]:
+    """Best-of-N seconds for the MPCM bake and for Butterworth on the same F-curves."""
+    rig = _import(path)
+    source = rig.animation_data.action
+    slot = rig.animation_data.action_slot
+    ours = float("inf")
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        action, result = bridge.bake_object(rig, BakeSettings())
+        ours = min(ours, time.perf_counter() - start)
+        rig.animation_data.action = source
+        rig.animation_data.action_slot = slot
+        bpy.data.actions.remove(action)
+    t = result.timings
+    detail = (f"engine setup {t['setup'] * 1000:.1f} ms, steps {t['steps'] * 1000:.1f} ms, "
+              f"metrics {t['metrics'] * 1000:.1f} ms; {result.dof_count} DOFs, {len(result.time_stamps)} frames")
+
+    bpy.ops.object.mode_set(mode='POSE')
+    bpy.ops.pose.select_all(action='SELECT')
+    override = _graph_editor_override()
+    theirs = float("inf")
+    for _ in range(REPEATS):
+        with bpy.context.temp_override(**override):
+            bpy.ops.graph.select_all(action='SELECT')
+            start = time.perf_counter()
+            outcome = bpy.ops.graph.butterworth_smooth()
+            theirs = min(theirs, time.perf_counter() - start)
+        if outcome != {'FINISHED'}:
+            raise RuntimeError(f"Butterworth smooth did not run: {outcome}")
+        bpy.ops.ed.undo_push()
+    return ours, theirs, detail

@@ -1,0 +1,91 @@
+"""The Bake MPCM operator: bake the active armature's action into a new action."""
+
+import json
+
+from bpy.types import Context, Operator
+
+from ..properties import to_settings
+
+
+class _ArmatureWithActionMixin:
+    """Available for an armature with an action assigned, outside Edit Mode."""
+
+    @classmethod
+    def poll(cls, context: Context) -> bool:
+        obj = context.active_object
+        if obj is None:
+            cls.poll_message_set("No active object")
+            return False
+        if obj.type != 'ARMATURE':
+            cls.poll_message_set(f"Active object '{obj.name}' is not an armature")
+            return False
+        if obj.mode == 'EDIT':
+            cls.poll_message_set("Leave Edit Mode first")
+            return False
+        anim_data = obj.animation_data
+        if anim_data is None or anim_data.action is None:
+            cls.poll_message_set(f"Armature '{obj.name}' has no action assigned")
+            return False
+        if anim_data.use_tweak_mode:
+            cls.poll_message_set("Exit NLA tweak mode first")
+            return False
+        return True
+
+
+def summarize(source: str, action: str, result) -> dict:
+    """What the sidebar shows about a bake: names, sizes and the headline metrics."""
+    keys = ("discontinuity", "delay_frames", "position_discontinuity", "position_delay_frames", "position_error")
+    return {
+        "source": source,
+        "action": action,
+        "frames": len(result.motion.quats),
+        "dofs": int(result.dof_count),
+        "mode": result.settings.get("mode", ""),
+        "seconds": float(sum(v for k, v in result.timings.items() if k != "per_frame_ms")),
+        "metrics": {
+            track: {k: float(values[k]) for k in keys if k in values}
+            for track, values in result.metrics.items()
+        },
+    }
+
+
+def report_line(summary: dict) -> str:
+    """One line for the status bar, e.g. "Baked 'walk' → 'walk.mpcm': 523 frames, ..."."""
+    m = summary["metrics"]
+    return (
+        f"Baked '{summary['source']}' \u2192 '{summary['action']}': {summary['frames']} frames, "
+        f"{summary['dofs']} DOFs, delay {m['result']['delay_frames']:.2f} vs baseline "
+        f"{m['baseline']['delay_frames']:.1f} frames, discontinuity {m['result']['discontinuity']:.3f} "
+        f"(reference {m['reference']['discontinuity']:.3f})"
+    )
+
+
+class MPCM_OT_bake(_ArmatureWithActionMixin, Operator):
+    """Bake the active armature's action with MPCM into a new action, keeping the original"""
+
+    bl_idname = "mpcm.bake"
+    bl_label = "Bake MPCM"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context: Context) -> set[str]:
+        # Imported here: the bridge pulls in numpy and scipy, which registering should not.
+        from .. import bridge
+
+        obj = context.active_object
+        settings = context.scene.mpcm
+        source = obj.animation_data.action.name
+        wm = context.window_manager
+        wm.progress_begin(0.0, 1.0)
+        try:
+            action, result = bridge.bake_object(obj, to_settings(settings, obj), progress=wm.progress_update)
+        except bridge.BridgeError as ex:
+            self.report({'ERROR'}, str(ex))
+            return {'CANCELLED'}
+        finally:
+            wm.progress_end()
+
+        summary = summarize(source, action.name, result)
+        summary["message"] = report_line(summary)
+        settings.last_report = json.dumps(summary)
+        self.report({'INFO'}, summary["message"])
+        return {'FINISHED'}

@@ -1,0 +1,731 @@
+"""The Blender-facing half: registration, the Bake MPCM operator and the bridge.
+
+Real ``bpy``, real motion capture imported with Blender's own BVH importer, no mocks.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+import addon_utils  # noqa: E402  (ships with bpy)
+
+from conftest import ROOT, load_extension, mocap_path  # noqa: E402
+
+CMU_WALK = "cmu/12_01_walk.bvh"
+BANDAI_KICK = "bandai-namco/dataset-1_kick_normal_001.bvh"
+SCRIPTS = Path(bpy.utils.resource_path('LOCAL')) / "scripts"
+
+
+# -----------------------------------------------------------------------------
+# Fixtures and helpers
+
+
+@pytest.fixture
+def ext():
+    """The extension, registered for the duration of one test."""
+    module = load_extension()
+    module.register()
+    try:
+        yield module
+    finally:
+        module.unregister()
+
+
+@pytest.fixture
+def bridge(ext):
+    from mpcm import bridge as module
+
+    return module
+
+
+@pytest.fixture(autouse=True)
+def empty_scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if not hasattr(bpy.types, "IMPORT_ANIM_OT_bvh"):
+        addon_utils.enable("io_anim_bvh", default_set=False)
+    yield
+
+
+def import_bvh(relative: str, **options) -> bpy.types.Object:
+    """Import real mocap as Blender's importer does for a user; returns the armature."""
+    path = mocap_path(relative)
+    options.setdefault("update_scene_fps", True)
+    assert bpy.ops.import_anim.bvh(filepath=str(path), **options) == {'FINISHED'}
+    obj = bpy.context.active_object
+    assert obj.type == 'ARMATURE' and obj.animation_data.action is not None
+    return obj
+
+
+def channelbag_of(action, slot):
+    from bpy_extras import anim_utils
+
+    return anim_utils.action_get_channelbag_for_slot(action, slot)
+
+
+def snapshot(action) -> dict:
+    """Everything about an action's keys that must never change: per F-curve arrays."""
+    out = {"name": action.name, "slots": [s.identifier for s in action.slots]}
+    for slot in action.slots:
+        bag = channelbag_of(action, slot)
+        for fc in bag.fcurves:
+            kp = fc.keyframe_points
+            arrays = {}
+            for attr, width, dtype in (("co", 2, np.float32), ("handle_left", 2, np.float32),
+                                       ("handle_right", 2, np.float32), ("interpolation", 1, np.int32),
+                                       ("handle_left_type", 1, np.int32), ("handle_right_type", 1, np.int32),
+                                       ("type", 1, np.int32), ("easing", 1, np.int32)):
+                buf = np.empty(width * len(kp), dtype=dtype)
+                kp.foreach_get(attr, buf)
+                arrays[attr] = buf
+            out[(slot.identifier, fc.data_path, fc.array_index)] = (
+                fc.group.name if fc.group else None, fc.extrapolation, arrays)
+    return out
+
+
+def assert_same_snapshot(before: dict, after: dict) -> None:
+    assert before.keys() == after.keys()
+    for key, value in before.items():
+        if isinstance(value, tuple):
+            group, extrapolation, arrays = value
+            assert after[key][:2] == (group, extrapolation), key
+            for attr, buf in arrays.items():
+                np.testing.assert_array_equal(after[key][2][attr], buf, err_msg=f"{key} {attr}")
+        else:
+            assert after[key] == value
+
+
+def pose_matrices(obj, frames) -> np.ndarray:
+    """``(len(frames), bones, 4, 4)`` armature-space pose matrices, as Blender evaluates them."""
+    out = []
+    for frame in frames:
+        bpy.context.scene.frame_set(frame)
+        out.append([np.array(pb.matrix) for pb in obj.pose.bones])
+    return np.array(out)
+
+
+def assign(obj, action, slot) -> None:
+    obj.animation_data.action = action
+    if obj.animation_data.action_slot != slot:
+        obj.animation_data.action_slot = slot
+
+
+def bare_rig(name: str = "Rig") -> bpy.types.Object:
+    """An armature object without bones, linked to the scene and evaluated once."""
+    rig = bpy.data.objects.new(name, bpy.data.armatures.new(name))
+    bpy.context.scene.collection.objects.link(rig)
+    # Blender 5.0.1 crashes assigning a slot to an armature whose pose was never built.
+    bpy.context.view_layer.update()
+    return rig
+
+
+def unchanged_result(clip):
+    """A BakeResult carrying the source motion itself: writing it must give the source back."""
+    from mpcm.mpcm_addon import BakeResult
+
+    frames = clip.frame_count
+    return BakeResult(motion=clip.motion, dofs=np.zeros((frames, 0)),
+                      time_stamps=np.arange(frames, dtype=np.float64), metrics={}, timings={},
+                      settings={}, dof_count=0)
+
+
+def fcurve_values(fc) -> np.ndarray:
+    co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+    fc.keyframe_points.foreach_get("co", co)
+    return co.reshape(-1, 2)
+
+
+def bake_with_operator(obj, **settings) -> dict:
+    bpy.context.view_layer.objects.active = obj
+    for name, value in settings.items():
+        setattr(bpy.context.scene.mpcm, name, value)
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    return bpy.context.scene.mpcm.last_summary()
+
+
+def check_bake(obj, source, before, summary) -> bpy.types.Action:
+    """The common promises of every successful bake."""
+    new = obj.animation_data.action
+    assert new != source and new.name == f"{source.name}.mpcm"
+    assert len(new.slots) == 1 and obj.animation_data.action_slot == new.slots[0]
+    assert new.slots[0].target_id_type == 'OBJECT'
+    assert source.use_fake_user and source.name in bpy.data.actions
+    assert_same_snapshot(before, snapshot(source))
+
+    meta = new["mpcm"].to_dict()
+    assert meta["source_action"] == source.name
+    for track in ("result", "baseline", "reference"):
+        for value in meta["metrics"][track].values():
+            assert math.isfinite(value)
+    assert summary["action"] == new.name and "\u2192" in summary["message"]
+    return new
+
+
+# -----------------------------------------------------------------------------
+# Registration
+
+
+def test_register_unregister_twice_cleanly():
+    module = load_extension()
+    for _ in range(2):
+        module.register()
+        assert hasattr(bpy.types.Scene, "mpcm")
+        assert "mpcm_weight" in bpy.types.PoseBone.bl_rna.properties
+        assert hasattr(bpy.types, "MPCM_OT_bake") and hasattr(bpy.types, "VIEW3D_PT_mpcm")
+        assert module._cli_handle is not None
+        assert bpy.context.scene.mpcm.weight == pytest.approx(4.0)
+        module.unregister()
+        assert not hasattr(bpy.types.Scene, "mpcm")
+        assert "mpcm_weight" not in bpy.types.PoseBone.bl_rna.properties
+        assert not hasattr(bpy.types, "MPCM_OT_bake") and not hasattr(bpy.types, "VIEW3D_PT_mpcm")
+        assert module._cli_handle is None
+
+
+def test_registering_does_not_load_the_engine():
+    """Registering must not load the engine (numpy/scipy) or the bridge: a fresh process."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import bpy; "
+        "from conftest import load_extension; m = load_extension(); m.register(); "
+        "loaded = [n for n in ('mpcm.bridge', 'mpcm.mpcm_addon', 'scipy') if n in sys.modules]; "
+        "m.unregister(); m.register(); m.unregister(); print('LOADED', loaded)"
+    )
+    out = subprocess.run([sys.executable, "-c", code, str(ROOT / "tests")], capture_output=True,
+                         text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert "LOADED []" in out.stdout
+
+
+def test_cli_command_handler_hands_over_to_cli(ext):
+    if not (ROOT / "cli.py").exists():
+        pytest.skip("cli.py not written yet")
+    assert isinstance(ext._cli_command([]), int)
+
+
+def test_manifest_passes_blender_validation():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "blender_ext", SCRIPTS / "addons_core" / "bl_pkg" / "cli" / "blender_ext.py")
+    blender_ext = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(blender_ext)
+    manifest = blender_ext.pkg_manifest_from_toml_and_validate_all_errors(
+        str(ROOT / "blender_manifest.toml"), strict=True)
+    assert not isinstance(manifest, list), manifest
+    assert (manifest.id, manifest.version, manifest.blender_version_min) == ("mpcm", "0.1.0", "4.5.0")
+
+    with open(ROOT / "blender_manifest.toml", "rb") as handle:
+        patterns = tomllib.load(handle)["build"]["paths_exclude_pattern"]
+    match = blender_ext.PathPatternMatch(patterns)
+    for path in ("tests/", "benchmarks/", ".venv/", "mpcm", "pytest.ini", "a/b.blend1", "x/__pycache__/"):
+        assert match.test_path(path), path
+    for path in ("bridge.py", "mpcm_cli.py", "mpcm_addon/", "mpcm_addon/bake.py", "operators/bake.py"):
+        assert not match.test_path(path), path
+
+
+# -----------------------------------------------------------------------------
+# Poll
+
+
+def test_poll_fails_with_a_message(ext):
+    assert not bpy.ops.mpcm.bake.poll()
+    with pytest.raises(RuntimeError, match="No active object"):
+        bpy.ops.mpcm.bake()
+
+    mesh = bpy.data.objects.new("Mesh", bpy.data.meshes.new("Mesh"))
+    bpy.context.scene.collection.objects.link(mesh)
+    bpy.context.view_layer.objects.active = mesh
+    assert not bpy.ops.mpcm.bake.poll()
+    with pytest.raises(RuntimeError, match="not an armature"):
+        bpy.ops.mpcm.bake()
+
+    rig = bare_rig()
+    bpy.context.view_layer.objects.active = rig
+    assert not bpy.ops.mpcm.bake.poll()
+    with pytest.raises(RuntimeError, match="no action assigned"):
+        bpy.ops.mpcm.bake()
+
+
+def test_poll_passes_for_an_imported_take_outside_edit_mode(ext):
+    import_bvh(CMU_WALK)
+    assert bpy.ops.mpcm.bake.poll()
+    bpy.ops.object.mode_set(mode='EDIT')
+    try:
+        assert not bpy.ops.mpcm.bake.poll()
+        with pytest.raises(RuntimeError, match="Edit Mode"):
+            bpy.ops.mpcm.bake()
+    finally:
+        bpy.ops.object.mode_set(mode='OBJECT')
+    bpy.ops.object.mode_set(mode='POSE')
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+
+
+# -----------------------------------------------------------------------------
+# Reading: what the engine sees is what Blender shows
+
+
+@pytest.mark.parametrize("relative,rotate_mode", [
+    (CMU_WALK, 'NATIVE'),  # Euler ZYX
+    (CMU_WALK, 'QUATERNION'),
+    (BANDAI_KICK, 'NATIVE'),  # Euler ZXY
+    (BANDAI_KICK, 'YZX'),
+])
+def test_read_armature_matches_blender_pose(bridge, relative, rotate_mode):
+    obj = import_bvh(relative, rotate_mode=rotate_mode)
+    clip = bridge.read_armature(obj)
+    action = obj.animation_data.action
+    first, last = (int(round(f)) for f in action.frame_range)
+    assert clip.frame_start == first and clip.frame_count == last - first + 1
+    assert clip.motion.fps == pytest.approx(bpy.context.scene.render.fps / bpy.context.scene.render.fps_base)
+    parents = clip.skeleton.parents
+    assert np.all(parents < np.arange(len(parents)))
+
+    frames = [first, first + 1, first + 57, (first + last) // 2, last]
+    blender = pose_matrices(obj, frames)
+    order = [clip.skeleton.index(pb.name) for pb in obj.pose.bones]
+    k = np.array(frames) - first
+    rot, pos = clip.skeleton.world_transforms(clip.motion.quats[k], clip.motion.locs[k])
+    np.testing.assert_allclose(rot[:, order], blender[..., :3, :3], atol=1e-5)
+    np.testing.assert_allclose(pos[:, order], blender[..., :3, 3], atol=1e-6 * clip.skeleton.size())
+
+
+def test_read_armature_evaluates_sparse_and_modified_curves(bridge):
+    """Curves without a key on every frame (or with modifiers) are evaluated, not copied."""
+    obj = import_bvh(CMU_WALK)
+    bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
+    path = 'pose.bones["LeftForeArm"].rotation_euler'
+    bag.fcurves.remove(bag.fcurves.find(path, index=1))
+    sparse = bag.fcurves.new(path, index=1)
+    sparse.keyframe_points.add(3)
+    sparse.keyframe_points.foreach_set("co", np.array([1, 0.0, 100, 1.2, 400, -0.4], np.float32))
+    sparse.update()  # Bezier keys with automatic handles
+    bag.fcurves.find(path, index=2).modifiers.new(type='NOISE').strength = 0.3
+    clip = bridge.read_armature(obj)
+    frames = [3, 57, 101, 333]
+    blender = pose_matrices(obj, frames)
+    order = [clip.skeleton.index(pb.name) for pb in obj.pose.bones]
+    k = np.array(frames) - clip.frame_start
+    rot, _ = clip.skeleton.world_transforms(clip.motion.quats[k], clip.motion.locs[k])
+    np.testing.assert_allclose(rot[:, order], blender[..., :3, :3], atol=1e-5)
+
+
+def test_dof_bones_of_bandai_kick(bridge):
+    obj = import_bvh(BANDAI_KICK)
+    clip = bridge.read_armature(obj)
+    names = clip.skeleton.names
+    # Every joint has position channels; only the root and the travelling hips move.
+    assert sorted(names[b] for b in clip.loc_bones) == ["Hips", "joint_Root"]
+    assert len(clip.rot_bones) == len(names)
+    assert set(clip.rotation_modes) == {"ZXY"}
+
+
+def test_read_armature_errors(bridge):
+    rig = bare_rig()
+    with pytest.raises(bridge.BridgeError, match="no action"):
+        bridge.read_armature(rig)
+    action = bpy.data.actions.new("Empty")
+    rig.animation_data_create()
+    assign(rig, action, action.slots.new(id_type='OBJECT', name=rig.name))
+    with pytest.raises(bridge.BridgeError, match="no bone animation"):
+        bridge.read_armature(rig)
+
+    obj = import_bvh(CMU_WALK)
+    bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
+    bag.fcurves[5].keyframe_points[10].co.y = float("nan")
+    with pytest.raises(bridge.BridgeError, match="non-finite"):
+        bridge.read_armature(obj)
+
+
+# -----------------------------------------------------------------------------
+# The operator on real takes
+
+
+def test_bake_cmu_walk_euler(ext):
+    obj = import_bvh(CMU_WALK)
+    source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
+    before = snapshot(source)
+    summary = bake_with_operator(obj, weight=4.0, mode='mpcm')
+    new = check_bake(obj, source, before, summary)
+
+    meta = new["mpcm"].to_dict()
+    assert meta["addon_version"] == ext.mpcm_addon.__version__
+    assert meta["settings"]["weight"] == pytest.approx(4.0)
+    assert meta["metrics"]["result"]["delay_frames"] < meta["metrics"]["baseline"]["delay_frames"]
+    assert summary["dofs"] == 96 and summary["frames"] == source.frame_range[1] - source.frame_range[0] + 1
+    assert re.fullmatch(
+        r"Baked '12_01_walk' \u2192 '12_01_walk\.mpcm': \d+ frames, 96 DOFs, delay -?[\d.]+ vs baseline "
+        r"[\d.]+ frames, discontinuity [\d.]+ \(reference [\d.]+\)", summary["message"]), summary["message"]
+
+    # Same channels and groups as the source (one per bone), one linear key per frame.
+    src_bag = channelbag_of(source, source_slot)
+    new_bag = channelbag_of(new, new.slots[0])
+    assert [(f.data_path, f.array_index, f.group.name) for f in new_bag.fcurves] == \
+        [(f.data_path, f.array_index, f.group.name) for f in src_bag.fcurves]
+    assert len(new_bag.groups) == len(obj.pose.bones)
+    for fc in new_bag.fcurves:
+        co = fcurve_values(fc)
+        np.testing.assert_array_equal(co[:, 0], np.arange(1, len(co) + 1))
+        assert fc.data_path.startswith(f'pose.bones["{fc.group.name}"].')
+        assert {k.interpolation for k in fc.keyframe_points[:3]} == {'LINEAR'}
+        if "rotation_euler" in fc.data_path:
+            assert np.abs(np.diff(co[:, 1])).max() < math.pi  # no 360 degree jumps
+
+    # Baking the source again numbers the new action instead of replacing the first.
+    assign(obj, source, source_slot)
+    bake_with_operator(obj)
+    second = obj.animation_data.action
+    assert second.name == f"{source.name}.mpcm.001" and new.name in bpy.data.actions
+    assert_same_snapshot(before, snapshot(source))
+
+
+def test_bake_bandai_kick_copies_unbaked_curves(ext):
+    obj = import_bvh(BANDAI_KICK)
+    source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
+    before = snapshot(source)
+    summary = bake_with_operator(obj, weight=4.0)
+    new = check_bake(obj, source, before, summary)
+    meta = new["mpcm"].to_dict()
+    assert meta["metrics"]["result"]["delay_frames"] < meta["metrics"]["baseline"]["delay_frames"]
+
+    # Constant bone offsets (every Bandai joint has position channels) are copied verbatim.
+    src_bag = channelbag_of(source, source_slot)
+    new_bag = channelbag_of(new, new.slots[0])
+    copied = [fc for fc in src_bag.fcurves if fc.data_path.endswith(".location")
+              and not fc.data_path.startswith(('pose.bones["Hips"]', 'pose.bones["joint_Root"]'))]
+    assert copied
+    for fc in copied:
+        out = new_bag.fcurves.find(fc.data_path, index=fc.array_index)
+        for attr in ("co", "handle_left", "handle_right"):
+            a = np.empty(2 * len(fc.keyframe_points), np.float32)
+            b = np.empty(2 * len(out.keyframe_points), np.float32)
+            fc.keyframe_points.foreach_get(attr, a)
+            out.keyframe_points.foreach_get(attr, b)
+            np.testing.assert_array_equal(a, b)
+        assert out.group.name == fc.group.name
+    # The travelling hips were baked, not copied.
+    hips = new_bag.fcurves.find('pose.bones["Hips"].location', index=2)
+    src_hips = src_bag.fcurves.find('pose.bones["Hips"].location', index=2)
+    assert not np.array_equal(fcurve_values(hips), fcurve_values(src_hips))
+
+
+def test_unbaked_curves_are_copied_verbatim(bridge):
+    """Scale, custom properties, object curves: Bezier keys, handles and modifiers survive."""
+    from mpcm.mpcm_addon import BakeSettings
+
+    obj = import_bvh(CMU_WALK)
+    obj.pose.bones["Hips"]["tracking"] = 0.0
+    bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
+    extra = [('pose.bones["LeftFoot"].scale', 1), ('pose.bones["Hips"]["tracking"]', 0), ("location", 2)]
+    for path, index in extra:
+        fc = bag.fcurves.new(path, index=index)
+        fc.keyframe_points.add(4)
+        fc.keyframe_points.foreach_set("co", np.array([1, 1, 40, 1.5, 200, 0.5, 524, 1], np.float32))
+        fc.keyframe_points[2].interpolation = 'CONSTANT'
+        fc.keyframe_points[1].handle_left_type = 'FREE'
+        fc.update()  # automatic handles, as keys made in the UI have
+        fc.keyframe_points[1].handle_left = (30.0, 2.0)
+        fc.extrapolation = 'LINEAR'
+    bag.fcurves.find("location", index=2).modifiers.new(type='NOISE').strength = 0.25
+    source = obj.animation_data.action
+    before = snapshot(source)
+
+    new, _ = bridge.bake_object(obj, BakeSettings())
+    assert_same_snapshot(before, snapshot(source))
+    copied = {key: value for key, value in snapshot(new).items()
+              if isinstance(key, tuple) and (key[1], key[2]) in extra}
+    assert len(copied) == len(extra)
+    for (slot, path, index), value in copied.items():
+        original = before[(source.slots[0].identifier, path, index)]
+        assert value[1] == original[1] == 'LINEAR'
+        for attr, buf in original[2].items():
+            np.testing.assert_array_equal(value[2][attr], buf, err_msg=f"{path} {attr}")
+    noise = channelbag_of(new, new.slots[0]).fcurves.find("location", index=2).modifiers
+    assert len(noise) == 1 and noise[0].type == 'NOISE' and noise[0].strength == pytest.approx(0.25)
+
+
+def test_bake_quaternion_take(ext):
+    obj = import_bvh(CMU_WALK, rotate_mode='QUATERNION')
+    assert {pb.rotation_mode for pb in obj.pose.bones} == {'QUATERNION'}
+    source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
+    before = snapshot(source)
+    summary = bake_with_operator(obj)
+    new = check_bake(obj, source, before, summary)
+    bag = channelbag_of(new, new.slots[0])
+    assert not [fc for fc in bag.fcurves if "rotation_euler" in fc.data_path]
+    for pb in obj.pose.bones:
+        path = f'pose.bones["{pb.name}"].rotation_quaternion'
+        quat = np.stack([fcurve_values(bag.fcurves.find(path, index=i))[:, 1] for i in range(4)], axis=1)
+        dots = np.einsum("ti,ti->t", quat[1:], quat[:-1])
+        assert dots.min() > 0.0, pb.name  # continuous sign
+        np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-5)
+    meta = new["mpcm"].to_dict()
+    assert meta["metrics"]["result"]["delay_frames"] < meta["metrics"]["baseline"]["delay_frames"]
+
+
+def _convert_bones(obj, names, mode: str) -> None:
+    """Re-key ``names`` (Euler in the source) in ``mode``: same poses, other curves."""
+    from mathutils import Euler
+
+    bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
+    for name in names:
+        pb = obj.pose.bones[name]
+        path = f'pose.bones["{name}"].rotation_euler'
+        curves = [bag.fcurves.find(path, index=i) for i in range(3)]
+        co = np.stack([fcurve_values(fc) for fc in curves])
+        old_mode = pb.rotation_mode
+        quats = [Euler(co[:, f, 1], old_mode).to_quaternion() for f in range(co.shape[1])]
+        if mode == 'QUATERNION':
+            values = np.array([tuple(q) for q in quats])
+            prop = "rotation_quaternion"
+        else:
+            values = np.array([(q.angle, *q.axis) for q in quats])
+            prop = "rotation_axis_angle"
+        for fc in curves:
+            bag.fcurves.remove(fc)
+        for i in range(4):
+            fc = bag.fcurves.new(f'pose.bones["{name}"].{prop}', index=i)
+            fc.keyframe_points.add(len(values))
+            buf = np.empty((len(values), 2), np.float32)
+            buf[:, 0], buf[:, 1] = co[0, :, 0], values[:, i]
+            fc.keyframe_points.foreach_set("co", buf.ravel())
+            fc.update()
+        pb.rotation_mode = mode
+
+
+def test_bake_mixed_rotation_modes(ext, bridge):
+    obj = import_bvh(BANDAI_KICK)
+    _convert_bones(obj, ["Spine", "LowerLeg_L", "Hand_R"], 'QUATERNION')
+    _convert_bones(obj, ["Chest", "UpperArm_L"], 'AXIS_ANGLE')
+    clip = bridge.read_armature(obj)
+    modes = dict(zip(clip.skeleton.names, clip.rotation_modes))
+    assert modes["Spine"] == 'QUATERNION' and modes["Chest"] == 'AXIS_ANGLE' and modes["Hips"] == 'ZXY'
+    source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
+    before = snapshot(source)
+    summary = bake_with_operator(obj)
+    new = check_bake(obj, source, before, summary)
+    bag = channelbag_of(new, new.slots[0])
+    assert bag.fcurves.find('pose.bones["Spine"].rotation_quaternion', index=0)
+    assert bag.fcurves.find('pose.bones["Chest"].rotation_axis_angle', index=3)
+    assert not bag.fcurves.find('pose.bones["Chest"].rotation_euler', index=0)
+
+
+# -----------------------------------------------------------------------------
+# Round trip: writing the unchanged motion reproduces the source poses
+
+
+@pytest.mark.parametrize("relative,rotate_mode", [
+    (CMU_WALK, 'NATIVE'),
+    (CMU_WALK, 'QUATERNION'),
+    (BANDAI_KICK, 'NATIVE'),
+    (BANDAI_KICK, 'XYZ'),
+])
+def test_round_trip_reproduces_source_poses(bridge, relative, rotate_mode):
+    obj = import_bvh(relative, rotate_mode=rotate_mode)
+    source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
+    before = snapshot(source)
+    clip = bridge.read_armature(obj)
+    new = bridge.write_action(clip, unchanged_result(clip), {"test": {"value": 1.0}})
+    assert obj.animation_data.action == new and new["mpcm"]["test"]["value"] == 1.0
+
+    first, last = clip.frame_start, clip.frame_start + clip.frame_count - 1
+    frames = [first, first + 1, first + 33, (first + last) // 2, last - 1, last]
+    baked = pose_matrices(obj, frames)
+    assign(obj, source, source_slot)
+    original = pose_matrices(obj, frames)
+    size = clip.skeleton.size()
+    np.testing.assert_allclose(baked[..., :3, :3], original[..., :3, :3], atol=1e-5)
+    # Positions relative to body size (CMU is in ~5.6 cm units, Bandai in cm).
+    np.testing.assert_allclose(baked[..., :3, 3] / size, original[..., :3, 3] / size, atol=1e-5)
+    assert_same_snapshot(before, snapshot(source))
+
+
+def test_round_trip_mixed_rotation_modes(bridge):
+    obj = import_bvh(BANDAI_KICK)
+    _convert_bones(obj, ["Hips", "LowerLeg_L", "Hand_R"], 'QUATERNION')
+    _convert_bones(obj, ["Chest", "UpperArm_L", "Foot_R"], 'AXIS_ANGLE')
+    clip = bridge.read_armature(obj)
+    frames = [1, 2, 120, 250, 358]
+    original = pose_matrices(obj, frames)
+    bridge.write_action(clip, unchanged_result(clip), {})
+    baked = pose_matrices(obj, frames)
+    size = clip.skeleton.size()
+    np.testing.assert_allclose(baked[..., :3, :3], original[..., :3, :3], atol=1e-5)
+    np.testing.assert_allclose(baked[..., :3, 3] / size, original[..., :3, 3] / size, atol=1e-5)
+
+
+def test_round_trip_with_some_bones_unanimated(bridge):
+    """Bones without rotation curves are no DOFs; the others still land on their own curves."""
+    obj = import_bvh(BANDAI_KICK)
+    source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
+    bag = channelbag_of(source, source_slot)
+    still = ["Hips", "Spine", "UpperLeg_L", "Toes_R"]
+    for name in still:
+        for i in range(3):
+            bag.fcurves.remove(bag.fcurves.find(f'pose.bones["{name}"].rotation_euler', index=i))
+    clip = bridge.read_armature(obj)
+    assert not {clip.skeleton.index(n) for n in still} & set(clip.rot_bones.tolist())
+    assert len(clip.rot_bones) == clip.skeleton.bone_count - len(still)
+    frames = [1, 90, 200, 358]
+    original = pose_matrices(obj, frames)
+    new = bridge.write_action(clip, unchanged_result(clip), {})
+    new_bag = channelbag_of(new, new.slots[0])
+    assert not new_bag.fcurves.find('pose.bones["Spine"].rotation_euler', index=0)
+    baked = pose_matrices(obj, frames)
+    size = clip.skeleton.size()
+    np.testing.assert_allclose(baked[..., :3, :3], original[..., :3, :3], atol=1e-5)
+    np.testing.assert_allclose(baked[..., :3, 3] / size, original[..., :3, 3] / size, atol=1e-5)
+
+
+def test_round_trip_unwraps_euler_jumps(bridge):
+    """A source curve with a 360 degree jump gives a continuous curve, same poses."""
+    obj = import_bvh(BANDAI_KICK)
+    bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
+    fc = bag.fcurves.find('pose.bones["Hips"].rotation_euler', index=2)
+    original = fcurve_values(fc)
+    co = original.copy()
+    co[200:, 1] += 2.0 * math.pi
+    fc.keyframe_points.foreach_set("co", co.ravel())
+    source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
+    clip = bridge.read_armature(obj)
+    new = bridge.write_action(clip, unchanged_result(clip), {})
+    out = fcurve_values(channelbag_of(new, new.slots[0]).fcurves.find(fc.data_path, index=2))
+    # The written curve is the continuous one the jump was added to.
+    np.testing.assert_allclose(out, original, atol=1e-5)
+    frames = [190, 200, 201, 202, 250]
+    baked = pose_matrices(obj, frames)
+    assign(obj, source, source_slot)
+    np.testing.assert_allclose(baked[..., :3, :3], pose_matrices(obj, frames)[..., :3, :3], atol=1e-5)
+
+
+# -----------------------------------------------------------------------------
+# Failures leave nothing behind
+
+
+def _state(obj):
+    anim = obj.animation_data
+    return set(bpy.data.actions.keys()), anim.action, anim.action_slot, anim.action.use_fake_user
+
+
+def test_nan_result_writes_nothing(bridge, monkeypatch):
+    obj = import_bvh(CMU_WALK)
+    state = _state(obj)
+    before = snapshot(obj.animation_data.action)
+    real = bridge.bake_iter
+
+    def poisoned(*args, **kwargs):
+        result = yield from real(*args, **kwargs)
+        result.motion.quats[7, 3] = np.nan
+        return result
+
+    monkeypatch.setattr(bridge, "bake_iter", poisoned)
+    from mpcm.mpcm_addon import BakeSettings
+
+    with pytest.raises(bridge.BridgeError, match="non-finite"):
+        bridge.bake_object(obj, BakeSettings())
+    assert _state(obj) == state
+    assert_same_snapshot(before, snapshot(obj.animation_data.action))
+
+
+@pytest.mark.parametrize("step", ["_write_keys", "_idprop", "_copy_fcurve"])
+def test_failure_while_writing_removes_the_new_action(bridge, monkeypatch, step):
+    obj = import_bvh(BANDAI_KICK)  # has both baked and copied curves
+    state = _state(obj)
+    before = snapshot(obj.animation_data.action)
+    real = getattr(bridge, step)
+    calls = []
+
+    def failing(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 5 or step == "_idprop":
+            raise RuntimeError("simulated failure")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(bridge, step, failing)
+    from mpcm.mpcm_addon import BakeSettings
+
+    with pytest.raises(RuntimeError, match="simulated failure"):
+        bridge.bake_object(obj, BakeSettings())
+    assert _state(obj) == state
+    assert not any(name.endswith(".mpcm") for name in bpy.data.actions.keys())
+    assert_same_snapshot(before, snapshot(obj.animation_data.action))
+
+
+# -----------------------------------------------------------------------------
+# Settings
+
+
+def test_bad_settings_are_reported_not_raised(ext, bridge):
+    from mpcm.mpcm_addon import BakeSettings
+
+    obj = import_bvh(CMU_WALK)
+    state = _state(obj)
+    with pytest.raises(bridge.BridgeError, match="speed must be between"):
+        bridge.bake_object(obj, BakeSettings(speed=3.0))
+    with pytest.raises(bridge.BridgeError, match="unknown bone 'Tail'"):
+        bridge.bake_object(obj, BakeSettings(bone_weights={"Tail": 2.0}))
+    assert _state(obj) == state
+
+    # The property's min= clamps UI and RNA writes; raw ID property writes bypass it.
+    bpy.context.scene.mpcm["weight"] = -1.0
+    bpy.context.view_layer.objects.active = obj
+    # bpy.ops turns an operator's ERROR report into RuntimeError; the operator cancels cleanly.
+    with pytest.raises(RuntimeError, match="weight must be positive"):
+        bpy.ops.mpcm.bake()
+    assert _state(obj) == state
+
+
+def test_operator_reports_an_action_without_bone_curves(ext):
+    rig = bare_rig()
+    bpy.context.view_layer.objects.active = rig
+    action = bpy.data.actions.new("Empty")
+    rig.animation_data_create()
+    assign(rig, action, action.slots.new(id_type='OBJECT', name=rig.name))
+    assert bpy.ops.mpcm.bake.poll()
+    with pytest.raises(RuntimeError, match="no bone animation"):
+        bpy.ops.mpcm.bake()
+    assert list(bpy.data.actions.keys()) == ["Empty"]
+
+
+def test_to_settings_collects_bone_weights(ext):
+    from mpcm.properties import to_settings
+
+    obj = import_bvh(CMU_WALK)
+    obj.pose.bones["LeftFoot"].mpcm_weight = 0.5
+    pg = bpy.context.scene.mpcm
+    pg.mode, pg.solver, pg.iterations, pg.speed = 'baseline', 'cg', 3, 1.5
+    settings = to_settings(pg, obj)
+    assert settings.bone_weights == {"LeftFoot": 0.5}
+    assert (settings.mode, settings.solver, settings.iterations) == ("baseline", "cg", 3)
+    assert settings.speed == pytest.approx(1.5) and settings.weight == pytest.approx(4.0)
+    assert to_settings(pg).bone_weights == {}
+
+    summary = bake_with_operator(obj)
+    meta = obj.animation_data.action["mpcm"].to_dict()
+    assert meta["settings"]["bone_weights"] == {"LeftFoot": 0.5}
+    assert summary["mode"] == "baseline"
+
+
+def test_speed_retimes_the_bake_and_copied_curves(bridge):
+    from mpcm.mpcm_addon import BakeSettings
+
+    obj = import_bvh(BANDAI_KICK)
+    source = obj.animation_data.action
+    start, end = (int(f) for f in source.frame_range)
+    fractions = []
+    new, result = bridge.bake_object(obj, BakeSettings(speed=2.0), progress=fractions.append)
+    assert fractions and fractions[-1] == 1.0 and fractions == sorted(fractions)
+    frames = len(result.motion.quats)
+    assert frames == (end - start) // 2 + 1
+    bag = channelbag_of(new, new.slots[0])
+    for fc in bag.fcurves:
+        co = fcurve_values(fc)
+        assert co[0, 0] == start and co[-1, 0] == pytest.approx(start + frames - 1, abs=0.5), fc.data_path
+    assert tuple(new.frame_range) == pytest.approx((start, start + frames - 1), abs=0.5)

@@ -1,0 +1,175 @@
+"""The batch command line, run as a user runs it: a separate process, real files."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, load_extension
+from mpcm_addon import read_bvh
+
+ENTRY = ROOT / "mpcm_cli.py"
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ENTRY), *map(str, args)], capture_output=True, text=True,
+                          timeout=600)
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _points(bvh):
+    motion = bvh.motion()
+    return bvh.skeleton().points(motion.quats, motion.locs)
+
+
+def test_bvh_round_trip_is_a_drop_in_replacement(mocap, tmp_path):
+    source = mocap("cmu/12_01_walk.bvh")
+    before = digest(source)
+    out, report = tmp_path / "walk.bvh", tmp_path / "walk.json"
+    proc = run("bake", source, "-o", out, "--report", report)
+    assert proc.returncode == 0, proc.stderr
+    assert digest(source) == before
+    a, b = read_bvh(str(source)), read_bvh(str(out))
+    assert [j.name for j in b.joints] == [j.name for j in a.joints]
+    assert [j.offset_text for j in b.joints] == [j.offset_text for j in a.joints]
+    assert [j.channels for j in b.joints] == [j.channels for j in a.joints]
+    assert b.frame_time_text == a.frame_time_text and len(b.values) == len(a.values)
+    assert not np.allclose(a.values, b.values)  # the motion really was baked
+    # Frame 0 is the cgspeed T-pose; from a second on, the bake stays on the capture.
+    err = np.linalg.norm(_points(a) - _points(b), axis=-1)[120:].max() / a.skeleton().size()
+    assert err < 0.02, f"baked joints stray {err:.3f} body heights from the capture"
+    data = json.loads(report.read_text())
+    assert set(data["metrics"]) == {"result", "baseline", "reference"}
+    assert data["settings"]["weight"] == 4.0 and data["frames"] == 524
+    assert abs(data["metrics"]["result"]["delay_frames"]) < abs(data["metrics"]["baseline"]["delay_frames"])
+    assert data["timings"]["total"] > 0.0
+
+
+def test_baseline_mode_and_options_reach_the_engine(mocap, tmp_path):
+    out, report = tmp_path / "run.bvh", tmp_path / "run.json"
+    proc = run("bake", mocap("bandai-namco/dataset-2_run_normal_001.bvh"), "-o", out, "--report", report,
+               "--mode", "baseline", "--weight", "2", "--solver", "cg", "--iterations", "3", "--speed", "2")
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(report.read_text())
+    assert data["settings"] | {"mode": "baseline", "weight": 2.0, "solver": "cg", "iterations": 3,
+                               "speed": 2.0} == data["settings"]
+    assert data["frames"] == len(read_bvh(str(out)).values) == 34  # 68 frames at double speed
+
+
+def test_blender_style_argv_after_double_dash(mocap, tmp_path):
+    out = tmp_path / "kick.bvh"
+    proc = subprocess.run([sys.executable, str(ENTRY), "--background", "--", "bake",
+                           str(mocap("bandai-namco/dataset-1_kick_normal_001.bvh")), "-o", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert out.exists()
+
+
+@pytest.mark.parametrize("case", ["missing", "malformed", "same", "wrong_ext", "bad_weight", "bad_solver",
+                                  "bad_speed", "no_output", "not_bvh"])
+def test_bad_input_gives_one_line_and_exit_2(mocap, tmp_path, case):
+    good = tmp_path / "in.bvh"
+    good.write_bytes(mocap("bandai-namco/dataset-2_run_normal_001.bvh").read_bytes())
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n}\n"
+                   "MOTION\nFrames: 3\nFrame Time: 0.1\n0 0 0\n1 2\n")
+    text = tmp_path / "notes.txt"
+    text.write_text("hello")
+    out = tmp_path / "out.bvh"
+    args = {
+        "missing": ["bake", tmp_path / "absent.bvh", "-o", out],
+        "malformed": ["bake", bad, "-o", out],
+        "same": ["bake", good, "-o", good],
+        "wrong_ext": ["bake", good, "-o", tmp_path / "out.blend"],
+        "bad_weight": ["bake", good, "-o", out, "--weight", "-1"],
+        "bad_solver": ["bake", good, "-o", out, "--solver", "newton"],
+        "bad_speed": ["bake", good, "-o", out, "--speed", "3"],
+        "no_output": ["bake", good],
+        "not_bvh": ["bake", text, "-o", out],
+    }[case]
+    before = digest(good)
+    proc = run(*args)
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("mpcm: error: "), proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert digest(good) == before
+    assert not out.exists()
+
+
+def _blend_with_clip(path: Path, clip: Path) -> None:
+    import addon_utils
+    import bpy
+
+    addon_utils.enable("io_anim_bvh", default_set=False)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_anim.bvh(filepath=str(clip), update_scene_fps=True, update_scene_duration=True)
+    bpy.context.active_object.name = "Performer"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=False)
+
+
+def _keys(action) -> dict:
+    from bpy_extras import anim_utils
+
+    slot = action.slots[0]
+    bag = anim_utils.action_get_channelbag_for_slot(action, slot)
+    out = {}
+    for fc in bag.fcurves:
+        co = np.zeros(2 * len(fc.keyframe_points))
+        fc.keyframe_points.foreach_get("co", co)
+        out[(fc.data_path, fc.array_index)] = co
+    return out
+
+
+def test_blend_round_trip(mocap, tmp_path):
+    import bpy
+
+    source, out = tmp_path / "take.blend", tmp_path / "take_baked.blend"
+    _blend_with_clip(source, mocap("bandai-namco/dataset-1_walk_normal_001.bvh"))
+    original = _keys(bpy.data.objects["Performer"].animation_data.action)
+    before = digest(source)
+    proc = run("bake", source, "-o", out, "--report", tmp_path / "r.json")
+    assert proc.returncode == 0, proc.stderr
+    assert digest(source) == before
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    rig = bpy.data.objects["Performer"]
+    assert rig.animation_data.action.name.endswith(".mpcm")
+    assert rig.animation_data.action_slot is not None
+    src = bpy.data.actions[rig.animation_data.action.name[: -len(".mpcm")]]
+    assert src.use_fake_user
+    kept = _keys(src)
+    assert kept.keys() == original.keys()
+    assert all(np.array_equal(kept[k], original[k]) for k in kept)
+    assert "result" in rig.animation_data.action["mpcm"]["metrics"]
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["armatures"][0]["armature"] == "Performer"
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def test_blend_without_armature_is_a_clear_error(tmp_path):
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    empty = tmp_path / "empty.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(empty), compress=False)
+    proc = run("bake", empty, "-o", tmp_path / "o.blend")
+    assert proc.returncode == 2 and "no armature with an action" in proc.stderr
+    assert not (tmp_path / "o.blend").exists()
+
+
+def test_blender_command_handler_runs_the_cli(mocap, tmp_path):
+    """``blender -c mpcm ...`` calls the handler the extension registers."""
+    package = load_extension()
+    out = tmp_path / "hand.bvh"
+    assert package._cli_command(["bake", str(mocap("leap-hand/clenching.bvh")), "-o", str(out)]) == 0
+    assert len(read_bvh(str(out)).values) == 191
+    assert package._cli_command(["bake", str(out), "-o", str(out)]) == 2
