@@ -118,17 +118,27 @@ def bake_iter(
         if t % chunk == 0:
             yield t / frames
     t2 = time.perf_counter()
-    result_dofs, baseline_dofs = tracks[0], tracks[-1]
     reference = obs[:, 0]
-    named = {"result": result_dofs, "baseline": baseline_dofs, "reference": reference}
-    # One decode of all tracks stacked serves both the metrics and the result.
-    decoded = layout.decode(np.concatenate(list(named.values())), motion)
-    result = Motion(decoded.quats[:frames], decoded.locs[:frames], motion.fps)
-    scores = evaluate(skeleton, decoded, named, reference)
+    named = {"result": tracks[0], "baseline": tracks[-1], "reference": reference}
+    # One stacked decode serves the result and the metrics. In baseline mode the result
+    # is the baseline; at speed 1 the reference poses are the source's own.
+    own = {"result": tracks[0]}
+    if len(steppers) > 1:
+        own["baseline"] = tracks[-1]
+    if not (frames == motion.frame_count and np.array_equal(stamps, np.arange(frames))):
+        own["reference"] = reference
+    decoded = layout.decode(np.concatenate(list(own.values())), motion)
+    poses = {
+        name: Motion(decoded.quats[i * frames:(i + 1) * frames], decoded.locs[i * frames:(i + 1) * frames], motion.fps)
+        for i, name in enumerate(own)
+    }
+    poses.setdefault("baseline", poses["result"])
+    poses.setdefault("reference", motion)
+    scores = evaluate(skeleton, poses, named, reference)
     t3 = time.perf_counter()
     return BakeResult(
-        motion=result,
-        dofs=result_dofs,
+        motion=poses["result"],
+        dofs=tracks[0],
         time_stamps=stamps,
         metrics=scores,
         timings={
@@ -144,34 +154,39 @@ def bake_iter(
 
 def evaluate(
     skeleton: Skeleton,
-    decoded: Motion,
+    poses: dict[str, Motion],
     tracks: dict[str, np.ndarray],
     reference: np.ndarray,
 ) -> dict[str, dict[str, float]]:
     """Discontinuity and delay of each DOF track, on DOFs and on joint positions.
 
-    ``decoded`` holds the poses of all ``tracks`` stacked in order, so FK runs once
-    over the skeleton's depth levels for all of them.
+    ``poses`` holds each track's decoded motion; they run through FK as one stacked
+    take, one pass over the skeleton's depth levels for all of them.
     """
     names = list(tracks)
     frames = len(reference)
-    points = skeleton.points(decoded.quats, decoded.locs) / skeleton.size()
-    points = points.reshape(len(names), frames, -1)
+    fps = poses["reference"].fps
+    quats = np.concatenate([poses[n].quats for n in names])
+    locs = np.concatenate([poses[n].locs for n in names])
+    points = (skeleton.points(quats, locs) / skeleton.size()).reshape(len(names), frames, -1)
     ref_points = points[names.index("reference")]
+    # The reference is its own zero-delay alignment; the others share its spectrum.
+    moving = [n for n in names if n != "reference"]
+    lag_dofs = dict(zip(moving, metrics.delays([tracks[n] for n in moving], reference)))
+    lag_points = dict(zip(moving, metrics.delays([points[names.index(n)] for n in moving], ref_points)))
     out: dict[str, dict[str, float]] = {}
     for name, pts in zip(names, points):
         dofs = tracks[name]
-        is_ref = name == "reference"  # the reference is its own zero-delay alignment
-        lag_dof = 0.0 if is_ref else metrics.delay(dofs, reference)
-        lag_pos = 0.0 if is_ref else metrics.delay(pts, ref_points)
+        lag_dof = lag_dofs.get(name, 0.0)
+        lag_pos = lag_points.get(name, 0.0)
         err = pts.reshape(frames, -1, 3) - ref_points.reshape(frames, -1, 3)
         out[name] = {
             "discontinuity": metrics.discontinuity(dofs),
             "delay_frames": lag_dof,
-            "delay_seconds": lag_dof / decoded.fps,
+            "delay_seconds": lag_dof / fps,
             "position_discontinuity": metrics.discontinuity(pts),
             "position_delay_frames": lag_pos,
-            "position_delay_seconds": lag_pos / decoded.fps,
+            "position_delay_seconds": lag_pos / fps,
             "position_error": float(np.sqrt(np.mean(np.sum(err * err, axis=-1)))),
         }
     return out

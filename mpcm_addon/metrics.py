@@ -33,33 +33,35 @@ def discontinuity(signal: np.ndarray) -> float:
     return float(per_frame.mean()) if len(per_frame) else 0.0
 
 
-def lag_errors(result: np.ndarray, reference: np.ndarray, max_lag: int) -> tuple[np.ndarray, np.ndarray]:
+def lag_errors(results: list[np.ndarray], reference: np.ndarray, max_lag: int) -> tuple[np.ndarray, list[np.ndarray]]:
     """Mean squared misalignment of every dimension for every lag in ``[-max_lag, max_lag]``.
 
-    Returns ``(lags, errors)`` with ``errors`` of shape ``(D, 2 max_lag + 1)``.
+    Returns ``(lags, errors)``, one ``(D, 2 max_lag + 1)`` array per result.
     Cross-correlation by FFT plus prefix sums of the energies: O(D F log F) instead
-    of one pass over the data per lag, so a 100,000-frame take is measured in seconds.
+    of one pass over the data per lag, so a 100,000-frame take is measured in seconds;
+    the reference's spectrum is computed once for all results.
     """
-    x, y = flat(result), flat(reference)
-    frames = min(len(x), len(y))
-    x, y = x[:frames], y[:frames]
+    y = flat(reference)
+    frames = min([len(y)] + [len(r) for r in results])
+    y = y[:frames]
     size = scipy.fft.next_fast_len(2 * frames, real=True)
     lags = np.arange(-max_lag, max_lag + 1)
     pos = np.abs(lags)
-    err = np.empty((x.shape[1], len(lags)))
-    for start in range(0, x.shape[1], 64):  # dimension chunks bound the FFT memory
+    errs = [np.empty((y.shape[1], len(lags))) for _ in results]
+    for start in range(0, y.shape[1], 64):  # dimension chunks bound the FFT memory
         # Transposed copies put time on the contiguous axis, where the FFT is fastest.
-        xc = np.ascontiguousarray(x[:, start:start + 64].T)
         yc = np.ascontiguousarray(y[:, start:start + 64].T)
-        corr = scipy.fft.irfft(scipy.fft.rfft(xc, size, axis=-1) * np.conj(scipy.fft.rfft(yc, size, axis=-1)),
-                               size, axis=-1)[:, lags % size]
-        ex = np.concatenate((np.zeros((len(xc), 1)), np.cumsum(xc * xc, axis=1)), axis=1)
+        fy = np.conj(scipy.fft.rfft(yc, size, axis=-1))
         ey = np.concatenate((np.zeros((len(yc), 1)), np.cumsum(yc * yc, axis=1)), axis=1)
         # lag >= 0 compares x[lag:] with y[:F-lag]; lag < 0 compares x[:F+lag] with y[-lag:].
-        sx = np.where(lags >= 0, ex[:, frames:frames + 1] - ex[:, pos], ex[:, frames - pos])
         sy = np.where(lags >= 0, ey[:, frames - pos], ey[:, frames:frames + 1] - ey[:, pos])
-        err[start:start + 64] = (sx + sy - 2.0 * corr) / (frames - pos)
-    return lags, np.maximum(err, 0.0)
+        for result, err in zip(results, errs):
+            xc = np.ascontiguousarray(flat(result)[:frames, start:start + 64].T)
+            corr = scipy.fft.irfft(scipy.fft.rfft(xc, size, axis=-1) * fy, size, axis=-1)[:, lags % size]
+            ex = np.concatenate((np.zeros((len(xc), 1)), np.cumsum(xc * xc, axis=1)), axis=1)
+            sx = np.where(lags >= 0, ex[:, frames:frames + 1] - ex[:, pos], ex[:, frames - pos])
+            err[start:start + 64] = np.maximum((sx + sy - 2.0 * corr) / (frames - pos), 0.0)
+    return lags, errs
 
 
 def _best_lags(lags: np.ndarray, err: np.ndarray) -> np.ndarray:
@@ -85,22 +87,35 @@ def _best_lags(lags: np.ndarray, err: np.ndarray) -> np.ndarray:
 def delay_per_dimension(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None) -> np.ndarray:
     """Lag in frames of each dimension of ``result`` behind ``reference``; NaN where
     the reference does not move (no timing to measure)."""
-    frames = min(len(result), len(reference))
+    return _per_dimension([result], reference, max_lag)[0]
+
+
+def _per_dimension(results: list[np.ndarray], reference: np.ndarray, max_lag: int | None) -> list[np.ndarray]:
+    frames = min([len(reference)] + [len(r) for r in results])
     if max_lag is None:
         max_lag = max(1, min(frames // 3, 240))
-    lags, err = lag_errors(result, reference, max_lag)
-    out = _best_lags(lags, err)
+    lags, errs = lag_errors(results, reference, max_lag)
     ref = flat(reference)[:frames]
     spread = ref.max(axis=0) - ref.min(axis=0)
-    out[spread <= 1e-9 * max(float(spread.max(initial=0.0)), 1e-300)] = np.nan
+    still = spread <= 1e-9 * max(float(spread.max(initial=0.0)), 1e-300)
+    out = []
+    for err in errs:
+        per_dim = _best_lags(lags, err)
+        per_dim[still] = np.nan
+        out.append(per_dim)
     return out
 
 
-def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None) -> float:
-    """Lag of ``result`` behind ``reference`` in frames: the median over moving DOFs
+def delays(results: list[np.ndarray], reference: np.ndarray, max_lag: int | None = None) -> list[float]:
+    """Lag of each result behind ``reference`` in frames: the median over moving DOFs
     of each DOF's own lag, so neither units nor a few large DOFs dominate."""
-    per_dim = delay_per_dimension(result, reference, max_lag)
-    return float(np.nanmedian(per_dim)) if np.any(np.isfinite(per_dim)) else 0.0
+    return [float(np.nanmedian(d)) if np.any(np.isfinite(d)) else 0.0
+            for d in _per_dimension(results, reference, max_lag)]
+
+
+def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None) -> float:
+    """Lag of one result behind ``reference`` (see :func:`delays`)."""
+    return delays([result], reference, max_lag)[0]
 
 
 def summary(signal: np.ndarray, reference: np.ndarray) -> dict[str, float]:

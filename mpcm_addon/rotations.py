@@ -15,11 +15,45 @@ from scipy.spatial.transform import Rotation
 TWO_PI = 2.0 * np.pi
 
 
+def _axis_quat(axis: str, angle: np.ndarray) -> np.ndarray:
+    q = np.zeros(angle.shape + (4,))
+    q[..., "xyz".index(axis.lower())] = np.sin(0.5 * angle)
+    q[..., 3] = np.cos(0.5 * angle)
+    return q
+
+
 def quat_from_euler(angles: np.ndarray, seq: str) -> np.ndarray:
-    """Euler angles (radians, ``(..., 3)`` in the order of ``seq``) to quaternions."""
-    shape = angles.shape[:-1]
-    flat = Rotation.from_euler(seq, angles.reshape(-1, 3)).as_quat()
-    return flat.reshape(shape + (4,))
+    """Euler angles (radians, ``(..., 3)`` in the order of ``seq``) to quaternions.
+
+    Intrinsic ``"ZXY"`` is ``qZ * qX * qY``; extrinsic ``"zxy"`` is ``qY * qX * qZ``.
+    """
+    parts = [_axis_quat(axis, angles[..., i]) for i, axis in enumerate(seq)]
+    if seq.islower():
+        parts.reverse()
+    return quat_multiply(quat_multiply(parts[0], parts[1]), parts[2])
+
+
+def _matrix_to_euler(m: np.ndarray, seq: str) -> np.ndarray:
+    """Principal Tait-Bryan angles of rotation matrices ``(..., 3, 3)``.
+
+    For ``R = R_i(a) R_j(b) R_k(c)`` (intrinsic order i, j, k) with parity ``s``:
+    ``b = asin(s R[i,k])``, ``a = atan2(-s R[j,k], R[k,k])``, ``c = atan2(-s R[i,j], R[i,i])``;
+    at gimbal lock ``c = 0`` and ``a = atan2(s R[k,j], R[j,j])``. An extrinsic sequence
+    is the reversed intrinsic one with the angles reversed.
+    """
+    intrinsic = seq.upper() if seq.isupper() else seq.upper()[::-1]
+    i, j, k = ("XYZ".index(c) for c in intrinsic)
+    s = 1.0 if (j - i) % 3 == 1 else -1.0
+    sin_b = np.clip(s * m[..., i, k], -1.0, 1.0)
+    b = np.arcsin(sin_b)
+    a = np.arctan2(-s * m[..., j, k], m[..., k, k])
+    c = np.arctan2(-s * m[..., i, j], m[..., i, i])
+    locked = np.abs(sin_b) > 1.0 - 1e-12
+    if np.any(locked):
+        a = np.where(locked, np.arctan2(s * m[..., k, j], m[..., j, j]), a)
+        c = np.where(locked, 0.0, c)
+    out = np.stack((a, b, c), axis=-1)
+    return out if seq.isupper() else out[..., ::-1]
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
@@ -69,8 +103,7 @@ def euler_nearest(quat: np.ndarray, seq: str, near: np.ndarray | None = None) ->
     principal triple is returned and unwrapped along the first axis so that curves
     never jump by 360 degrees.
     """
-    shape = quat.shape[:-1]
-    principal = Rotation.from_quat(quat.reshape(-1, 4)).as_euler(seq).reshape(shape + (3,))
+    principal = _matrix_to_euler(quat_to_matrix(quat), seq)
     if near is None:
         return np.unwrap(principal, axis=0) if principal.ndim > 1 else principal
     other = principal + np.array([np.pi, 0.0, np.pi])

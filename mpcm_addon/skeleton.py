@@ -44,36 +44,30 @@ class Skeleton:
     def index(self, name: str) -> int:
         return self.names.index(name)
 
-    def world_transforms(self, quats: np.ndarray, locs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World rotations ``(F, B, 3, 3)`` and head positions ``(F, B, 3)``.
+    def world_transforms(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
+        """World transforms ``(F, B, 4, 4)`` of every bone (rotation and head position).
 
         Bones at one depth are computed together, so the Python loop runs over tree
-        depth (about 10 for a human), never over bones.
+        depth (about 10 for a human), never over bones; one 4x4 product per level
+        carries rotation and position at once.
         """
-        local_rot = np.matmul(self.rest_rotation, quat_to_matrix(quats))
-        local_pos = self.rest_offset + np.matmul(self.rest_rotation, locs[..., None])[..., 0]
-        world_rot = np.empty_like(local_rot)
-        world_pos = np.empty_like(local_pos)
-        for level in self._levels:
-            par = self.parents[level]
-            roots = par < 0
-            if roots.any():
-                idx = level[roots]
-                world_rot[:, idx] = local_rot[:, idx]
-                world_pos[:, idx] = local_pos[:, idx]
-            idx, par = level[~roots], par[~roots]
-            if len(idx):
-                parent_rot = world_rot[:, par]
-                world_rot[:, idx] = np.matmul(parent_rot, local_rot[:, idx])
-                world_pos[:, idx] = world_pos[:, par] + np.matmul(parent_rot, local_pos[:, idx, :, None])[..., 0]
-        return world_rot, world_pos
+        frames, bones = quats.shape[:2]
+        local = np.zeros((frames, bones, 4, 4))
+        local[..., :3, :3] = np.matmul(self.rest_rotation, quat_to_matrix(quats))
+        local[..., :3, 3] = self.rest_offset + np.matmul(self.rest_rotation, locs[..., None])[..., 0]
+        local[..., 3, 3] = 1.0
+        world = local  # filled in place, parents first
+        for level in self._levels[1:]:
+            world[:, level] = np.matmul(world[:, self.parents[level]], local[:, level])
+        return world
 
     def points(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
         """World positions ``(F, P, 3)`` of every bone head and every bone tip."""
         has_tip = ~np.isnan(self.tips[:, 0])
         out = []
         for start in range(0, len(quats), FK_CHUNK):
-            rot, pos = self.world_transforms(quats[start:start + FK_CHUNK], locs[start:start + FK_CHUNK])
+            world = self.world_transforms(quats[start:start + FK_CHUNK], locs[start:start + FK_CHUNK])
+            rot, pos = world[..., :3, :3], world[..., :3, 3]
             tips = pos[:, has_tip] + np.matmul(rot[:, has_tip], self.tips[has_tip, :, None])[..., 0]
             out.append(np.concatenate((pos, tips), axis=1))
         return np.concatenate(out, axis=0) if out else np.zeros((0, 0, 3))

@@ -292,9 +292,9 @@ def test_read_armature_matches_blender_pose(bridge, relative, rotate_mode):
     blender = pose_matrices(obj, frames)
     order = [clip.skeleton.index(pb.name) for pb in obj.pose.bones]
     k = np.array(frames) - first
-    rot, pos = clip.skeleton.world_transforms(clip.motion.quats[k], clip.motion.locs[k])
-    np.testing.assert_allclose(rot[:, order], blender[..., :3, :3], atol=1e-5)
-    np.testing.assert_allclose(pos[:, order], blender[..., :3, 3], atol=1e-6 * clip.skeleton.size())
+    world = clip.skeleton.world_transforms(clip.motion.quats[k], clip.motion.locs[k])
+    np.testing.assert_allclose(world[:, order, :3, :3], blender[..., :3, :3], atol=1e-5)
+    np.testing.assert_allclose(world[:, order, :3, 3], blender[..., :3, 3], atol=1e-6 * clip.skeleton.size())
 
 
 def test_read_armature_evaluates_sparse_and_modified_curves(bridge):
@@ -313,8 +313,8 @@ def test_read_armature_evaluates_sparse_and_modified_curves(bridge):
     blender = pose_matrices(obj, frames)
     order = [clip.skeleton.index(pb.name) for pb in obj.pose.bones]
     k = np.array(frames) - clip.frame_start
-    rot, _ = clip.skeleton.world_transforms(clip.motion.quats[k], clip.motion.locs[k])
-    np.testing.assert_allclose(rot[:, order], blender[..., :3, :3], atol=1e-5)
+    world = clip.skeleton.world_transforms(clip.motion.quats[k], clip.motion.locs[k])
+    np.testing.assert_allclose(world[:, order, :3, :3], blender[..., :3, :3], atol=1e-5)
 
 
 def test_dof_bones_of_bandai_kick(bridge):

@@ -260,7 +260,7 @@ def test_engine_never_imports_blender():
 def test_fft_lag_errors_match_direct_computation():
     rng = np.random.default_rng(5)
     x, y = rng.normal(size=(200, 7)), rng.normal(size=(200, 7))
-    lags, err = metrics.lag_errors(x, y, 20)
+    lags, (err,) = metrics.lag_errors([x], y, 20)
     for lag, e in zip(lags, err.T):
         d = x[lag:] - y[:200 - lag] if lag >= 0 else x[:200 + lag] - y[-lag:]
         np.testing.assert_allclose(e, np.mean(d * d, axis=0), rtol=1e-9)
@@ -291,3 +291,18 @@ def test_fused_exact_step_equals_explicit_matcher_step():
         free = bundles.predict(x, now, force)
         x = bundles.predict(x, now + explicit.solve(target - free), force)
         np.testing.assert_allclose(stepper.step(now, target, force), x, atol=1e-12)
+
+
+@pytest.mark.parametrize("seq", ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "xyz", "xzy", "yxz", "yzx", "zxy", "zyx"])
+def test_euler_conversions_agree_with_scipy_including_gimbal_lock(seq):
+    rng = np.random.default_rng(4)
+    angles = rng.uniform(-np.pi, np.pi, size=(300, 3))
+    angles[:, 1] /= 2.0
+    angles[:10, 1] = np.pi / 2  # exact gimbal lock
+    angles[10:20, 1] = -np.pi / 2
+    ours = quat_from_euler(angles, seq)
+    theirs = Rotation.from_euler(seq, angles).as_quat()
+    assert np.allclose(np.abs(np.sum(ours * theirs, axis=-1)), 1.0, atol=1e-12)
+    back = euler_nearest(ours, seq, np.zeros_like(angles))
+    again = quat_from_euler(back, seq)
+    assert np.allclose(np.abs(np.sum(again * ours, axis=-1)), 1.0, atol=1e-9)
