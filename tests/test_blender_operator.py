@@ -293,8 +293,8 @@ def test_read_armature_matches_blender_pose(bridge, relative, rotate_mode):
     order = [clip.skeleton.index(pb.name) for pb in obj.pose.bones]
     k = np.array(frames) - first
     world = clip.skeleton.world_transforms(clip.motion.quats[k], clip.motion.locs[k])
-    np.testing.assert_allclose(world[:, order, :3, :3], blender[..., :3, :3], atol=1e-5)
-    np.testing.assert_allclose(world[:, order, :3, 3], blender[..., :3, 3], atol=1e-6 * clip.skeleton.size())
+    np.testing.assert_allclose(world[:, order][..., :3, :3], blender[..., :3, :3], atol=1e-5)
+    np.testing.assert_allclose(world[:, order][..., :3, 3], blender[..., :3, 3], atol=1e-6 * clip.skeleton.size())
 
 
 def test_read_armature_evaluates_sparse_and_modified_curves(bridge):
@@ -314,7 +314,7 @@ def test_read_armature_evaluates_sparse_and_modified_curves(bridge):
     order = [clip.skeleton.index(pb.name) for pb in obj.pose.bones]
     k = np.array(frames) - clip.frame_start
     world = clip.skeleton.world_transforms(clip.motion.quats[k], clip.motion.locs[k])
-    np.testing.assert_allclose(world[:, order, :3, :3], blender[..., :3, :3], atol=1e-5)
+    np.testing.assert_allclose(world[:, order][..., :3, :3], blender[..., :3, :3], atol=1e-5)
 
 
 def test_dof_bones_of_bandai_kick(bridge):
