@@ -160,15 +160,13 @@ def evaluate(
 ) -> dict[str, dict[str, float]]:
     """Discontinuity and delay of each DOF track, on DOFs and on joint positions.
 
-    ``poses`` holds each track's decoded motion; they run through FK as one stacked
-    take, one pass over the skeleton's depth levels for all of them.
+    ``poses`` holds each track's decoded motion.
     """
     names = list(tracks)
-    frames = len(reference)
     fps = poses["reference"].fps
-    quats = np.concatenate([poses[n].quats for n in names])
-    locs = np.concatenate([poses[n].locs for n in names])
-    points = (skeleton.points(quats, locs) / skeleton.size()).reshape(len(names), frames, -1)
+    frames = len(reference)
+    points = np.stack([skeleton.points(poses[n].quats, poses[n].locs).reshape(frames, -1) for n in names])
+    points /= skeleton.size()
     ref_points = points[names.index("reference")]
     # The reference is its own zero-delay alignment; the others share its spectrum.
     moving = [n for n in names if n != "reference"]
