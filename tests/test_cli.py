@@ -173,3 +173,21 @@ def test_blender_command_handler_runs_the_cli(mocap, tmp_path):
     assert package._cli_command(["bake", str(mocap("leap-hand/clenching.bvh")), "-o", str(out)]) == 0
     assert len(read_bvh(str(out)).values) == 191
     assert package._cli_command(["bake", str(out), "-o", str(out)]) == 2
+
+
+def test_launcher_says_clearly_when_python_311_is_missing(tmp_path):
+    """``./mpcm`` on a machine without Python 3.11: one clear line, exit 2, no venv made."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for tool in ("dirname", "cmp", "cp", "cat"):
+        (bin_dir / tool).symlink_to(Path("/usr/bin") / tool if (Path("/usr/bin") / tool).exists()
+                                    else Path("/bin") / tool)
+    fake = bin_dir / "python3"
+    fake.write_text("#!/bin/sh\nexit 1\n")  # a Python that is not 3.11
+    fake.chmod(0o755)
+    venv = tmp_path / "venv"
+    proc = subprocess.run(["/bin/bash", str(ROOT / "mpcm"), "test"], capture_output=True, text=True,
+                          env={"PATH": str(bin_dir), "MPCM_VENV": str(venv)}, timeout=60)
+    assert proc.returncode == 2
+    assert "Python 3.11 is required" in proc.stderr
+    assert not venv.exists()
