@@ -121,10 +121,12 @@ def e2e() -> None:
     load_package()
     from mpcm.benchmarks.blender_e2e import compare_with_butterworth
 
-    ours, blender, detail = compare_with_butterworth(str(path))
+    ours, floor, blender, detail = compare_with_butterworth(str(path))
     print(f"MPCM bake (read + bake + metrics + write): {ours * 1000:8.2f} ms  [{detail}]")
+    print(f"  of which read + write alone (no engine):  {floor * 1000:8.2f} ms")
     print(f"Blender Butterworth smooth, same F-curves: {blender * 1000:8.2f} ms")
-    print(f"  ratio {ours / blender:.2f}x; target <= 3x: {verdict(ours <= 3 * blender)}")
+    print(f"  ratio {ours / blender:.2f}x (I/O floor alone {floor / blender:.2f}x); "
+          f"target <= 3x: {verdict(ours <= 3 * blender)}")
 
 
 def synthetic_take(frames: int, bones: int = 60, seed: int = 1) -> tuple[Skeleton, Motion, list, list]:

@@ -12,8 +12,10 @@ import time
 import addon_utils
 import bpy
 
+import numpy as np
+
 from .. import bridge
-from ..mpcm_addon import BakeSettings
+from ..mpcm_addon import BakeResult, BakeSettings
 
 REPEATS = 5
 
@@ -35,11 +37,34 @@ def _graph_editor_override() -> dict:
     return {"window": window, "screen": window.screen, "area": area, "region": region}
 
 
-def compare_with_butterworth(path: str) -> tuple[float, float, str]:
-    """Best-of-N seconds for the MPCM bake and for Butterworth on the same F-curves."""
+def _io_floor(rig: bpy.types.Object) -> float:
+    """Best-of-N seconds to read the action and write it back unchanged: no engine at all.
+
+    This is what Blender's F-curve API costs for the same channels, the floor under
+    any bake that writes a new action.
+    """
+    source, slot = rig.animation_data.action, rig.animation_data.action_slot
+    best = float("inf")
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        clip = bridge.read_armature(rig)
+        unchanged = BakeResult(clip.motion, np.zeros((clip.frame_count, 0)), np.arange(clip.frame_count, dtype=float),
+                               {}, {}, {}, 0)
+        action = bridge.write_action(clip, unchanged, {})
+        best = min(best, time.perf_counter() - start)
+        rig.animation_data.action = source
+        rig.animation_data.action_slot = slot
+        bpy.data.actions.remove(action)
+    return best
+
+
+def compare_with_butterworth(path: str) -> tuple[float, float, float, str]:
+    """Best-of-N seconds for the MPCM bake, for the I/O alone, and for Butterworth on
+    the same F-curves."""
     rig = _import(path)
     source = rig.animation_data.action
     slot = rig.animation_data.action_slot
+    floor = _io_floor(rig)
     ours = float("inf")
     for _ in range(REPEATS):
         start = time.perf_counter()
@@ -65,4 +90,4 @@ def compare_with_butterworth(path: str) -> tuple[float, float, str]:
         if outcome != {'FINISHED'}:
             raise RuntimeError(f"Butterworth smooth did not run: {outcome}")
         bpy.ops.ed.undo_push()
-    return ours, theirs, detail
+    return ours, floor, theirs, detail
