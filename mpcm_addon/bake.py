@@ -15,7 +15,10 @@ import numpy as np
 
 from . import metrics
 from .bundles import BundleParams, DiscreteBundles
+from .constraints import ConstraintSettings
+from .contacts import ContactError
 from .dofs import DofLayout
+from .environment import ConstraintError, Environment, constraint_metrics
 from .matchers import SOLVERS, Matcher
 from .provider import SPEED_RANGE, Provider
 from .skeleton import Motion, Skeleton
@@ -39,6 +42,7 @@ class BakeSettings:
     speed: float = 1.0  # playback speed of the capture, 0.5-2.0
     velocity_weight: float = 1.0  # matcher weight of velocity vs position error
     bone_weights: dict[str, float] = field(default_factory=dict)  # per-bone weight overrides
+    constraints: ConstraintSettings = field(default_factory=ConstraintSettings)  # ground, footskate, pushes
 
     def validate(self, bone_names: list[str] | None = None) -> None:
         def need(ok: bool, message: str) -> None:
@@ -87,15 +91,17 @@ def bake_iter(
     rot_bones,
     loc_bones,
     settings: BakeSettings,
+    obstacles: list | None = None,
 ) -> Generator[float, None, BakeResult]:
-    """Bake ``motion``; yields progress in [0, 1), returns a ``BakeResult``."""
+    """Bake ``motion``; yields progress in [0, 1), returns a ``BakeResult``.
+
+    ``obstacles`` are ``obstacles.MeshObstacle`` in the skeleton's space.
+    """
     settings.validate(skeleton.names)
     t0 = time.perf_counter()
     layout = DofLayout.fit(motion, rot_bones, loc_bones)
     reference_dofs = layout.encode(motion)
     provider = Provider(reference_dofs, motion.fps, settings.speed)
-    stamps = provider.time_stamps()
-    obs = provider.observe(stamps)  # (T, 2, n)
     dt = 1.0 / motion.fps
     bundles = DiscreteBundles.build(
         dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping)
@@ -104,21 +110,28 @@ def bake_iter(
     if settings.mode == "mpcm":
         matcher = Matcher(bundles, dt, settings.solver, int(settings.iterations), settings.velocity_weight)
         steppers.insert(0, OnlineStepper(bundles, matcher, "mpcm"))
-    frames = len(stamps)
-    tracks = np.empty((len(steppers), frames, layout.size))
-    for k, stepper in enumerate(steppers):
-        stepper.reset(obs[0])
-        tracks[k, 0] = obs[0, 0]
+    env = None
+    if settings.constraints.active or obstacles:
+        try:
+            obstacle_set = None
+            if obstacles:
+                from .obstacles import ObstacleSet  # built only when there are obstacles
+
+                obstacle_set = ObstacleSet(obstacles)
+            env = Environment(skeleton, layout, motion, settings.constraints, obstacle_set, bundles.weights)
+        except (ConstraintError, ContactError) as exc:
+            raise SettingsError(str(exc)) from None
     t1 = time.perf_counter()
-    chunk = max(1, frames // PROGRESS_STEPS)
-    for t in range(1, frames):
-        now, target = obs[t - 1], obs[t]
-        for k, stepper in enumerate(steppers):
-            tracks[k, t] = stepper.step(now, target)[0]
-        if t % chunk == 0:
-            yield t / frames
+    if env is None:
+        stamps = provider.time_stamps()
+        obs = provider.observe(stamps)  # (T, 2, n)
+        tracks = yield from _run(steppers, obs)
+    else:
+        stamps, obs, tracks = yield from _run_constrained(steppers, provider, env)
+    frames = len(stamps)
     t2 = time.perf_counter()
-    reference = obs[:, 0]
+    # The reference is the capture at the time stamps, before any constraint correction.
+    reference = provider.observe(stamps)[:, 0] if env is not None else obs[:, 0]
     named = {"result": tracks[0], "baseline": tracks[-1], "reference": reference}
     # One stacked decode serves the result and the metrics. In baseline mode the result
     # is the baseline; at speed 1 the reference poses are the source's own.
@@ -135,6 +148,10 @@ def bake_iter(
     poses.setdefault("baseline", poses["result"])
     poses.setdefault("reference", motion)
     scores = evaluate(skeleton, poses, named, reference)
+    if env is not None:
+        for name, values in constraint_metrics(env, poses, stamps).items():
+            scores[name].update(values)
+        scores["result"]["recovery_frames"] = env.recovery_frames()
     t3 = time.perf_counter()
     return BakeResult(
         motion=poses["result"],
@@ -145,11 +162,60 @@ def bake_iter(
             "setup": t1 - t0,
             "steps": t2 - t1,
             "metrics": t3 - t2,
-            "per_frame_ms": 1000.0 * (t2 - t1) / max(1, frames - 1) / len(steppers),
+            "per_frame_ms": 1000.0 * (t2 - t1) / max(1, frames - 1),  # all steppers + environment
         },
         settings=settings.as_dict(),
         dof_count=layout.size,
     )
+
+
+def _run(steppers: list[OnlineStepper], obs: np.ndarray) -> Generator[float, None, np.ndarray]:
+    """Step every stepper through precomputed observations; returns ``(S, T, n)`` positions."""
+    frames = len(obs)
+    tracks = np.empty((len(steppers), frames, obs.shape[-1]))
+    for k, stepper in enumerate(steppers):
+        stepper.reset(obs[0])
+        tracks[k, 0] = obs[0, 0]
+    chunk = max(1, frames // PROGRESS_STEPS)
+    for t in range(1, frames):
+        now, target = obs[t - 1], obs[t]
+        for k, stepper in enumerate(steppers):
+            tracks[k, t] = stepper.step(now, target)[0]
+        if t % chunk == 0:
+            yield t / frames
+    return tracks
+
+
+def _run_constrained(
+    steppers: list[OnlineStepper], provider: Provider, env: Environment
+) -> Generator[float, None, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The online loop with the environment: the time stamp advances frame by frame
+    (waiting while a pushed chain recovers), the observation is corrected for the
+    constraints and the environmental forces act on the bundles."""
+    last, speed = provider.last, provider.speed
+    limit = int(np.ceil(last / speed)) + 1 + env.max_frames_waited * max(1, len(env.pushes))
+    xi, t = 0.0, 0
+    now = env.target(0, xi, provider.observe(xi))
+    for stepper in steppers:
+        stepper.reset(now)
+    stamps, obs, tracks = [xi], [now], [[now[0].copy()] for _ in steppers]
+    chunk = max(1.0, last / PROGRESS_STEPS)
+    next_report = chunk
+    while (xi < last or env.waiting) and t < limit:
+        t += 1
+        rate = env.rate(t, steppers[0].perturbation)
+        xi = min(xi + speed * rate, last)
+        target = env.target(t, xi, provider.observe(xi))
+        forces = env.forces(t, [s.perturbation for s in steppers])
+        for k, stepper in enumerate(steppers):
+            tracks[k].append(stepper.step(now, target, forces[k])[0].copy())
+        now = target
+        stamps.append(xi)
+        obs.append(target)
+        if xi >= next_report:
+            next_report += chunk
+            yield min(xi / last, 0.99)
+    return np.array(stamps), np.array(obs), np.array(tracks)
 
 
 def evaluate(
@@ -190,9 +256,11 @@ def evaluate(
     return out
 
 
-def bake(skeleton: Skeleton, motion: Motion, rot_bones, loc_bones, settings: BakeSettings) -> BakeResult:
+def bake(
+    skeleton: Skeleton, motion: Motion, rot_bones, loc_bones, settings: BakeSettings, obstacles: list | None = None
+) -> BakeResult:
     """Run ``bake_iter`` to completion."""
-    gen = bake_iter(skeleton, motion, rot_bones, loc_bones, settings)
+    gen = bake_iter(skeleton, motion, rot_bones, loc_bones, settings, obstacles)
     while True:
         try:
             next(gen)

@@ -4,9 +4,16 @@ The batch bake drives this same object frame by frame, so environmental forces a
 a live mode plug into one loop.
 
 For the baseline and for the ``exact`` matcher the whole frame is linear in
-``z = [x, y_now, y_next, f]``, so it is precomputed as one ``(2, 7)`` matrix per DOF
+``z = [x, y_now, y_next]``, so it is precomputed as one ``(2, 6)`` matrix per DOF
 and a frame is a single batched product (a few microseconds for 100 DOFs). The
 iterative ``gd``/``cg`` matchers run their iterations explicitly.
+
+Environmental forces (paper eq. 15) act on the bundles through a separate
+perturbation state, ``p+ = Phi p + g f``: the bundles are linear, so their response
+to the forces adds to their tracking motion, and the matchers, which do not model
+the forces, keep tracking the capture while the perturbation rises and decays with
+the bundles' own mass, spring and LQR feedback. A push therefore deflects a heavy
+chain further and for longer than a light one, and the recovery is smooth.
 """
 
 from __future__ import annotations
@@ -35,27 +42,31 @@ class OnlineStepper:
         self.mode = mode
         n = bundles.size
         self.state = np.zeros((2, n))
-        self._z = np.zeros((7, n))
+        self.nominal = np.zeros((2, n))  # the tracking motion the matcher sees
+        self.perturbation = np.zeros((2, n))  # the response to environmental forces
+        self._z = np.zeros((6, n))
         self._linear = self._linear_map()
 
     def _linear_map(self) -> np.ndarray | None:
-        """``(2, 7, n)`` map from ``[x, y_now, y_next, f]`` to the next state, if linear."""
+        """``(2, 6, n)`` map from ``[x, y_now, y_next]`` to the next state, if linear."""
         b = self.bundles
         n = b.size
-        force = b.force[:, None, :]
         if self.mode == "baseline":
             # Desired state = the observation itself.
-            return np.concatenate((b.phi, np.zeros((2, 2, n)), b.gamma, force), axis=1)
+            return np.concatenate((b.phi, np.zeros((2, 2, n)), b.gamma), axis=1)
         if self.matcher.solver != "exact":
             return None
-        # delta = P (y_next - free), free = Phi x + Gamma y_now + g f; x+ = free + Gamma delta.
+        # delta = P (y_next - free), free = Phi x + Gamma y_now; x+ = free + Gamma delta.
         g = _matmul(b.gamma, self.matcher.exact_map)
         keep = np.eye(2)[:, :, None] - g
-        return np.concatenate((_matmul(keep, b.phi), _matmul(keep, b.gamma), g, _matmul(keep, force)), axis=1)
+        return np.concatenate((_matmul(keep, b.phi), _matmul(keep, b.gamma), g), axis=1)
 
     def reset(self, observation: np.ndarray) -> None:
-        """Start on the capture: state = observation ``(2, n)``."""
-        self.state = np.array(observation, dtype=np.float64)
+        """Start on the capture: state = observation ``(2, n)``, no perturbation."""
+        self.nominal = np.array(observation, dtype=np.float64)
+        self.perturbation = np.zeros_like(self.nominal)
+        self.state = self.nominal.copy()
+        self._perturbed = False
         if self.matcher is not None:
             self.matcher.reset()
 
@@ -66,17 +77,28 @@ class OnlineStepper:
         next; ``force`` (n,) is the environmental force on each DOF for this frame.
         In ``mpcm`` mode the matcher offsets the desired state so that the predicted
         next state meets ``target``; in ``baseline`` mode the bundles chase ``target``
-        directly.
+        directly. The force acts on the bundles in both modes; the matcher's
+        prediction leaves it out.
         """
         if self._linear is not None:
             z = self._z
-            z[0:2] = self.state
+            z[0:2] = self.nominal
             z[2:4] = now
             z[4:6] = target
-            z[6] = 0.0 if force is None else force
-            self.state = np.einsum("ijn,jn->in", self._linear, z)
-            return self.state
-        free = self.bundles.predict(self.state, now, force)
-        desired = now + self.matcher.solve(target - free)
-        self.state = self.bundles.predict(self.state, desired, force)
+            self.nominal = np.einsum("ijn,jn->in", self._linear, z)
+        else:
+            free = self.bundles.predict(self.nominal, now)
+            desired = now + self.matcher.solve(target - free)
+            self.nominal = self.bundles.predict(self.nominal, desired)
+        if force is not None or self._perturbed:
+            b = self.bundles
+            p = self.perturbation
+            p = (b.phi * p[None]).sum(axis=1)
+            if force is not None:
+                p += b.force * force
+            self.perturbation = p
+            self._perturbed = True
+            self.state = self.nominal + p
+        else:
+            self.state = self.nominal
         return self.state

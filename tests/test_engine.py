@@ -288,9 +288,29 @@ def test_fused_exact_step_equals_explicit_matcher_step():
     stepper.reset(x)
     for _ in range(20):
         now, target, force = rng.normal(size=(2, 9)), rng.normal(size=(2, 9)), rng.normal(size=9)
-        free = bundles.predict(x, now, force)
-        x = bundles.predict(x, now + explicit.solve(target - free), force)
-        np.testing.assert_allclose(stepper.step(now, target, force), x, atol=1e-12)
+        free = bundles.predict(x, now)
+        x = bundles.predict(x, now + explicit.solve(target - free))
+        np.testing.assert_allclose(stepper.step(now, target), x, atol=1e-12)
+
+
+def test_forces_perturb_the_bundles_and_decay_with_their_dynamics():
+    """A short push moves heavier bundles less but for longer; then they return smoothly."""
+    dt = 1 / 60
+    swings, peaks = [], []
+    for weight in (1.0, 4.0):
+        bundles = DiscreteBundles.build(np.full(3, weight), dt)
+        stepper = OnlineStepper(bundles, Matcher(bundles, dt, "exact"), "mpcm")
+        still = np.zeros((2, 3))
+        stepper.reset(still)
+        path = [stepper.step(still, still, np.array([20.0, 0.0, -20.0]) if t < 10 else None)[0].copy()
+                for t in range(240)]
+        path = np.array(path)
+        swings.append(np.abs(path[:, 0]).max())
+        peaks.append(int(np.argmax(np.abs(path[:, 0]))))
+        assert path[9, 0] > 0.0 and path[9, 2] < 0.0 and path[9, 1] == 0.0
+        assert abs(path[-1, 0]) < 0.02 * swings[-1]  # recovered
+        assert np.abs(np.diff(path[:, 0], 2)).max() < 0.1 * swings[-1]  # smoothly
+    assert swings[1] < swings[0] and peaks[1] > peaks[0]
 
 
 @pytest.mark.parametrize("seq", ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "xyz", "xzy", "yxz", "yzx", "zxy", "zyx"])

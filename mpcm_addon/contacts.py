@@ -1,0 +1,129 @@
+"""Foot contacts and the ground: which points are planted when, and where the floor is.
+
+Contacts are detected on the capture itself, from each contact point's height above
+its own lowest level and its speed, with thresholds in body sizes, hysteresis (a
+contact starts below the lower thresholds and ends above the upper ones) and a
+minimum duration. Per-bone frame ranges force a contact on; excluded bones are
+never contacts.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from .skeleton import Skeleton
+
+CONTACT_NAMES = re.compile(r"foot|toe|ankle|heel|paw|hoof", re.IGNORECASE)
+# Thresholds in body sizes (and body sizes per second).
+ENTER_HEIGHT, EXIT_HEIGHT = 0.02, 0.035
+ENTER_SPEED, EXIT_SPEED = 0.25, 0.45
+MIN_SECONDS = 0.08
+GROUND_PERCENTILE = 10.0
+
+
+class ContactError(ValueError):
+    """A contact bone that does not exist, or a bad frame range."""
+
+
+@dataclass
+class Contacts:
+    bones: np.ndarray  # (K,) bone index of each contact point
+    offsets: np.ndarray  # (K, 3) point in the bone's frame (its tip, or its head)
+    planted: np.ndarray  # (F, K) bool, on source frames
+    names: list[str]
+
+    @property
+    def count(self) -> int:
+        return len(self.bones)
+
+
+def contact_bones(skeleton: Skeleton, names: list[str] | None, excluded: list[str] = ()) -> list[int]:
+    """Bones used as contacts: ``names`` if given, else bones named like feet and toes."""
+    if names is not None:
+        unknown = [n for n in names if n not in skeleton.names]
+        if unknown:
+            raise ContactError(f"unknown contact bone(s): {', '.join(unknown)}")
+        chosen = [skeleton.index(n) for n in names]
+    else:
+        chosen = [i for i, n in enumerate(skeleton.names) if CONTACT_NAMES.search(n)]
+    return [b for b in chosen if skeleton.names[b] not in set(excluded)]
+
+
+def contact_points(skeleton: Skeleton, bones: list[int]) -> np.ndarray:
+    """The point of each contact bone that touches the floor: its tip (a toe end), else its head."""
+    tips = skeleton.tips[bones]
+    return np.where(np.isnan(tips), 0.0, tips)
+
+
+def world_points(world: np.ndarray, bones: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Points ``offsets`` (K, 3) on ``bones`` (K,) through world transforms ``(..., B, 4, 4)``."""
+    w = world[..., bones, :, :]
+    return w[..., :3, 3] + np.einsum("...kij,kj->...ki", w[..., :3, :3], offsets)
+
+
+def _hysteresis(low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Contact state per frame: on when ``low`` holds, held until ``high`` stops holding."""
+    state = np.zeros(low.shape, dtype=bool)
+    on = np.zeros(low.shape[1], dtype=bool)
+    for t in range(len(low)):  # a state machine over time, vectorised over contacts (setup only)
+        on = np.where(on, high[t], low[t])
+        state[t] = on
+    return state
+
+
+def _drop_short(planted: np.ndarray, min_frames: int) -> np.ndarray:
+    out = planted.copy()
+    for k in range(planted.shape[1]):  # per contact run-lengths, once per bake
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], planted[:, k].astype(int), [0]))))
+        for start, stop in zip(edges[::2], edges[1::2]):
+            if stop - start < min_frames:
+                out[start:stop, k] = False
+    return out
+
+
+def detect(
+    skeleton: Skeleton,
+    world: np.ndarray,
+    bones: list[int],
+    fps: float,
+    ranges: dict[str, list[tuple[int, int]]] | None = None,
+) -> Contacts:
+    """Planted frames of each contact bone over the capture ``world`` ``(F, B, 4, 4)``."""
+    bones_arr = np.asarray(bones, dtype=np.int64)
+    offsets = contact_points(skeleton, bones)
+    size = skeleton.size()
+    frames = len(world)
+    if len(bones_arr) == 0:
+        return Contacts(bones_arr, offsets.reshape(0, 3), np.zeros((frames, 0), bool), [])
+    pts = world_points(world, bones_arr, offsets)  # (F, K, 3)
+    height = pts[..., skeleton.up_axis]
+    height = height - np.percentile(height, 5.0, axis=0)
+    speed = np.linalg.norm(np.gradient(pts, axis=0), axis=-1) * fps
+    low = (height < ENTER_HEIGHT * size) & (speed < ENTER_SPEED * size)
+    high = (height < EXIT_HEIGHT * size) & (speed < EXIT_SPEED * size)
+    planted = _drop_short(_hysteresis(low, high), max(1, int(round(MIN_SECONDS * fps))))
+    names = [skeleton.names[b] for b in bones]
+    for name, spans in (ranges or {}).items():
+        if name not in names:
+            raise ContactError(f"contact frame range given for {name!r}, which is not a contact bone")
+        for start, stop in spans:
+            if not (0 <= start <= stop):
+                raise ContactError(f"bad contact frame range {start}-{stop} for {name!r}")
+            planted[start:min(stop, frames - 1) + 1, names.index(name)] = True
+    return Contacts(bones_arr, offsets, planted, names)
+
+
+def estimate_ground(skeleton: Skeleton, world: np.ndarray, contacts: Contacts) -> float:
+    """Floor height: a low percentile of the lowest planted contact point per frame."""
+    up = skeleton.up_axis
+    if contacts.count and contacts.planted.any():
+        pts = world_points(world, contacts.bones, contacts.offsets)[..., up]
+        lowest = np.where(contacts.planted, pts, np.inf).min(axis=1)
+        lowest = lowest[np.isfinite(lowest)]
+        return float(np.percentile(lowest, GROUND_PERCENTILE))
+    # No contacts: the lowest points of the take.
+    heads = world[..., :3, 3][..., up]
+    return float(np.percentile(heads.min(axis=1), GROUND_PERCENTILE))

@@ -1,0 +1,405 @@
+"""Environmental constraints inside the per-frame loop (paper IV-D, eqs. 15-17).
+
+Two mechanisms act together each frame:
+
+* **Forces** enter the bundle dynamics (``x' = C x + D x_d + b f_env``): user pushes,
+  collision reaction from penetration depth and normal, and the footskate force from
+  a planted contact's drift. Cartesian forces become DOF forces through a weighted
+  Jacobian transpose (``kinematics.PoseKinematics.falloff``: joints nearer the root
+  move less). The matchers do not see these forces, so a push deflects the bundles
+  and they recover with their own dynamics while the time stamp waits.
+* **Exact corrections** of the observation the matchers track: the ground lifts the
+  root so no point is below it, a planted contact pins its point (the root follows
+  the planted feet, a damped IK step on the leg removes what is left), and a
+  penetrating capsule is pushed out of the obstacle by IK on its chain. Forces alone
+  leave visible slide and penetration, because the matchers pull the bundles back
+  toward the capture within a few frames; correcting what they track removes both
+  without fighting them. Corrections are warm-started frame to frame (one IK step per
+  frame suffices) and released smoothly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+
+from .constraints import ConstraintSettings
+from .contacts import Contacts, contact_bones, detect, estimate_ground, world_points
+from .dofs import DofLayout
+from .kinematics import PoseKinematics
+from .skeleton import FK_CHUNK, Motion, Skeleton
+
+CHAIN_LEVELS = 4  # IK moves at most this many joints above a constrained bone
+RELEASE_SECONDS = 0.15  # corrections fade with this time constant once not needed
+CAPSULE_RADIUS = 0.03  # body sizes, when not overridden
+DAMPING = 0.01  # IK damping, body sizes
+COLLISION_HZ, FOOTSKATE_HZ = 6.0, 4.0  # stiffness of the reaction forces
+MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time stamp
+
+
+class ConstraintError(ValueError):
+    """Constraint settings that do not fit the skeleton."""
+
+
+@dataclass
+class PushState:
+    bone: int
+    start: int
+    frames: int
+    force: np.ndarray
+    recovered_at: int | None = None
+
+    def active(self, t: int) -> bool:
+        return self.start <= t < self.start + self.frames
+
+
+@dataclass
+class FrameGeometry:
+    """What the force model needs from this frame's corrected target pose."""
+
+    pos: np.ndarray  # (n,) corrected target DOF positions
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (k, 3) force points
+    jac: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 0)))  # (k, 3, n) weighted
+    kinds: list[tuple[str, int]] = field(default_factory=list)  # ("push"|"collide"|"plant", index)
+    normals: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    depths: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    anchors: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    force_map: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 0)))  # J weighted for J^T F
+
+
+def _capsules(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Capsule proxies: (bone, start point bone, end offset) for each parent->child link and tip."""
+    owner, start, end = [], [], []
+    for child, parent in enumerate(skeleton.parents):
+        if parent >= 0 and np.linalg.norm(skeleton.rest_offset[child]) > 1e-9:
+            owner.append(parent)
+            start.append(parent)
+            end.append(("head", child))
+    for bone in np.flatnonzero(~np.isnan(skeleton.tips[:, 0])):
+        owner.append(int(bone))
+        start.append(int(bone))
+        end.append(("tip", int(bone)))
+    return np.array(owner, dtype=np.int64), np.array(start, dtype=np.int64), end
+
+
+class Environment:
+    def __init__(
+        self,
+        skeleton: Skeleton,
+        layout: DofLayout,
+        motion: Motion,
+        settings: ConstraintSettings,
+        obstacles=None,
+        weights: np.ndarray | None = None,
+    ) -> None:
+        self.sk, self.layout, self.settings = skeleton, layout, settings
+        self.kin = PoseKinematics(skeleton, layout, motion)
+        self.size = skeleton.size()
+        self.fps = motion.fps
+        self.dt = 1.0 / motion.fps
+        self.up = skeleton.up_axis
+        self.obstacles = obstacles if obstacles is not None and getattr(obstacles, "triangle_count", 0) else None
+        n = layout.size
+        self.mean_weight = float(np.mean(weights)) if weights is not None and len(weights) else 1.0
+        self.release = float(np.exp(-self.dt / RELEASE_SECONDS))
+        names = skeleton.names
+
+        def bone(name: str, what: str) -> int:
+            if name not in names:
+                raise ConstraintError(f"{what} names unknown bone {name!r}")
+            return names.index(name)
+
+        self.jac_mult = np.ones(skeleton.bone_count)
+        for name, value in settings.jacobian_weights.items():
+            self.jac_mult[bone(name, "a Jacobian weight")] = value
+        # Rotation columns are divided by size^2 so a force in weight * length / s^2
+        # gives a DOF acceleration in rad / s^2 (translations: length / s^2).
+        self.column_scale = np.where(layout.is_rotation, 1.0 / self.size**2, 1.0)
+
+        # Root translation DOFs: the ground lift and the planted-feet drift move these.
+        roots = [i for i, b in enumerate(layout.loc_bones) if skeleton.parents[b] < 0]
+        if roots:
+            r = roots[0]
+            self.root_cols = 3 * len(layout.rot_bones) + 3 * r + np.arange(3)
+            self.root_frame = skeleton.rest_rotation[layout.loc_bones[r]]  # world = frame @ loc
+        else:
+            self.root_cols, self.root_frame = None, None
+
+        # Contacts and ground, from the capture.
+        need_contacts = settings.footskate or settings.ground == "auto"
+        excluded = list(getattr(settings, "excluded_contacts", []) or [])
+        bones = contact_bones(skeleton, settings.contacts, excluded) if need_contacts else []
+        world_ref = self._capture_world(motion) if (bones or settings.ground == "auto") else None
+        self.contacts = detect(skeleton, world_ref, bones, motion.fps, settings.contact_ranges) if bones else \
+            Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
+        if settings.ground == "auto":
+            self.ground = estimate_ground(skeleton, world_ref, self.contacts)
+        elif settings.ground == "height":
+            self.ground = float(settings.ground_height)
+        else:
+            self.ground = None
+        self.chain_masks = self._chain_masks()
+
+        # Capsule proxies.
+        self.cap_owner, self.cap_start, ends = _capsules(skeleton)
+        self.cap_end_bone = np.array([b for _, b in ends], dtype=np.int64)
+        self.cap_end_is_tip = np.array([k == "tip" for k, _ in ends])
+        radii = np.full(len(self.cap_owner), CAPSULE_RADIUS * self.size)
+        for name, value in settings.capsule_radii.items():
+            radii[self.cap_owner == bone(name, "a capsule radius")] = value
+        self.cap_radius = radii
+
+        self.pushes = [PushState(bone(p.bone, "a push"), int(p.frame), max(1, int(p.frames)),
+                                 np.asarray(p.force, dtype=np.float64)) for p in settings.pushes]
+        # Running state.
+        self.offset = np.zeros(n)
+        self.lift = 0.0
+        self.anchors = np.full((self.contacts.count, 3), np.nan)
+        self.geometry: FrameGeometry | None = None
+        self.max_frames_waited = int(MAX_WAIT_SECONDS * motion.fps)
+
+    # --- setup helpers -------------------------------------------------------------
+    def _capture_world(self, motion: Motion) -> np.ndarray:
+        parts = [self.sk.world_transforms(motion.quats[s:s + FK_CHUNK], motion.locs[s:s + FK_CHUNK])
+                 for s in range(0, motion.frame_count, FK_CHUNK)]
+        return np.concatenate(parts)
+
+    def _chain_mask(self, bone: int) -> np.ndarray:
+        """DOFs an IK step may move for a constraint on ``bone``: its own and a few parents', not the root's."""
+        chain, b = [], bone
+        while b >= 0 and len(chain) < CHAIN_LEVELS and self.sk.parents[b] >= 0:
+            chain.append(b)
+            b = self.sk.parents[b]
+        return np.isin(self.kin.dof_bone, chain)
+
+    def _chain_masks(self) -> np.ndarray:
+        return np.array([self._chain_mask(b) for b in self.contacts.bones]).reshape(-1, self.layout.size)
+
+    def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""
+        start = world[..., self.cap_start, :, :]
+        end_frame = world[..., self.cap_end_bone, :, :]
+        end = end_frame[..., :3, 3]
+        tip = end + np.einsum("...cij,cj->...ci", end_frame[..., :3, :3],
+                              np.nan_to_num(self.sk.tips[self.cap_end_bone]))
+        return start[..., :3, 3], np.where(self.cap_end_is_tip[:, None], tip, end)
+
+    def capsule_depths(self, world: np.ndarray) -> np.ndarray:
+        """Penetration depth ``(F, C)`` of every capsule in every frame of ``world``."""
+        a, b = self.capsule_axes(world)
+        frames, caps = a.shape[:2]
+        depth, _, _ = self.obstacles.capsule_contacts(a.reshape(-1, 3), b.reshape(-1, 3),
+                                                      np.tile(self.cap_radius, frames))
+        return depth.reshape(frames, caps)
+
+    # --- the per-frame interface ---------------------------------------------------
+    def target(self, t: int, xi: float, obs: np.ndarray) -> np.ndarray:
+        """The observation ``(2, n)`` at time stamp ``xi``, corrected for the constraints."""
+        kin, up, size = self.kin, self.up, self.size
+        before = self.offset.copy()
+        pos = obs[0] + self.offset
+        world, axes, pivots = kin.frame(pos)
+        delta = np.zeros_like(pos)
+
+        # Ground: lift the root so the lowest point is on the floor; release slowly.
+        if self.ground is not None and self.root_cols is not None:
+            lowest = kin.points(world)[:, up].min() - self.lift
+            needed = max(0.0, self.ground - lowest)
+            lift = max(needed, self.lift * self.release)
+            shift = np.zeros(3)
+            shift[up] = lift - self.lift
+            delta[self.root_cols] += self.root_frame.T @ shift
+            self.lift = lift
+
+        rows_pts, rows_bones, rows_err, rows_mask = [], [], [], []
+        geometry = FrameGeometry(pos)
+        # Footskate: planted contacts keep their point where the contact began.
+        plant_idx = np.zeros(0, dtype=np.int64)
+        if self.settings.footskate and self.contacts.count:
+            frame = int(np.clip(round(xi), 0, len(self.contacts.planted) - 1))
+            planted = self.contacts.planted[frame]
+            cp = world_points(world, self.contacts.bones, self.contacts.offsets)
+            fresh = planted & np.isnan(self.anchors[:, 0])
+            self.anchors[fresh] = cp[fresh]
+            self.anchors[~planted] = np.nan
+            plant_idx = np.flatnonzero(planted)
+            if len(plant_idx):
+                drift = self.anchors[plant_idx] - cp[plant_idx]
+                drift[:, up] = 0.0
+                if self.root_cols is not None:
+                    # The body follows its planted feet: exact for one planted foot.
+                    mean = drift.mean(axis=0)
+                    delta[self.root_cols] += self.root_frame.T @ mean
+                    drift = drift - mean
+                rows_pts.append(cp[plant_idx] + 0.0)
+                rows_bones.append(self.contacts.bones[plant_idx])
+                rows_err.append(drift)
+                rows_mask.append(self.chain_masks[plant_idx])
+                geometry.anchors = self.anchors[plant_idx].copy()
+
+        # Obstacles: push penetrating capsules out along the contact normal.
+        hit = np.zeros(0, dtype=np.int64)
+        if self.obstacles is not None:
+            a, b = self.capsule_axes(world)
+            depth, normal, point = self.obstacles.capsule_contacts(a, b, self.cap_radius)
+            hit = np.flatnonzero(depth > 1e-4 * size)
+            if len(hit):
+                margin = 1e-3 * size  # aim just outside so the residual lands under tolerance
+                rows_pts.append(point[hit])
+                rows_bones.append(self.cap_owner[hit])
+                rows_err.append(normal[hit] * (depth[hit] + margin)[:, None])
+                rows_mask.append(np.array([self._chain_mask(int(c)) for c in self.cap_owner[hit]]))
+                geometry.normals, geometry.depths = normal[hit], depth[hit]
+
+        # Push points join the constraint points: one Jacobian serves the IK rows and
+        # the force map.
+        pushed = [i for i, p in enumerate(self.pushes) if t >= p.start and (p.active(t) or p.recovered_at is None)]
+        push_bones = np.array([self.pushes[i].bone for i in pushed], dtype=np.int64)
+        pts = np.concatenate(rows_pts + [world[push_bones, :3, 3]]) if rows_pts or pushed else np.zeros((0, 3))
+        bones = np.concatenate(rows_bones + [push_bones]) if rows_pts or pushed else np.zeros(0, np.int64)
+        active_dofs = np.zeros(len(pos), dtype=bool)
+        if len(pts):
+            jac = kin.jacobian(pts, bones, axes, pivots)
+            falloff = kin.falloff(bones, self.jac_mult)
+        if rows_pts:
+            rows = sum(len(r) for r in rows_pts)
+            err = np.concatenate(rows_err)
+            masks = np.concatenate(rows_mask)
+            # Rows keep their full Jacobian: a DOF one constraint may move still moves
+            # every other constrained point. The chains only choose which DOFs move.
+            d = (falloff[:rows] * masks).max(axis=0)
+            flat = jac[:rows].reshape(-1, len(pos))
+            lhs = (flat * d) @ flat.T + (DAMPING * size) ** 2 * np.eye(len(flat))
+            # Cholesky: the damped system is symmetric positive definite.
+            delta += d * (flat.T @ cho_solve(cho_factor(lhs, check_finite=False), err.reshape(-1), check_finite=False))
+            active_dofs = d > 0.0
+
+        # Corrections nobody needs any more fade out (root translation stays: it is travel).
+        fade = ~active_dofs
+        if self.root_cols is not None:
+            fade[self.root_cols] = False
+        self.offset[fade] *= self.release
+        self.offset += delta
+        geometry.pos = obs[0] + self.offset
+        if len(pts):
+            geometry.points, geometry.jac = pts, jac
+            geometry.force_map = jac * (falloff * self.column_scale)[:, None, :]
+            geometry.kinds = ([("plant", k) for k in range(len(plant_idx))]
+                              + [("collide", k) for k in range(len(hit))]
+                              + [("push", i) for i in pushed])
+        self.geometry = geometry
+        corrected = obs.copy()
+        corrected[0] += self.offset
+        corrected[1] += (self.offset - before) * self.fps
+        return corrected
+
+    def forces(self, t: int, perturbations: list[np.ndarray]) -> list[np.ndarray | None]:
+        """DOF forces ``(n,)`` for the coming frame, one per stepper.
+
+        The corrected target already satisfies the constraints, so the reaction forces
+        answer what the bundles' perturbation (``(2, n)``, their response to forces)
+        does to the constrained points: a push that would drag a planted foot or
+        drive a hand into an obstacle is resisted there.
+        """
+        g = self.geometry
+        if g is None or not g.kinds:
+            return [None for _ in perturbations]
+        m = self.mean_weight
+        k_col, k_fs = m * (2 * np.pi * COLLISION_HZ) ** 2, m * (2 * np.pi * FOOTSKATE_HZ) ** 2
+        c_fs = 2.0 * m * 2 * np.pi * FOOTSKATE_HZ
+        kinds = np.array([k for k, _ in g.kinds])
+        plant, collide, push = kinds == "plant", kinds == "collide", kinds == "push"
+        push_force = np.array([self.pushes[i].force if self.pushes[i].active(t) else np.zeros(3)
+                               for kind, i in g.kinds if kind == "push"]).reshape(-1, 3)
+        out = []
+        for pert in perturbations:
+            moved = g.jac @ pert[0]  # (k, 3) displacement of each point by the perturbation
+            f = np.zeros_like(moved)
+            if plant.any():
+                vel = g.jac[plant] @ pert[1]
+                fp = -k_fs * moved[plant] - c_fs * vel
+                fp[:, self.up] = 0.0
+                f[plant] = fp
+            if collide.any():
+                depth = g.depths - np.einsum("ki,ki->k", g.normals, moved[collide])
+                f[collide] = k_col * np.maximum(depth, 0.0)[:, None] * g.normals
+            if push.any():
+                f[push] = push_force
+            out.append(np.einsum("kin,ki->n", g.force_map, f))
+        return out
+
+    def rate(self, t: int, perturbation: np.ndarray) -> float:
+        """Time-stamp speed factor in [0, 1]: waits while a pushed point is far off the capture."""
+        g = self.geometry
+        rate = 1.0
+        if g is None:
+            return rate
+        thr = self.settings.recovery_threshold * self.size
+        for row, (kind, k) in enumerate(g.kinds):
+            if kind != "push":
+                continue
+            push = self.pushes[k]
+            err = float(np.linalg.norm(g.jac[row] @ perturbation[0]))
+            if push.active(t):
+                rate = min(rate, float(np.clip((2.0 * thr - err) / thr, 0.0, 1.0)))
+            elif push.recovered_at is None:
+                if err < thr or t - push.start > self.max_frames_waited:
+                    push.recovered_at = t
+                else:
+                    rate = min(rate, float(np.clip((2.0 * thr - err) / thr, 0.0, 1.0)))
+        return rate
+
+    @property
+    def waiting(self) -> bool:
+        return any(p.recovered_at is None for p in self.pushes)
+
+    def recovery_frames(self) -> list[int | None]:
+        return [None if p.recovered_at is None else p.recovered_at - p.start for p in self.pushes]
+
+
+def constraint_metrics(env: Environment, poses: dict[str, Motion], stamps: np.ndarray) -> dict[str, dict]:
+    """Foot slide, ground and obstacle penetration of each track, in body sizes.
+
+    Contacts are the ones detected on the capture, at each output frame's time stamp:
+    the same planted frames judge the input, the baseline and the result.
+    """
+    sk, size, up = env.sk, env.size, env.up
+    frames_src = np.clip(np.rint(stamps).astype(np.int64), 0, len(env.contacts.planted) - 1)
+    planted = env.contacts.planted[frames_src]  # (T, K)
+    both = planted[1:] & planted[:-1]
+    out: dict[str, dict] = {}
+    for name, motion in poses.items():
+        slide = np.zeros(env.contacts.count)
+        lowest, depth_max = [], []
+        for s in range(0, motion.frame_count, FK_CHUNK):
+            # One frame of overlap so slides across chunk borders are counted once.
+            lo = max(0, s - 1)
+            world = sk.world_transforms(motion.quats[lo:s + FK_CHUNK], motion.locs[lo:s + FK_CHUNK])
+            body = world if s == 0 else world[1:]
+            if env.contacts.count:
+                cp = world_points(world, env.contacts.bones, env.contacts.offsets)
+                step = np.diff(cp, axis=0)
+                step[..., up] = 0.0
+                moved = np.linalg.norm(step, axis=-1)
+                slide += (moved * both[lo:lo + len(moved)]).sum(axis=0)
+            pts = env.kin.points_many(body)
+            lowest.append(pts[..., up].min(axis=1))
+            if env.obstacles is not None:
+                depth_max.append(env.capsule_depths(body).max(axis=1))
+        lowest = np.concatenate(lowest)
+        per_bone: dict[str, float] = {}
+        for k, bone_name in enumerate(env.contacts.names):
+            per_bone[bone_name] = per_bone.get(bone_name, 0.0) + float(slide[k] / size)
+        ground_pen = np.maximum(0.0, env.ground - lowest) / size if env.ground is not None else np.zeros(1)
+        obstacle = np.concatenate(depth_max) / size if depth_max else np.zeros(1)
+        out[name] = {
+            "foot_slide": float(slide.sum() / size),
+            "foot_slide_per_bone": per_bone,
+            "ground_penetration_max": float(ground_pen.max()),
+            "ground_penetration_mean": float(ground_pen.mean()),
+            "obstacle_penetration_max": float(obstacle.max()),
+            "obstacle_penetration_mean": float(obstacle.mean()),
+        }
+    return out

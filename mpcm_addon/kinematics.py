@@ -1,0 +1,221 @@
+"""Single-pose forward kinematics and Jacobians in DOF space, for the per-frame loop.
+
+Everything is vectorised over bones (FK runs level by level) and over DOFs: the
+Jacobian of K points with respect to all n DOFs is one ``(K, 3, n)`` array.
+
+DOF directions: a location DOF moves its bone along a fixed axis of the parent frame;
+a twist DOF turns the bone about its twist axis; a swing DOF turns it about the swing
+basis vector mapped through the left Jacobian of SO(3), which makes the Jacobian
+exact, so one damped IK step per frame converges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .dofs import DofLayout
+from .rotations import quat_multiply, quat_to_matrix, swing_twist_to_quat
+from .skeleton import Motion, Skeleton
+
+
+_LEVI = np.zeros((3, 3, 3))  # Levi-Civita symbol: skew(v)[i, j] = LEVI[i, j, k] v[k]
+_LEVI[0, 2, 1] = _LEVI[1, 0, 2] = _LEVI[2, 1, 0] = 1.0
+_LEVI[0, 1, 2] = _LEVI[1, 2, 0] = _LEVI[2, 0, 1] = -1.0
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` for (..., 3) arrays without its axis juggling (this runs every frame)."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = ay * bz - az * by
+    out[..., 1] = az * bx - ax * bz
+    out[..., 2] = ax * by - ay * bx
+    return out
+
+
+def _left_jacobian_times(phi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``J(phi) v`` per row, ``J = I + (1 - cos t)/t^2 [phi]x + (t - sin t)/t^3 [phi]x^2``."""
+    t = np.linalg.norm(phi, axis=-1, keepdims=True)
+    small = t < 1e-6
+    ts = np.where(small, 1.0, t)
+    a = np.where(small, 0.5, (1.0 - np.cos(ts)) / ts**2)
+    b = np.where(small, 1.0 / 6.0, (ts - np.sin(ts)) / ts**3)
+    c1 = _cross(phi, v)
+    return v + a * c1 + b * _cross(phi, c1)
+
+
+class PoseKinematics:
+    def __init__(self, skeleton: Skeleton, layout: DofLayout, template: Motion) -> None:
+        self.skeleton = skeleton
+        self.layout = layout
+        self.quats = template.quats[0].copy()  # channels the DOFs do not cover are constant
+        self.locs = template.locs[0].copy()
+        count = skeleton.bone_count
+        parents = skeleton.parents
+        # ancestor[a, c]: bone a is bone c or one of its ancestors.
+        ancestor = np.eye(count, dtype=bool)
+        for c in range(count):
+            p = parents[c]
+            if p >= 0:
+                ancestor[:, c] |= ancestor[:, p]
+        self.ancestor = ancestor
+        depth = np.zeros(count, dtype=np.int64)
+        for c in range(count):
+            depth[c] = 0 if parents[c] < 0 else depth[parents[c]] + 1
+        self.depth = depth
+        self.dof_bone = layout.bone_of_dof
+        self.split = 3 * len(layout.rot_bones)
+        self.has_tip = ~np.isnan(skeleton.tips[:, 0])
+        self._prepare_frame()
+
+    # --- the fast single-pose path used every frame -----------------------------------
+    def _prepare_frame(self) -> None:
+        """Precompute everything about a pose that the DOFs do not change."""
+        sk, lay = self.skeleton, self.layout
+        rb, lb = lay.rot_bones, lay.loc_bones
+        count = sk.bone_count
+        self._rest_rot = sk.rest_rotation
+        local_rot = np.matmul(sk.rest_rotation, quat_to_matrix(self.quats))
+        self._pre = np.matmul(sk.rest_rotation[rb], quat_to_matrix(lay.ref_quat))  # rest @ ref
+        base = np.zeros((count, 4, 4))
+        base[:, :3, :3] = local_rot
+        base[:, :3, 3] = sk.rest_offset + np.einsum("bij,bj->bi", sk.rest_rotation, self.locs)
+        base[:, 3, 3] = 1.0
+        self._base = base
+        axis = lay.basis[:, 2]
+        skew = np.einsum("ijk,rk->rij", _LEVI, axis)
+        self._twist_k, self._twist_k2 = skew, np.matmul(skew, skew)
+        self._u, self._w, self._a = lay.basis[:, 0], lay.basis[:, 1], axis
+        # Pointer jumping: after step k every bone's transform spans 2^k parent links.
+        depth_max = int(self.depth.max(initial=0))
+        anc = sk.parents.copy()
+        self._jumps = []
+        for _ in range(int(np.ceil(np.log2(depth_max + 1))) if depth_max else 0):
+            idx = np.flatnonzero(anc >= 0)
+            self._jumps.append((idx, anc[idx]))
+            anc = np.where(anc >= 0, anc[np.maximum(anc, 0)], -1)
+        self._parent_safe = np.maximum(sk.parents, 0)
+        self._is_root = sk.parents < 0
+
+    def frame(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World transforms ``(B, 4, 4)`` and DOF axes and pivots ``(n, 3)`` for DOFs ``x``.
+
+        One pass, a few dozen array operations whatever the skeleton: local rotations
+        as matrices (Rodrigues for twist and swing), FK by pointer jumping (log2 of
+        the tree depth steps), and the DOF directions from the same matrices.
+        """
+        lay = self.layout
+        rb, lb = lay.rot_bones, lay.loc_bones
+        coords = x[: self.split].reshape(-1, 3)
+        phi = coords[:, 2, None, None]
+        twist = np.eye(3) + np.sin(phi) * self._twist_k + (1.0 - np.cos(phi)) * self._twist_k2
+        swing_vec = coords[:, 0:1] * self._u + coords[:, 1:2] * self._w
+        theta = np.linalg.norm(swing_vec, axis=1)
+        k = swing_vec / np.where(theta > 1e-12, theta, 1.0)[:, None]
+        skew = np.einsum("ijk,rk->rij", _LEVI, k)
+        ct, st = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
+        swing = ct * np.eye(3) + st * skew + (1.0 - ct) * (k[:, :, None] * k[:, None, :])
+        pre_twist = self._pre  # rest @ ref: the frame in which the twist acts
+        local = self._base.copy()
+        local[rb, :3, :3] = np.matmul(np.matmul(pre_twist, twist), swing)
+        if len(lb):
+            loc = x[self.split:].reshape(-1, 3) + lay.ref_loc
+            local[lb, :3, 3] = self.skeleton.rest_offset[lb] + np.einsum("bij,bj->bi", self._rest_rot[lb], loc)
+        world = local
+        for idx, anc in self._jumps:
+            world[idx] = np.matmul(world[anc], world[idx])
+        # DOF directions, in world space.
+        parent_rot = world[self._parent_safe, :3, :3]
+        parent_rot[self._is_root] = np.eye(3)
+        base = np.matmul(parent_rot[rb], pre_twist)
+        after = np.matmul(base, twist)
+        su = _left_jacobian_times(swing_vec, self._u)
+        sw = _left_jacobian_times(swing_vec, self._w)
+        rot_axes = np.stack((np.matmul(after, su[..., None])[..., 0], np.matmul(after, sw[..., None])[..., 0],
+                             np.matmul(base, self._a[..., None])[..., 0]), axis=1).reshape(-1, 3)
+        loc_axes = np.matmul(parent_rot[lb], self._rest_rot[lb]).transpose(0, 2, 1).reshape(-1, 3)
+        axes = np.concatenate((rot_axes, loc_axes))
+        pivots = np.concatenate((np.repeat(world[rb, :3, 3], 3, axis=0), np.full((len(loc_axes), 3), np.nan)))
+        return world, axes, pivots
+
+    # --- poses ---------------------------------------------------------------------
+    def pose(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bone quaternions ``(B, 4)`` and locations ``(B, 3)`` of DOF positions ``x`` (n,)."""
+        lay = self.layout
+        quats, locs = self.quats.copy(), self.locs.copy()
+        coords = x[: self.split].reshape(-1, 3)
+        quats[lay.rot_bones] = quat_multiply(lay.ref_quat, swing_twist_to_quat(coords, lay.basis))
+        locs[lay.loc_bones] = x[self.split:].reshape(-1, 3) + lay.ref_loc
+        return quats, locs
+
+    def world(self, x: np.ndarray) -> np.ndarray:
+        """World transforms ``(B, 4, 4)`` of DOF positions ``x``."""
+        quats, locs = self.pose(x)
+        return self.skeleton.world_transforms(quats[None], locs[None])[0]
+
+    def points(self, world: np.ndarray) -> np.ndarray:
+        """Heads of all bones then tips of tipped bones, ``(P, 3)`` (the metrics' points)."""
+        tips = world[self.has_tip, :3, 3] + np.einsum("bij,bj->bi", world[self.has_tip, :3, :3],
+                                                      self.skeleton.tips[self.has_tip])
+        return np.concatenate((world[:, :3, 3], tips))
+
+    def points_many(self, world: np.ndarray) -> np.ndarray:
+        """:meth:`points` for world transforms of many frames ``(F, B, 4, 4)`` -> ``(F, P, 3)``."""
+        tipped = world[:, self.has_tip]
+        tips = tipped[..., :3, 3] + np.einsum("fbij,bj->fbi", tipped[..., :3, :3], self.skeleton.tips[self.has_tip])
+        return np.concatenate((world[..., :3, 3], tips), axis=1)
+
+    # --- Jacobians -----------------------------------------------------------------
+    def dof_directions(self, world: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per DOF: world axis ``(n, 3)`` and pivot ``(n, 3)`` (NaN pivot: a translation)."""
+        sk, lay = self.skeleton, self.layout
+        parents = sk.parents
+        # Frame in which a bone's basis acts: parent world rotation times rest rotation.
+        parent_rot = np.where((parents >= 0)[:, None, None], world[np.maximum(parents, 0), :3, :3], np.eye(3))
+        frame = np.matmul(parent_rot, sk.rest_rotation)  # (B, 3, 3)
+        rb = lay.rot_bones
+        ref = quat_to_matrix(lay.ref_quat)  # (R, 3, 3)
+        coords = x[: self.split].reshape(-1, 3)
+        half = 0.5 * coords[:, 2]
+        twist = np.concatenate((lay.basis[:, 2] * np.sin(half)[:, None], np.cos(half)[:, None]), axis=1)
+        base = np.matmul(frame[rb], ref)  # frame of the twist
+        after_twist = np.matmul(base, quat_to_matrix(twist))  # frame of the swing
+        # d Exp(s) = [J(s) ds]x Exp(s) with J the left Jacobian of SO(3), so the swing
+        # coordinates turn the bone about J(s) u and J(s) w.
+        swing = coords[:, 0:1] * lay.basis[:, 0] + coords[:, 1:2] * lay.basis[:, 1]
+        su = _left_jacobian_times(swing, lay.basis[:, 0])
+        sw = _left_jacobian_times(swing, lay.basis[:, 1])
+        rot_axes = np.stack((
+            np.einsum("rij,rj->ri", after_twist, su),
+            np.einsum("rij,rj->ri", after_twist, sw),
+            np.einsum("rij,rj->ri", base, lay.basis[:, 2]),
+        ), axis=1).reshape(-1, 3)
+        rot_pivots = np.repeat(world[rb, :3, 3], 3, axis=0)
+        loc_axes = frame[lay.loc_bones].transpose(0, 2, 1).reshape(-1, 3)  # columns: unit moves
+        axes = np.concatenate((rot_axes, loc_axes))
+        pivots = np.concatenate((rot_pivots, np.full((len(loc_axes), 3), np.nan)))
+        return axes, pivots
+
+    def jacobian(self, points: np.ndarray, bones: np.ndarray, axes: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+        """``(K, 3, n)`` derivative of world ``points`` (K, 3) fixed to ``bones`` (K,)."""
+        moves = self.ancestor[self.dof_bone][:, bones].T  # (K, n): DOF moves the point's bone
+        lever = points[:, None, :] - pivots[None]  # (K, n, 3)
+        rot = _cross(axes[None], lever)
+        lin = np.broadcast_to(axes[None], rot.shape)
+        cols = np.where(np.isnan(pivots[None, :, :1]), lin, rot)
+        return (cols * moves[..., None]).transpose(0, 2, 1)
+
+    def falloff(self, bones: np.ndarray, overrides: np.ndarray | None = None) -> np.ndarray:
+        """``(K, n)`` Jacobian-transpose weights: a joint nearer the root is less affected.
+
+        The weight of a DOF of bone ``a`` for a force on bone ``c`` is
+        ``(depth(a) + 1) / (depth(c) + 1)`` (1 for the pushed bone itself, small for the
+        hips), times the per-bone multiplier in ``overrides`` (B,).
+        """
+        da = self.depth[self.dof_bone][None, :] + 1.0
+        dc = self.depth[bones][:, None] + 1.0
+        w = np.minimum(da / dc, 1.0)
+        if overrides is not None:
+            w = w * overrides[self.dof_bone][None, :]
+        return w
