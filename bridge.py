@@ -365,6 +365,8 @@ def _idprop(value: Any) -> Any:
         return value.item()
     if isinstance(value, bool):
         return int(value)
+    if value is None:
+        return -1  # ID properties have no None (e.g. a push that never recovered)
     return value
 
 
@@ -493,15 +495,18 @@ def bake_object(
     obj: Object,
     settings: BakeSettings,
     progress: Callable[[float], None] | None = None,
+    obstacles: list[Object] | tuple[Object, ...] = (),
 ) -> tuple[Action, BakeResult]:
     """Bake the action assigned to armature ``obj`` into a new assigned action.
 
     ``progress`` is called with the fraction done (0..1) while the engine runs.
+    ``obstacles`` are mesh objects the body must not pass through.
     Every user-fixable problem, including invalid settings, raises :class:`BridgeError`.
     """
     clip = read_armature(obj)
+    meshes = obstacles_from_objects(list(obstacles), obj) if obstacles else None
     try:
-        gen = bake_iter(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, settings)
+        gen = bake_iter(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, settings, obstacles=meshes)
         while True:
             fraction = next(gen)
             if progress is not None:

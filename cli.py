@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -49,8 +50,108 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def _ground(text: str) -> tuple[str, float]:
+    """``auto`` | ``off`` | a height -> (ground mode, height)."""
+    word = text.strip().lower()
+    if word in ("auto", "off"):
+        return word, 0.0
+    try:
+        return "height", _finite_float(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected auto, off or a height (a number), got {text!r}") from None
+
+
+def _bone_list(text: str) -> list[str]:
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected BONE[,BONE...], got {text!r}")
+    return names
+
+
+PUSH_FORM = "BONE:FRAME:FX,FY,FZ[:FRAMES]"
+
+
+def _push(text: str):
+    """``BONE:FRAME:FX,FY,FZ[:FRAMES]`` -> ``Push``. Bone names may contain ':' (mixamorig:Hips)."""
+    from .mpcm_addon.constraints import Push
+
+    def bad(why: str) -> argparse.ArgumentTypeError:
+        return argparse.ArgumentTypeError(f"bad push {text!r}: {why} (expected {PUSH_FORM})")
+
+    parts = text.split(":")
+    # The force is the part with commas: last, or second to last when FRAMES follows.
+    if len(parts) >= 3 and "," in parts[-1]:
+        bone, frame, force, frames = ":".join(parts[:-2]), parts[-2], parts[-1], None
+    elif len(parts) >= 4 and "," in parts[-2]:
+        bone, frame, force, frames = ":".join(parts[:-3]), parts[-3], parts[-2], parts[-1]
+    else:
+        raise bad("it needs a bone, a frame and a force")
+    if not bone.strip():
+        raise bad("no bone name")
+    try:
+        frame_number = int(frame)
+    except ValueError:
+        raise bad(f"FRAME must be a whole number, got {frame!r}") from None
+    components = force.split(",")
+    try:
+        vector = tuple(float(v) for v in components)
+    except ValueError:
+        raise bad(f"the force must be three numbers, got {force!r}") from None
+    if len(vector) != 3 or not all(math.isfinite(v) for v in vector):
+        raise bad(f"the force must be three finite numbers, got {force!r}")
+    if frames is None:
+        return Push(bone.strip(), frame_number, vector)
+    try:
+        count = int(frames)
+    except ValueError:
+        raise bad(f"FRAMES must be a whole number, got {frames!r}") from None
+    if count < 1:
+        raise bad(f"FRAMES must be at least 1, got {count}")
+    return Push(bone.strip(), frame_number, vector, count)
+
+
+OBSTACLE_SUFFIXES = (".obj", ".ply", ".stl")
+
+UNITS_HELP = """\
+environment (paper IV-D): by default the ground is estimated from the planted feet
+(--ground auto) and nothing goes below it; --ground off gives the plain bake.
+--footskate holds planted feet in place; it is opt-in because the root then follows
+the planted feet, so the body travels as its legs walk rather than as the capture's
+root moved. Contacts are detected from bone names (foot, toe, ankle, heel, ...) unless
+--contacts names them.
+
+units and axes: for a .bvh input, every length, height, position and force
+(--ground HEIGHT, --push forces, obstacle files) is in the BVH file's own units and
+axes (Y up), and obstacle files are read in those same coordinates, with no axis
+conversion: the placement Blender's importers give, at their default axis settings, to
+a BVH and a mesh exported by the same tool. For a .blend input, they are in Blender
+world units and axes (Z up); the obstacles are the meshes of the collection named
+'MPCM Obstacles', if there is one (--obstacle is for .bvh inputs only). A push force
+is in (bundle weight) x (length unit) / s^2: it is spread over the pushed bone's chain
+and divided by the bundle weights, so a force of weight x body size x 10 accelerates a
+light chain by about ten body sizes per second squared (body size: the skeleton's
+height). --push FRAME is the 0-based output frame for a .bvh input and the scene frame
+for a .blend input; FRAMES (default 6) is how long the push lasts.
+--recovery-threshold is in body sizes.
+"""
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .mpcm_addon import MODES, SOLVERS
+    from .mpcm_addon.constraints import ConstraintSettings, Push
+
+    constraint_defaults = ConstraintSettings()
+    push_frames = Push("", 0, (0.0, 0.0, 0.0)).frames
 
     parser = _Parser(prog="mpcm", description="MPCM Bake: clean motion capture with bundles and matchers.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
@@ -58,11 +159,13 @@ def build_parser() -> argparse.ArgumentParser:
         "bake",
         help="bake a .bvh or .blend file",
         description=(
-            "Bake INPUT into OUTPUT. A .bvh gives a .bvh with the same joints, offsets, axes, "
-            "units, frame count and frame time (only motion values change); a .blend gives a "
-            ".blend where every baked armature has a new '<action>.mpcm' action assigned "
+            "Bake INPUT into OUTPUT. A .bvh gives a .bvh with the same joints, offsets, axes,\n"
+            "units, frame count and frame time (only motion values change); a .blend gives a\n"
+            ".blend where every baked armature has a new '<action>.mpcm' action assigned\n"
             "(the source actions are kept). The input is never overwritten."
         ),
+        epilog=UNITS_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     bake.add_argument("input", help="a .bvh or .blend file")
     bake.add_argument("-o", "--output", required=True, help="output file, same type as the input")
@@ -79,9 +182,41 @@ def build_parser() -> argparse.ArgumentParser:
                       help="matcher weight of velocity against position error (default 1.0)")
     bake.add_argument("--armature", action="append", default=[],
                       help=".blend only: bake this armature object (repeatable; default: every armature with an action)")
+    env = bake.add_argument_group("environment (units and axes: see below)")
+    env.add_argument("--ground", type=_ground, default=("auto", 0.0), metavar="auto|off|HEIGHT",
+                     help="auto: estimated from the planted contacts (default); off; or a level ground at "
+                          "HEIGHT along the up axis (BVH: Y, file units; .blend: world Z, Blender units)")
+    env.add_argument("--footskate", action=argparse.BooleanOptionalAction, default=False,
+                     help="hold planted contacts in place so the feet do not slide (default: on)")
+    env.add_argument("--contacts", type=_bone_list, action="extend", default=None, metavar="BONE,BONE",
+                     help="the contact bones (repeatable; default: detected from bone names)")
+    env.add_argument("--push", type=_push, action="append", default=[], metavar=PUSH_FORM,
+                     help="push BONE from FRAME with force FX,FY,FZ for FRAMES frames "
+                          f"(default {push_frames}; repeatable)")
+    env.add_argument("--obstacle", action="append", default=[], metavar="FILE",
+                     help=".bvh only: an obstacle mesh (.obj, .ply or .stl) the body must not pass through "
+                          "(repeatable)")
+    env.add_argument("--recovery-threshold", type=_positive_float, default=constraint_defaults.recovery_threshold,
+                     help="a pushed chain has recovered once this close to the capture, in body sizes "
+                          f"(default {constraint_defaults.recovery_threshold})")
     demo = sub.add_parser("demo", help="bake a generated sample and say where the result is")
     demo.add_argument("--out", default=None, help="output folder (default ./out/demo)")
     return parser
+
+
+def _constraints(args):
+    """The environment settings as given: file space (BVH) or world space and scene frames (.blend)."""
+    from .mpcm_addon.constraints import ConstraintSettings
+
+    ground, height = args.ground
+    return ConstraintSettings(
+        ground=ground,
+        ground_height=height,
+        footskate=args.footskate,
+        contacts=list(dict.fromkeys(args.contacts)) if args.contacts is not None else None,
+        pushes=list(args.push),
+        recovery_threshold=args.recovery_threshold,
+    )
 
 
 def _settings(args):
@@ -96,7 +231,31 @@ def _settings(args):
         damping=args.damping,
         speed=args.speed,
         velocity_weight=args.velocity_weight,
+        constraints=_constraints(args),
     )
+
+
+def _check_obstacles(args, kind: str) -> None:
+    if not args.obstacle:
+        return
+    if kind != ".bvh":
+        raise CliError("--obstacle is for .bvh inputs; in a .blend, put the obstacle meshes in a "
+                       "collection named 'MPCM Obstacles'")
+    for path in args.obstacle:
+        if Path(path).suffix.lower() not in OBSTACLE_SUFFIXES:
+            raise CliError(f"obstacle must be a {', '.join(OBSTACLE_SUFFIXES)} file: {path}")
+        if not Path(path).is_file():
+            raise CliError(f"obstacle file not found: {path}")
+        if not os.access(path, os.R_OK):
+            raise CliError(f"obstacle file is not readable: {path}")
+
+
+def _check_bones(constraints, names: list[str], where: str) -> None:
+    """Every bone the constraint flags name must be one of ``names``."""
+    for flag, wanted in (("--contacts", constraints.contacts or []), ("--push", [p.bone for p in constraints.pushes])):
+        unknown = [n for n in dict.fromkeys(wanted) if n not in names]
+        if unknown:
+            raise CliError(f"{flag}: no bone {', '.join(map(repr, unknown))} in {where}")
 
 
 def _check_paths(source: str, target: str) -> str:
@@ -129,14 +288,20 @@ def _metric_line(metrics: dict) -> str:
 def bake_bvh(args) -> dict:
     import numpy as np
 
-    from .mpcm_addon import bake, read_bvh, write_bvh
+    from .mpcm_addon import bake_iter, read_bvh, write_bvh
 
     t0 = time.perf_counter()
     bvh = read_bvh(args.input)
     skeleton, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
+    settings = _settings(args)
+    _check_bones(settings.constraints, skeleton.names, args.input)
+    for push in settings.constraints.pushes:
+        if push.frame < 0:
+            raise CliError(f"--push on {push.bone!r}: FRAME is a 0-based output frame for a .bvh, got {push.frame}")
+    obstacles = _read_obstacles(args.obstacle)
     t1 = time.perf_counter()
-    result = bake(skeleton, motion, rot, loc, _settings(args))
+    result = _run_to_end(bake_iter(skeleton, motion, rot, loc, settings, obstacles=obstacles))
     t2 = time.perf_counter()
     near = bvh.values[np.round(result.time_stamps).astype(int)]
     write_bvh(args.output, bvh, bvh.values_for(result.motion, near))
@@ -158,11 +323,36 @@ def bake_bvh(args) -> dict:
     }
 
 
+def _run_to_end(gen):
+    """Drive a ``bake_iter`` generator to its ``BakeResult``."""
+    while True:
+        try:
+            next(gen)
+        except StopIteration as stop:
+            return stop.value
+
+
+def _read_obstacles(paths: list[str]):
+    """``MeshObstacle`` of each obstacle file, in the files' own coordinates; ``None`` if none."""
+    if not paths:
+        return None
+    from . import bridge
+
+    try:
+        return bridge.obstacles_from_files(list(paths))
+    except (OSError, ValueError) as exc:
+        message = " ".join(str(exc).split()) or type(exc).__name__  # one line
+        raise CliError(f"cannot read obstacles: {message}") from None
+
+
 def bake_blend(args) -> dict:
+    from dataclasses import replace
+
     import bpy
 
     from . import bridge
     from .mpcm_addon import SettingsError
+    from .properties import OBSTACLE_COLLECTION, localize_constraints, obstacle_objects
 
     t0 = time.perf_counter()
     try:
@@ -182,10 +372,21 @@ def bake_blend(args) -> dict:
         armatures = [o for o in armatures if o.animation_data and o.animation_data.action]
     if not armatures:
         raise CliError(f"no armature with an action in {args.input}")
+    settings = _settings(args)
+    # World space and scene frames -> each armature's space and action frames, all
+    # checked before anything is baked.
+    local = {}
+    for obj in armatures:
+        _check_bones(settings.constraints, list(obj.data.bones.keys()), f"armature {obj.name!r}")
+        try:
+            local[obj.name] = replace(settings, constraints=localize_constraints(settings.constraints, obj))
+        except SettingsError as exc:
+            raise CliError(f"{obj.name}: {exc}") from None
     baked = []
     for obj in armatures:
         try:
-            action, result = bridge.bake_object(obj, _settings(args))
+            action, result = bridge.bake_object(
+                obj, local[obj.name], obstacles=obstacle_objects(bpy.data.collections.get(OBSTACLE_COLLECTION), obj))
         except (bridge.BridgeError, SettingsError) as exc:
             raise CliError(f"{obj.name}: {exc}") from None
         print(f"mpcm: baked {obj.name!r} -> action {action.name!r}: {len(result.time_stamps)} frames, "
@@ -206,6 +407,7 @@ def run_bake(args) -> int:
     from .mpcm_addon import BvhError, SettingsError
 
     kind = _check_paths(args.input, args.output)
+    _check_obstacles(args, kind)
     try:
         _settings(args).validate()
         report = bake_bvh(args) if kind == ".bvh" else bake_blend(args)

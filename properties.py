@@ -1,18 +1,75 @@
-"""Bake settings stored on the scene, per-bone weight overrides, and the last bake's summary.
+"""Bake settings stored on the scene, per-bone overrides, and the last bake's summary.
 
 No ``from __future__ import annotations`` here: Blender reads property definitions
 from class annotations and needs them as real objects, not strings.
+
+Environmental constraints are entered the way Blender shows the scene: heights and
+forces in world units and axes (Z up), frames as scene frame numbers. ``to_settings``
+converts them to what the engine expects (see ``mpcm_addon/constraints.py``): the
+armature's own space, and 0-based frame offsets from the start of the armature's action.
 """
 
 import json
+import math
+import re
 from typing import TYPE_CHECKING
 
 import bpy
-from bpy.props import EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
-from bpy.types import Object, PropertyGroup
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+from bpy.types import Collection, Object, PropertyGroup
+from mathutils import Vector
 
 if TYPE_CHECKING:
     from .mpcm_addon.bake import BakeSettings
+    from .mpcm_addon.constraints import ConstraintSettings
+
+OBSTACLE_COLLECTION = "MPCM Obstacles"  # used when no obstacle collection is chosen
+
+CONTACT_MODES = (
+    ('auto', "Auto",
+     "A contact if its name looks like a foot or toe, unless some bone is set to Always"),
+    ('always', "Always a Contact",
+     "A contact bone; once any bone is set to Always, only those bones are contacts"),
+    ('never', "Never", "Never a contact, even when its name looks like a foot"),
+)
+
+
+class MPCM_PG_push(PropertyGroup):
+    """A push on one bone: a force applied for a few frames of the baked action."""
+
+    bone: StringProperty(
+        name="Bone",
+        description="Pose bone that is pushed (its chain takes the force)",
+        default="",
+    )
+    frame: IntProperty(
+        name="Frame",
+        description="Scene frame of the baked action where the push starts",
+        default=1,
+    )
+    frames: IntProperty(
+        name="Duration",
+        description="How many frames the push lasts",
+        default=6, min=1, soft_max=60,
+    )
+    force: FloatVectorProperty(
+        name="Force",
+        description=(
+            "Push force along the world axes, in bundle weight × Blender units / s²: "
+            "a force of Weight × body height × 10 accelerates a light chain by about "
+            "ten body heights per second squared"
+        ),
+        subtype='XYZ', size=3, default=(0.0, 0.0, 0.0),
+    )
 
 
 class MPCM_PG_settings(PropertyGroup):
@@ -67,6 +124,47 @@ class MPCM_PG_settings(PropertyGroup):
         description="Matcher weight of velocity errors relative to position errors",
         default=1.0, min=0.0, soft_max=10.0,
     )
+    ground: EnumProperty(
+        name="Ground",
+        description="Where the ground is; the feet are kept from sinking below it",
+        items=(
+            ('auto', "Auto", "Estimated from the frames where the contact bones are planted"),
+            ('height', "Height", "A level ground at the given height"),
+            ('off', "Off", "No ground"),
+        ),
+        default='auto',
+    )
+    ground_height: FloatProperty(
+        name="Height",
+        description="Height of the ground along world Z, in scene length units",
+        default=0.0, subtype='DISTANCE',
+    )
+    footskate: BoolProperty(
+        name="Clear Footskate",
+        description=(
+            "Hold contact bones in place while they are planted, so the feet do not slide; "
+            "the root then follows the planted feet"
+        ),
+        default=False,
+    )
+    obstacle_collection: PointerProperty(
+        type=Collection,
+        name="Obstacles",
+        description=(
+            f"Collection of meshes the body must not pass through "
+            f"(unset: the collection named \"{OBSTACLE_COLLECTION}\", if there is one)"
+        ),
+    )
+    pushes: CollectionProperty(type=MPCM_PG_push, name="Pushes")
+    active_push_index: IntProperty(name="Active Push", default=0, options={'HIDDEN'})
+    recovery_threshold: FloatProperty(
+        name="Recovery Threshold",
+        description=(
+            "A pushed chain counts as recovered once it is back within this distance of the "
+            "capture, in body heights"
+        ),
+        default=0.02, min=1e-4, soft_max=0.2, precision=3, step=0.1,
+    )
     last_report: StringProperty(
         name="Last Bake",
         description="Summary of the last bake (JSON), shown in the sidebar",
@@ -90,8 +188,218 @@ def bone_weights(obj: Object | None) -> dict[str, float]:
     return {pb.name: float(pb.mpcm_weight) for pb in obj.pose.bones if pb.mpcm_weight > 0.0}
 
 
+# -----------------------------------------------------------------------------
+# Contact frame ranges
+
+_RANGE = re.compile(r"^(-?\d+)(?:\s*(?:-|\.\.|\u2013)\s*(-?\d+))?$")
+RANGE_EXAMPLE = "10-40, 80-120"
+
+
+def parse_frame_ranges(text: str) -> list[tuple[int, int]]:
+    """``"10-40, 80-120"`` -> ``[(10, 40), (80, 120)]`` (inclusive, sorted); ``"55"`` is one frame.
+
+    Raises ``ValueError`` with a message fit for the user. Empty text gives no ranges.
+    """
+    ranges = []
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        match = _RANGE.match(item)
+        if match is None:
+            raise ValueError(f"'{item}' is not a frame or frame range (write e.g. '{RANGE_EXAMPLE}')")
+        first = int(match.group(1))
+        last = int(match.group(2)) if match.group(2) is not None else first
+        if last < first:
+            raise ValueError(f"frame range '{item}' ends before it starts")
+        ranges.append((first, last))
+    return sorted(ranges)
+
+
+def contact_frames_error(pose_bone: bpy.types.PoseBone) -> str:
+    """Why ``pose_bone``'s contact frames cannot be read, or "" when they can (for the panel)."""
+    try:
+        parse_frame_ranges(pose_bone.mpcm_contact_frames)
+    except ValueError as ex:
+        return str(ex)
+    return ""
+
+
+# -----------------------------------------------------------------------------
+# Obstacles
+
+
+def obstacle_collection(scene: bpy.types.Scene) -> Collection | None:
+    """The scene's obstacle collection: the chosen one, else the one named ``MPCM Obstacles``."""
+    chosen = scene.mpcm.obstacle_collection
+    return chosen if chosen is not None else bpy.data.collections.get(OBSTACLE_COLLECTION)
+
+
+def obstacle_objects(collection: Collection | None, armature: Object | None = None) -> list[Object]:
+    """The meshes of ``collection`` (and its child collections), never ``armature`` itself."""
+    if collection is None:
+        return []
+    return [o for o in collection.all_objects if o.type == 'MESH' and o != armature]
+
+
+# -----------------------------------------------------------------------------
+# Scene settings -> engine settings
+
+
+def _settings_error(message: str) -> Exception:
+    from .mpcm_addon.bake import SettingsError
+
+    return SettingsError(message)
+
+
+def action_frame_range(obj: Object) -> tuple[int, int]:
+    """First and last frame of ``obj``'s assigned action, as the bridge samples it."""
+    action = obj.animation_data.action if obj.animation_data else None
+    if action is None:
+        raise _settings_error(f"armature '{obj.name}' has no action assigned")
+    first, last = (int(round(f)) for f in action.frame_range)
+    return first, last
+
+
+def localize_constraints(scene_space: "ConstraintSettings", obj: Object | None) -> "ConstraintSettings":
+    """``scene_space`` (world units and axes, scene frames) as the engine wants it for ``obj``.
+
+    Heights and forces go from world space to ``obj``'s armature space, radii are divided
+    by the armature's scale; push frames (of the baked action) and contact frame ranges
+    (of the source action) become 0-based offsets from the action's first frame, which is
+    also the baked action's first frame. Every bone named must exist in ``obj``.
+    Raises ``SettingsError`` with a one-line message.
+    """
+    from dataclasses import replace
+
+    from .mpcm_addon.constraints import Push
+
+    c = scene_space
+    if obj is None or obj.type != 'ARMATURE':
+        if c.pushes or c.contact_ranges or c.contacts or c.excluded_contacts or c.capsule_radii:
+            raise _settings_error("pushes and per-bone contact settings need an armature")
+        return replace(c)
+    bones = obj.data.bones
+
+    def check_bones(names, what: str) -> None:
+        unknown = [n for n in names if n not in bones]
+        if unknown:
+            raise _settings_error(
+                f"{what} names bone{'s' if len(unknown) > 1 else ''} "
+                f"{', '.join(map(repr, unknown))}, not in armature '{obj.name}'")
+
+    check_bones(c.contacts or [], "contacts")
+    check_bones(c.excluded_contacts, "excluded contacts")
+    check_bones(c.contact_ranges, "contact frames")
+    check_bones(c.capsule_radii, "capsule radii")
+    check_bones([p.bone for p in c.pushes], "a push")
+
+    matrix = obj.matrix_world
+    linear = matrix.to_3x3()
+    ground_height = c.ground_height
+    if c.ground == "height":
+        # The world plane z = h is a level plane of the armature only if the armature's
+        # x and y axes are horizontal (no tilt) and its z axis points up.
+        scale = linear.median_scale or 1.0
+        if abs(linear[2][0]) > 1e-6 * scale or abs(linear[2][1]) > 1e-6 * scale or linear[2][2] <= 0.0:
+            raise _settings_error(
+                f"armature '{obj.name}' is tilted or upside down, so a ground height cannot be "
+                "given along world Z; use Ground: Auto, or clear the armature's rotation")
+        ground_height = (c.ground_height - matrix[2][3]) / linear[2][2]
+    try:
+        to_local = linear.inverted()
+    except ValueError:
+        raise _settings_error(f"armature '{obj.name}' has a zero scale") from None
+    size_scale = abs(linear.determinant()) ** (1.0 / 3.0)
+    if size_scale == 0.0:
+        raise _settings_error(f"armature '{obj.name}' has a zero scale")
+
+    first, last = action_frame_range(obj)
+    pushes = []
+    for push in c.pushes:
+        if push.frame < first:
+            raise _settings_error(
+                f"push on '{push.bone}' starts at frame {push.frame}, before the action's first frame {first}")
+        if push.frames < 1:
+            raise _settings_error(f"push on '{push.bone}' must last at least 1 frame, got {push.frames}")
+        force = tuple(float(v) for v in push.force)
+        if not all(math.isfinite(v) for v in force):
+            raise _settings_error(f"push on '{push.bone}' has a non-finite force {force}")
+        local = tuple(float(v) for v in to_local @ Vector(force))
+        pushes.append(Push(push.bone, int(push.frame) - first, local, int(push.frames)))
+    ranges = {}
+    for bone, spans in c.contact_ranges.items():
+        for a, b in spans:
+            if a < first or b > last:
+                raise _settings_error(
+                    f"bone '{bone}': contact frames {a}-{b} are outside the action's frames {first}-{last}")
+        ranges[bone] = [(int(a) - first, int(b) - first) for a, b in spans]
+    return replace(
+        c,
+        ground_height=float(ground_height),
+        contacts=None if c.contacts is None else list(c.contacts),
+        excluded_contacts=list(c.excluded_contacts),
+        contact_ranges=ranges,
+        pushes=pushes,
+        capsule_radii={bone: float(r) / size_scale for bone, r in c.capsule_radii.items()},
+        jacobian_weights=dict(c.jacobian_weights),
+    )
+
+
+def constraint_settings(pg: MPCM_PG_settings, obj: Object | None = None) -> "ConstraintSettings":
+    """The engine's constraint settings from the scene's settings and ``obj``'s bones.
+
+    Contacts: if any bone is set to Always, exactly those bones are the contacts; else
+    ``contacts`` is ``None`` and the engine detects them, leaving out bones set to Never
+    (``excluded_contacts``). Contact frames are kept for contact bones only (any bone
+    not set to Never when contacts are detected). Capsule radii > 0 override the
+    skeleton's. Bad contact frame text raises ``SettingsError`` naming the bone.
+    """
+    from .mpcm_addon.constraints import ConstraintSettings, Push
+
+    always: list[str] = []
+    never: list[str] = []
+    typed: dict[str, list[tuple[int, int]]] = {}
+    radii: dict[str, float] = {}
+    if obj is not None and obj.type == 'ARMATURE' and obj.pose is not None:
+        for pb in obj.pose.bones:
+            if pb.mpcm_contact == 'always':
+                always.append(pb.name)
+            elif pb.mpcm_contact == 'never':
+                never.append(pb.name)
+            if pb.mpcm_contact != 'never' and pb.mpcm_contact_frames.strip():
+                try:
+                    typed[pb.name] = parse_frame_ranges(pb.mpcm_contact_frames)
+                except ValueError as ex:
+                    raise _settings_error(f"bone '{pb.name}': contact frames: {ex}") from None
+            if pb.mpcm_radius > 0.0:
+                radii[pb.name] = float(pb.mpcm_radius)
+    if always:
+        ranges = {bone: spans for bone, spans in typed.items() if bone in always}
+    else:
+        ranges = typed
+    scene_space = ConstraintSettings(
+        ground=pg.ground,
+        ground_height=float(pg.ground_height),
+        footskate=bool(pg.footskate),
+        contacts=always or None,
+        excluded_contacts=[] if always else never,
+        contact_ranges={bone: spans for bone, spans in ranges.items() if spans},
+        pushes=[Push(p.bone, int(p.frame), tuple(float(v) for v in p.force), int(p.frames)) for p in pg.pushes],
+        capsule_radii=radii,
+        recovery_threshold=float(pg.recovery_threshold),
+    )
+    for index, push in enumerate(scene_space.pushes, 1):
+        if not push.bone:
+            raise _settings_error(f"push {index} (frame {push.frame}) has no bone")
+    return localize_constraints(scene_space, obj)
+
+
 def to_settings(pg: MPCM_PG_settings, obj: Object | None = None) -> "BakeSettings":
-    """Engine settings from the scene's property group, with ``obj``'s bone overrides."""
+    """Engine settings from the scene's property group, with ``obj``'s bone overrides.
+
+    Raises ``SettingsError`` (one line) for constraint settings that cannot be used.
+    """
     # Imported here so registering the add-on does not load numpy and scipy.
     from .mpcm_addon.bake import BakeSettings
 
@@ -105,20 +413,50 @@ def to_settings(pg: MPCM_PG_settings, obj: Object | None = None) -> "BakeSetting
         speed=float(pg.speed),
         velocity_weight=float(pg.velocity_weight),
         bone_weights=bone_weights(obj),
+        constraints=constraint_settings(pg, obj),
     )
 
 
+# -----------------------------------------------------------------------------
+# Registration
+
+POSE_BONE_PROPERTIES = ("mpcm_weight", "mpcm_contact", "mpcm_contact_frames", "mpcm_radius")
+classes = (MPCM_PG_push, MPCM_PG_settings)
+
+
 def register() -> None:
-    bpy.utils.register_class(MPCM_PG_settings)
+    for cls in classes:
+        bpy.utils.register_class(cls)
     bpy.types.Scene.mpcm = PointerProperty(type=MPCM_PG_settings, name="MPCM Bake")
     bpy.types.PoseBone.mpcm_weight = FloatProperty(
         name="MPCM Weight",
         description="Bundle weight of this bone in the MPCM bake (0 uses the global weight)",
         default=0.0, min=0.0, soft_max=50.0,
     )
+    bpy.types.PoseBone.mpcm_contact = EnumProperty(
+        name="MPCM Contact",
+        description="Whether this bone touches the ground (its planted frames are held in place)",
+        items=CONTACT_MODES,
+        default='auto',
+    )
+    bpy.types.PoseBone.mpcm_contact_frames = StringProperty(
+        name="MPCM Contact Frames",
+        description=(
+            f"Frames of the source action (scene frame numbers) where this contact bone is held "
+            f"planted, e.g. '{RANGE_EXAMPLE}'; other frames are detected from the motion"
+        ),
+        default="",
+    )
+    bpy.types.PoseBone.mpcm_radius = FloatProperty(
+        name="MPCM Radius",
+        description="Radius of this bone's collision capsule, in world units (0: derived from the skeleton)",
+        default=0.0, min=0.0, soft_max=1.0, subtype='DISTANCE',
+    )
 
 
 def unregister() -> None:
-    del bpy.types.PoseBone.mpcm_weight
+    for name in reversed(POSE_BONE_PROPERTIES):
+        delattr(bpy.types.PoseBone, name)
     del bpy.types.Scene.mpcm
-    bpy.utils.unregister_class(MPCM_PG_settings)
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

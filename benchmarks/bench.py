@@ -179,7 +179,80 @@ def scaling() -> None:
               f"linear (<= 1.5x): {verdict(spread <= 1.5)}")
 
 
-SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling}
+def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit icosphere: 20 * 4**subdivisions triangles (4 gives 5,120)."""
+    t = (1.0 + 5 ** 0.5) / 2.0
+    v = [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
+         [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]]
+    f = [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
+         [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11],
+         [6, 2, 10], [8, 6, 7], [9, 8, 1]]
+    verts = [np.array(p, float) / np.linalg.norm(p) for p in v]
+    faces = f
+    for _ in range(subdivisions):
+        cache: dict = {}
+
+        def mid(a: int, b: int) -> int:
+            key = (min(a, b), max(a, b))
+            if key not in cache:
+                m = verts[a] + verts[b]
+                verts.append(m / np.linalg.norm(m))
+                cache[key] = len(verts) - 1
+            return cache[key]
+
+        faces = [[a, ab, ca] for a, b, c in faces for ab, bc, ca in [(mid(a, b), mid(b, c), mid(c, a))]] + \
+                [[b, bc, ab] for a, b, c in faces for ab, bc, ca in [(mid(a, b), mid(b, c), mid(c, a))]] + \
+                [[c, ca, bc] for a, b, c in faces for ab, bc, ca in [(mid(a, b), mid(b, c), mid(c, a))]] + \
+                [[ab, bc, ca] for a, b, c in faces for ab, bc, ca in [(mid(a, b), mid(b, c), mid(c, a))]]
+    return np.array(verts), np.array(faces, dtype=np.int64)
+
+
+def constraints() -> None:
+    print("\n== Constraints: per-frame cost and acceptance figures (CMU 12_01 walk, 31 bones) ==")
+    from mpcm_addon.constraints import ConstraintSettings, Push
+    from mpcm_addon.obstacles import MeshObstacle
+
+    path = MOCAP / "cmu" / "12_01_walk.bvh"
+    if not path.exists():
+        print(f"skipped ({path} absent)")
+        return
+    bvh = read_bvh(str(path))
+    bvh.values = bvh.values[1:].copy()  # synthetic T-pose frame
+    skeleton, motion = bvh.skeleton(), bvh.motion()
+    rot, loc = bvh.animated_bones()
+    size = skeleton.size()
+    pts = skeleton.points(motion.quats, motion.locs)
+    # A 5,120-triangle sphere beside the path at knee height, grazed by the left leg.
+    verts, faces = icosphere(4)
+    knee = pts[len(pts) // 2, skeleton.index("LeftLeg")]
+    sphere = MeshObstacle(verts * 0.12 * size + knee + np.array([0.1 * size, -0.05 * size, 0.0]), faces, "sphere")
+    cases = {
+        "no constraints": (ConstraintSettings(), None),
+        "ground + footskate": (ConstraintSettings(ground="auto", footskate=True), None),
+        "ground + footskate + 5,120-tri obstacle": (ConstraintSettings(ground="auto", footskate=True), [sphere]),
+        "push on Spine1": (ConstraintSettings(pushes=[Push("Spine1", 150, (120.0 * size, 0.0, 0.0), 12)]), None),
+    }
+    print(f"{'case':<42} | {'ms/frame':>8} | {'frames':>6} | {'slide in->out':>15} | {'ground max':>10} | "
+          f"{'obstacle max':>12} | recovery")
+    per_frame = {}
+    for name, (cs, obstacles) in cases.items():
+        best, result = float("inf"), None
+        for _ in range(3):
+            result = bake(skeleton, motion, rot, loc, BakeSettings(constraints=cs), obstacles=obstacles)
+            best = min(best, result.timings["per_frame_ms"])
+        per_frame[name] = best
+        r, ref = result.metrics["result"], result.metrics["reference"]
+        slide = f"{ref.get('foot_slide', 0):.3f}->{r.get('foot_slide', 0):.3f}" if "foot_slide" in r else "-"
+        print(f"{name:<42} | {best:8.3f} | {len(result.time_stamps):6d} | {slide:>15} | "
+              f"{r.get('ground_penetration_max', 0):10.4f} | {r.get('obstacle_penetration_max', 0):12.4f} | "
+              f"{r.get('recovery_frames', '-')}")
+    full = per_frame["ground + footskate + 5,120-tri obstacle"]
+    print(f"  (ms/frame covers both steppers, MPCM and the baseline, and the environment)")
+    print(f"  target <= 0.5 ms per frame with ground, footskate and one 5,000-triangle obstacle: "
+          f"{full:.3f} ms: {verdict(full <= 0.5)}")
+
+
+SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints}
 
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "_scale":

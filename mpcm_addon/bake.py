@@ -201,7 +201,9 @@ def _run_constrained(
     stamps, obs, tracks = [xi], [now], [[now[0].copy()] for _ in steppers]
     chunk = max(1.0, last / PROGRESS_STEPS)
     next_report = chunk
-    while (xi < last or env.waiting) and t < limit:
+    # The same time stamps as the free loop (0, speed, 2 speed, ... up to the last
+    # source frame), longer only where a push made the time stamp wait.
+    while (xi + speed <= last + 1e-9 or env.waiting) and t < limit:
         t += 1
         rate = env.rate(t, steppers[0].perturbation)
         xi = min(xi + speed * rate, last)

@@ -3,7 +3,8 @@
 import bpy
 
 from .bake import MPCM_OT_bake
+from .pushes import MPCM_OT_push_add, MPCM_OT_push_remove
 
-classes = (MPCM_OT_bake,)
+classes = (MPCM_OT_bake, MPCM_OT_push_add, MPCM_OT_push_remove)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

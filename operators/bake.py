@@ -4,7 +4,13 @@ import json
 
 from bpy.types import Context, Operator
 
-from ..properties import to_settings
+from ..properties import obstacle_collection, obstacle_objects, to_settings
+
+# Constraint metrics the sidebar shows when the engine reports them (see panels/sidebar.py).
+CONSTRAINT_SCALARS = (
+    "foot_slide", "ground_penetration_max", "ground_penetration_mean",
+    "obstacle_penetration_max", "obstacle_penetration_mean",
+)
 
 
 class _ArmatureWithActionMixin:
@@ -42,11 +48,33 @@ def summarize(source: str, action: str, result) -> dict:
         "dofs": int(result.dof_count),
         "mode": result.settings.get("mode", ""),
         "seconds": float(sum(v for k, v in result.timings.items() if k != "per_frame_ms")),
-        "metrics": {
-            track: {k: float(values[k]) for k in keys if k in values}
-            for track, values in result.metrics.items()
-        },
+        "metrics": {track: _summary_metrics(values, keys) for track, values in result.metrics.items()},
     }
+
+
+def _number(value):
+    """``value`` as a float, or ``None`` for anything that is not a number (JSON-safe)."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return None
+
+
+def _summary_metrics(values: dict, keys: tuple[str, ...]) -> dict:
+    out = {k: float(values[k]) for k in keys if k in values}
+    for key in CONSTRAINT_SCALARS:
+        if key in values:
+            out[key] = _number(values[key])
+    per_bone = values.get("foot_slide_per_bone")
+    if isinstance(per_bone, dict):
+        out["foot_slide_per_bone"] = {str(bone): _number(v) for bone, v in per_bone.items()}
+    recovery = values.get("recovery_frames")
+    if recovery is not None and not isinstance(recovery, (str, dict)):
+        try:
+            out["recovery_frames"] = [_number(v) for v in recovery]
+        except TypeError:  # not a sequence
+            pass
+    return out
 
 
 def report_line(summary: dict) -> str:
@@ -70,15 +98,22 @@ class MPCM_OT_bake(_ArmatureWithActionMixin, Operator):
     def execute(self, context: Context) -> set[str]:
         # Imported here: the bridge pulls in numpy and scipy, which registering should not.
         from .. import bridge
+        from ..mpcm_addon import SettingsError
 
         obj = context.active_object
         settings = context.scene.mpcm
         source = obj.animation_data.action.name
+        try:
+            bake_settings = to_settings(settings, obj)
+        except SettingsError as ex:
+            self.report({'ERROR'}, str(ex))
+            return {'CANCELLED'}
+        obstacles = obstacle_objects(obstacle_collection(context.scene), obj)
         wm = context.window_manager
         wm.progress_begin(0.0, 1.0)
         try:
-            action, result = bridge.bake_object(obj, to_settings(settings, obj), progress=wm.progress_update)
-        except bridge.BridgeError as ex:
+            action, result = bridge.bake_object(obj, bake_settings, progress=wm.progress_update, obstacles=obstacles)
+        except (bridge.BridgeError, SettingsError) as ex:
             self.report({'ERROR'}, str(ex))
             return {'CANCELLED'}
         finally:

@@ -2,8 +2,23 @@
 
 import bpy
 
-from .sidebar import VIEW3D_PT_mpcm, VIEW3D_PT_mpcm_bone, VIEW3D_PT_mpcm_results
+from .sidebar import (
+    MPCM_UL_pushes,
+    VIEW3D_PT_mpcm,
+    VIEW3D_PT_mpcm_bone,
+    VIEW3D_PT_mpcm_environment,
+    VIEW3D_PT_mpcm_pushes,
+    VIEW3D_PT_mpcm_results,
+)
 
-classes = (VIEW3D_PT_mpcm, VIEW3D_PT_mpcm_bone, VIEW3D_PT_mpcm_results)
+# Sub-panels appear in registration order.
+classes = (
+    MPCM_UL_pushes,
+    VIEW3D_PT_mpcm,
+    VIEW3D_PT_mpcm_environment,
+    VIEW3D_PT_mpcm_pushes,
+    VIEW3D_PT_mpcm_bone,
+    VIEW3D_PT_mpcm_results,
+)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -1,8 +1,20 @@
-"""The MPCM tab of the 3D View sidebar: settings, the bake button, the last bake's metrics."""
+"""The MPCM tab of the 3D View sidebar: settings, environment, pushes, the last bake's metrics."""
 
-from bpy.types import Context, Panel, UILayout
+import math
+
+from bpy.types import Context, Panel, UIList, UILayout
+
+from ..properties import OBSTACLE_COLLECTION, contact_frames_error, obstacle_collection
 
 TRACKS = (("result", "Result"), ("baseline", "Baseline"), ("reference", "Reference"))
+# Constraint metrics drawn when the bake reported them: key, label.
+CONSTRAINT_METRICS = (
+    ("foot_slide", "Foot Slide"),
+    ("ground_penetration_max", "Ground Depth Max"),
+    ("ground_penetration_mean", "Ground Depth Mean"),
+    ("obstacle_penetration_max", "Obstacle Depth Max"),
+    ("obstacle_penetration_mean", "Obstacle Depth Mean"),
+)
 
 
 class _MPCMPanel:
@@ -35,6 +47,48 @@ def _draw_metrics(layout: UILayout, metrics: dict) -> None:
         grid.label(text=f"{values.get('delay_frames', float('nan')):.2f}")
 
 
+def _number_text(value, digits: int = 4) -> str:
+    """A metric value for a label; "-" for anything missing or not a number."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        return "-"
+    return f"{value:.{digits}f}" if math.isfinite(value) else "-"
+
+
+def _draw_constraint_metrics(layout: UILayout, metrics: dict) -> None:
+    """The environment metrics the bake reported, if any: per track, then per bone and push."""
+    tracks = [(key, label) for key, label in TRACKS if isinstance(metrics.get(key), dict)]
+    rows = [(key, label) for key, label in CONSTRAINT_METRICS
+            if any(key in metrics[track] for track, _ in tracks)]
+    if rows:
+        layout.separator()
+        grid = layout.grid_flow(row_major=True, columns=len(tracks) + 1, even_columns=True, align=True)
+        grid.label(text="Body Sizes")  # the engine reports these relative to the skeleton's size
+        for _, label in tracks:
+            grid.label(text=label)
+        for key, label in rows:
+            grid.label(text=label)
+            for track, _ in tracks:
+                grid.label(text=_number_text(metrics[track].get(key)))
+
+    result = metrics.get("result")
+    if not isinstance(result, dict):
+        return
+    per_bone = result.get("foot_slide_per_bone")
+    if isinstance(per_bone, dict) and per_bone:
+        col = layout.column(align=True)
+        col.label(text="Foot Slide per Bone", icon='BONE_DATA')
+        for bone, value in sorted(per_bone.items()):
+            row = col.row()
+            row.label(text=str(bone))
+            row.label(text=_number_text(value))
+    recovery = result.get("recovery_frames")
+    if isinstance(recovery, (list, tuple)) and recovery:
+        texts = [_number_text(v, 0) if v is not None else "never" for v in recovery]
+        layout.label(text=f"Recovery (frames): {', '.join(texts)}", icon='FORCE_FORCE')
+
+
 class VIEW3D_PT_mpcm(_MPCMPanel, Panel):
     bl_label = "MPCM Bake"
 
@@ -63,6 +117,73 @@ class VIEW3D_PT_mpcm(_MPCMPanel, Panel):
         layout.operator("mpcm.bake", icon='ACTION')
 
 
+class VIEW3D_PT_mpcm_environment(_MPCMPanel, Panel):
+    bl_label = "Environment"
+    bl_parent_id = "VIEW3D_PT_mpcm"
+
+    def draw(self, context: Context) -> None:
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.mpcm
+
+        layout.prop(settings, "ground")
+        sub = layout.column()
+        sub.active = settings.ground == 'height'
+        sub.prop(settings, "ground_height")
+        layout.prop(settings, "footskate")
+        layout.prop(settings, "obstacle_collection")
+        if settings.obstacle_collection is None:
+            row = layout.row()
+            if obstacle_collection(context.scene) is not None:
+                row.label(text=f"Using \"{OBSTACLE_COLLECTION}\"", icon='INFO')
+            else:
+                row.label(text="No obstacles", icon='INFO')
+
+
+class MPCM_UL_pushes(UIList):
+    """The scene's pushes: bone and start frame."""
+
+    def draw_item(self, context, layout, _data, item, _icon, _active_data, _active_propname, _index):
+        obj = context.active_object
+        known = obj is not None and obj.type == 'ARMATURE' and item.bone in obj.data.bones
+        row = layout.row()
+        row.label(text=item.bone or "(no bone)", icon='BONE_DATA' if known else 'ERROR')
+        row.label(text=f"Frame {item.frame}")
+
+
+class VIEW3D_PT_mpcm_pushes(_MPCMPanel, Panel):
+    bl_label = "Pushes"
+    bl_parent_id = "VIEW3D_PT_mpcm"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context: Context) -> None:
+        layout = self.layout
+        settings = context.scene.mpcm
+
+        row = layout.row()
+        rows = 4 if settings.pushes else 2
+        row.template_list("MPCM_UL_pushes", "", settings, "pushes", settings, "active_push_index", rows=rows)
+        col = row.column(align=True)
+        col.operator("mpcm.push_add", icon='ADD', text="")
+        col.operator("mpcm.push_remove", icon='REMOVE', text="")
+
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        if 0 <= settings.active_push_index < len(settings.pushes):
+            push = settings.pushes[settings.active_push_index]
+            col = layout.column()
+            obj = context.active_object
+            if obj is not None and obj.type == 'ARMATURE' and obj.pose is not None:
+                col.prop_search(push, "bone", obj.pose, "bones")
+            else:
+                col.prop(push, "bone")
+            col.prop(push, "frame")
+            col.prop(push, "frames")
+            col.prop(push, "force")
+        layout.prop(settings, "recovery_threshold")
+
+
 class VIEW3D_PT_mpcm_bone(_MPCMPanel, Panel):
     bl_label = "Active Bone"
     bl_parent_id = "VIEW3D_PT_mpcm"
@@ -81,6 +202,20 @@ class VIEW3D_PT_mpcm_bone(_MPCMPanel, Panel):
         if bone.mpcm_weight == 0.0:
             layout.label(text="Uses the global weight", icon='INFO')
 
+        layout.separator()
+        layout.prop(bone, "mpcm_contact", text="Contact")
+        if bone.mpcm_contact == 'auto' and any(pb.mpcm_contact == 'always' for pb in bone.id_data.pose.bones):
+            layout.label(text="Not a contact: other bones are set to Always", icon='INFO')
+        sub = layout.column()
+        sub.active = bone.mpcm_contact != 'never'
+        sub.prop(bone, "mpcm_contact_frames", text="Contact Frames")
+        error = contact_frames_error(bone)
+        if error:
+            sub.label(text=error, icon='ERROR')
+        layout.prop(bone, "mpcm_radius", text="Radius")
+        if bone.mpcm_radius == 0.0:
+            layout.label(text="Derived from the skeleton", icon='INFO')
+
 
 class VIEW3D_PT_mpcm_results(_MPCMPanel, Panel):
     bl_label = "Last Bake"
@@ -94,6 +229,7 @@ class VIEW3D_PT_mpcm_results(_MPCMPanel, Panel):
             return
         layout.label(text=name, icon='ACTION')
         _draw_metrics(layout, metrics)
+        _draw_constraint_metrics(layout, metrics)
         summary = context.scene.mpcm.last_summary()
         if summary.get("action") == name and "frames" in summary:
             layout.label(text=f"{summary['frames']} frames, {summary['dofs']} DOFs, {summary['seconds']:.2f} s")

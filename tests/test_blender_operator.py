@@ -161,8 +161,10 @@ def check_bake(obj, source, before, summary) -> bpy.types.Action:
     meta = new["mpcm"].to_dict()
     assert meta["source_action"] == source.name
     for track in ("result", "baseline", "reference"):
-        for value in meta["metrics"][track].values():
-            assert math.isfinite(value)
+        for key, value in meta["metrics"][track].items():
+            # Constraint metrics add per-bone dicts and per-push lists beside the numbers.
+            if not isinstance(value, (dict, list)):
+                assert math.isfinite(value), key
     assert summary["action"] == new.name and "\u2192" in summary["message"]
     return new
 

@@ -1,0 +1,632 @@
+"""Obstacle geometry for the environmental constraints (paper IV-D-2): signed distances
+and capsule contacts against closed triangle meshes.
+
+Pure numpy + scipy. Every length is in the skeleton's own space (see ``constraints``);
+the caller hands in vertices that are already in that space.
+
+Design
+------
+A :class:`MeshObstacle` is built once per obstacle and queried every frame.
+
+*Construction* (vectorised, about a second for 5,000 triangles):
+
+1. The mesh is cleaned: exact duplicate vertices are welded, triangles that repeat a
+   vertex index are dropped, the mesh must be closed (every edge in exactly two
+   triangles) and is re-oriented consistently (a flip-parity spanning tree over the
+   triangle adjacency) with each connected part facing outward (positive signed volume),
+   so inside-out meshes (e.g. from a mirroring transform) work. Zero-area triangles
+   stay in the topology but take no part in the distance queries (their points lie on
+   their neighbours' edges).
+2. Angle-weighted pseudo-normals (Baerentzen & Aanaes 2005) are stored per triangle
+   feature (face, 3 edges, 3 vertices). The sign of ``p - closest`` against the
+   pseudo-normal of the closest feature is exact for closed, consistently oriented
+   meshes, however non-convex, thin or deep the point is -- no ray casting needed.
+3. A lattice of spacing ``cell`` covers the mesh bounds plus ``margin``. At every
+   lattice point the exact signed distance is computed (the "SDF grid"), and a
+   *candidate list* of the triangles that can be closest to any point of the lattice
+   point's voxel (half-diagonal r): all triangles with ``dist(c, T) <= |d(c)| + 2 r``
+   (a triangle closest to some p in the voxel satisfies this by the triangle
+   inequality). Lists are found with a scipy cKDTree over "pieces" -- triangle
+   centroids, large triangles split barycentrically into pieces no larger than a
+   cell -- and exact point-triangle distances. A list longer than ``max_candidates``
+   keeps the nearest ones (only deep inside large curved or finely tiled regions,
+   where many triangles are almost equally far and the choice barely matters).
+
+*Queries*:
+
+* Stage 1 (every point): trilinear interpolation of the SDF grid, which is within
+  ``sqrt(3)/2 * cell`` of the true value (1-Lipschitz bound), plus the distance to the
+  mesh bounding box for points outside the lattice.
+* Stage 2 (only points that need it): exact closest point on the voxel's candidate
+  triangles, sign from the pseudo-normal -- exact distance and gradient. In
+  :meth:`MeshObstacle.capsule_contacts` only the axis samples that can be a capsule's
+  deepest contact go to stage 2, so a frame without contacts costs only stage 1.
+* Points outside the lattice (farther than ``margin`` from the mesh bounds) are
+  outside; their distance is reported as the distance to the mesh's bounding box, a
+  cheap lower bound (exact for an axis-aligned box). Pass a ``margin`` at least as large
+  as the largest capsule radius so contact depths never rely on it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import breadth_first_order, connected_components
+from scipy.spatial import cKDTree
+
+__all__ = ("MeshObstacle", "ObstacleSet")
+
+_TARGET_POINTS = 64_000  # default lattice size (points) when ``cell`` is not given
+_MARGIN_FRACTION = 0.1  # default margin as a fraction of the bounding-box diagonal
+_CHUNK = 1 << 13  # pairs per chunk in the construction's distances (cache-sized)
+_QUERY_CHUNK = 4096  # points per chunk in exact queries
+_SQRT3_2 = float(np.sqrt(3.0) / 2.0)
+_SEARCH_K = 32  # nearest triangle pieces searched per lattice point
+_MEDIAL_SPREAD = 3.0  # feet of neighbours this many cells apart: near the medial axis
+
+
+# -----------------------------------------------------------------------------
+# Exact point-triangle distance (vectorised)
+#
+# Per triangle, with edge e running from vertex e to vertex e+1 (mod 3):
+#   S (3 coords, 3 edges): edge start points; E: edge vectors; M: in-plane inward edge
+#   normals (n x E); N: unit face normal; IL (3 edges): 1 / |E|^2.
+# A point projects inside the triangle iff M_e . (p - S_e) >= 0 for all three edges;
+# then the distance is the plane distance, else the nearest of the three segments.
+
+
+def _tri_tables(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Packed per-triangle data: ``geo`` (3, 10, T) = S, E, M (3 edges each) and N; ``il`` (3, T)."""
+    s = v[f]  # (T, 3 vertices, 3 coords)
+    e = s[:, [1, 2, 0]] - s
+    cr = np.cross(e[:, 0], -e[:, 2])
+    n = cr / np.linalg.norm(cr, axis=1, keepdims=True)
+    m = np.cross(n[:, None, :], e)
+    geo = np.concatenate([s, e, m, n[:, None, :]], axis=1)  # (T, 10, 3)
+    geo = np.ascontiguousarray(geo.transpose(2, 1, 0))  # (3, 10, T)
+    il = 1.0 / np.maximum(np.einsum("tec,tec->te", e, e), 1e-300)
+    return geo, np.ascontiguousarray(il.T)
+
+
+def _dist2(p: np.ndarray, g: np.ndarray, il: np.ndarray) -> np.ndarray:
+    """Squared distances; ``p`` (3, *X) or broadcastable, ``g`` (3, 10, *X), ``il`` (3, *X)."""
+    w = p[:, None] - g[:, 0:3]
+    ed = g[:, 3:6]
+    t = (w[0] * ed[0] + w[1] * ed[1] + w[2] * ed[2]) * il
+    np.maximum(t, 0.0, out=t)
+    np.minimum(t, 1.0, out=t)
+    r = w - t * ed
+    r *= r
+    dd = r[0] + r[1] + r[2]
+    de = np.minimum(np.minimum(dd[0], dd[1]), dd[2])
+    mm = g[:, 6:9]
+    side = w[0] * mm[0] + w[1] * mm[1] + w[2] * mm[2]
+    inside = (side[0] >= 0.0) & (side[1] >= 0.0) & (side[2] >= 0.0)
+    nn = g[:, 9]
+    pl = w[0, 0] * nn[0] + w[1, 0] * nn[1] + w[2, 0] * nn[2]
+    return np.where(inside, pl * pl, de)
+
+
+def _closest(p: np.ndarray, g: np.ndarray, il: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For one triangle per point (``p`` (3, X), ``g`` (3, 10, X), ``il`` (3, X)):
+    squared distance, closest point (3, X) and closest feature (X,) in 0..6
+    (0 face, 1..3 edge 0..2, 4..6 vertex 0..2)."""
+    x = p.shape[1]
+    cols = np.arange(x)
+    w = p[:, None] - g[:, 0:3]
+    ed = g[:, 3:6]
+    t = np.clip((w * ed).sum(0) * il, 0.0, 1.0)
+    q_edge = g[:, 0:3] + t * ed  # (3, 3, X)
+    r = p[:, None] - q_edge
+    dd = (r * r).sum(0)
+    k = np.argmin(dd, axis=0)
+    side = (w * g[:, 6:9]).sum(0)
+    inside = (side >= 0.0).all(0)
+    pl = (w[:, 0] * g[:, 9]).sum(0)
+    tk = t[k, cols]
+    feat = np.where(tk <= 0.0, 4 + k, np.where(tk >= 1.0, 4 + (k + 1) % 3, 1 + k))
+    feat = np.where(inside, 0, feat)
+    q = np.where(inside, p - pl * g[:, 9], q_edge[:, k, cols])
+    d2 = np.where(inside, pl * pl, dd[k, cols])
+    return d2, q, feat
+
+
+# -----------------------------------------------------------------------------
+# Mesh cleaning, orientation and pseudo-normals
+
+
+def _edge_pairs(f: np.ndarray, n_vertices: int, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Half-edges paired by undirected edge: (E, 2) half-edge ids (3 * tri + corner) and,
+    per half-edge, its undirected edge id. Raises ValueError unless every edge has
+    exactly two triangles."""
+    a = f.ravel()
+    b = f[:, [1, 2, 0]].ravel()
+    key = np.minimum(a, b) * np.int64(n_vertices) + np.maximum(a, b)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    counts = np.diff(np.r_[starts, len(ks)])
+    if np.any(counts != 2):
+        bad = int(np.count_nonzero(counts != 2))
+        raise ValueError(
+            f"obstacle '{name}' is not a closed mesh: {bad} edge(s) are not shared by exactly two triangles"
+        )
+    pairs = order.reshape(-1, 2)
+    edge_id = np.empty(len(key), dtype=np.int64)
+    edge_id[order] = np.repeat(np.arange(len(pairs)), 2)
+    return pairs, edge_id
+
+
+def _orient(v: np.ndarray, f: np.ndarray, name: str) -> np.ndarray:
+    """Consistently oriented copy of ``f`` with every connected part facing outward."""
+    t_count = len(f)
+    pairs, _ = _edge_pairs(f, len(v), name)
+    a = f.ravel()
+    f1, f2 = pairs[:, 0] // 3, pairs[:, 1] // 3
+    # Two triangles are consistent when they traverse their shared edge in opposite
+    # directions; parity 1 means one of them must flip.
+    parity = (a[pairs[:, 0]] == a[pairs[:, 1]]).astype(np.int8)
+    graph = coo_matrix((np.ones(len(pairs)), (f1, f2)), shape=(t_count, t_count)).tocsr()
+    n_comp, labels = connected_components(graph, directed=False)
+    pred = np.arange(t_count)
+    roots = np.unique(labels, return_index=True)[1]
+    for root in roots:  # one breadth-first tree per connected part (a handful)
+        order, p = breadth_first_order(graph, int(root), directed=False, return_predecessors=True)
+        pred[order[1:]] = p[order[1:]]
+    # Parity of each tree edge (child, parent), looked up by sorted triangle pair.
+    lo, hi = np.minimum(f1, f2), np.maximum(f1, f2)
+    pk = lo * t_count + hi
+    srt = np.argsort(pk)
+    child = np.arange(t_count)
+    ck = np.minimum(child, pred) * t_count + np.maximum(child, pred)
+    pos = np.searchsorted(pk[srt], ck)
+    pos = np.minimum(pos, len(pk) - 1)
+    acc = np.where(pred == child, 0, parity[srt][pos]).astype(np.int8)
+    anc = pred.copy()
+    while True:  # pointer jumping: parity from each triangle to its part's root
+        nxt = anc[anc]
+        if np.array_equal(nxt, anc):
+            break
+        acc ^= acc[anc]
+        anc = nxt
+    f = f.copy()
+    flip = acc.astype(bool)
+    f[flip] = f[flip][:, [0, 2, 1]]
+    pairs, _ = _edge_pairs(f, len(v), name)  # corners moved: pair the half-edges again
+    a = f.ravel()
+    if np.any(a[pairs[:, 0]] == a[pairs[:, 1]]):
+        raise ValueError(f"obstacle '{name}' cannot be oriented consistently (non-orientable surface)")
+    s = v[f]
+    vol = np.einsum("tc,tc->t", s[:, 0], np.cross(s[:, 1], s[:, 2])) / 6.0
+    comp_vol = np.bincount(labels, weights=vol, minlength=n_comp)
+    inward = comp_vol[labels] < 0.0
+    f[inward] = f[inward][:, [0, 2, 1]]
+    return f
+
+
+def _pseudo_normals(v: np.ndarray, f: np.ndarray, degenerate: np.ndarray) -> np.ndarray:
+    """(T, 7, 3) unit pseudo-normals per feature: face, edges 0..2, vertices 0..2."""
+    s = v[f]
+    cr = np.cross(s[:, 1] - s[:, 0], s[:, 2] - s[:, 0])
+    ln = np.linalg.norm(cr, axis=1, keepdims=True)
+    n = np.where(degenerate[:, None], 0.0, cr / np.maximum(ln, 1e-300))
+    # Edge pseudo-normals: sum of the two adjacent face normals.
+    _, edge_id = _edge_pairs(f, len(v), "")
+    n_rep = np.repeat(n, 3, axis=0)
+    esum = np.stack([np.bincount(edge_id, weights=n_rep[:, c]) for c in range(3)], axis=1)
+    en = esum[edge_id].reshape(-1, 3, 3)
+    # Vertex pseudo-normals: face normals weighted by the incident angle.
+    u = s[:, [1, 2, 0]] - s
+    w = s[:, [2, 0, 1]] - s
+    ang = np.arctan2(np.linalg.norm(np.cross(u, w), axis=2), np.einsum("tkc,tkc->tk", u, w))
+    contrib = (ang[:, :, None] * n[:, None, :]).reshape(-1, 3)
+    vid = f.ravel()
+    vsum = np.stack([np.bincount(vid, weights=contrib[:, c], minlength=len(v)) for c in range(3)], axis=1)
+    vn = vsum[f]
+    pn = np.concatenate([n[:, None, :], en, vn], axis=1)
+    ln = np.linalg.norm(pn, axis=2, keepdims=True)
+    fallback = np.broadcast_to(n[:, None, :], pn.shape)
+    return np.where(ln > 1e-12, pn / np.maximum(ln, 1e-300), fallback)
+
+
+def _pieces(v: np.ndarray, f: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Centroids of barycentric sub-triangles no larger than ``size`` (centroid-to-vertex
+    radius), their parent triangle, and the largest piece radius."""
+    s = v[f]
+    cen = s.mean(axis=1)
+    rho = np.linalg.norm(s - cen[:, None], axis=2).max(axis=1)
+    level = np.maximum(1, np.ceil(rho / size)).astype(np.int64)
+    points, parents = [], []
+    for n in np.unique(level):  # a loop over subdivision levels, not triangles
+        sel = np.flatnonzero(level == n)
+        i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        up = i + j <= n - 1
+        dn = i + j <= n - 2
+        bu = np.r_[i[up] + 1.0 / 3.0, i[dn] + 2.0 / 3.0] / n
+        bv = np.r_[j[up] + 1.0 / 3.0, j[dn] + 2.0 / 3.0] / n
+        a = s[sel, 0][:, None]
+        points.append((a + bu[None, :, None] * (s[sel, 1] - s[sel, 0])[:, None]
+                       + bv[None, :, None] * (s[sel, 2] - s[sel, 0])[:, None]).reshape(-1, 3))
+        parents.append(np.repeat(sel, len(bu)))
+    return np.concatenate(points), np.concatenate(parents), float((rho / level).max())
+
+
+def _offsets(radius: int) -> np.ndarray:
+    """Lattice offsets within ``radius`` (Chebyshev), origin excluded, nearest first."""
+    r = np.arange(-radius, radius + 1)
+    off = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+    off = off[np.any(off != 0, axis=1)]
+    return off[np.argsort((off * off).sum(axis=1), kind="stable")]
+
+
+def _dedupe_rows(a: np.ndarray, k: int) -> np.ndarray:
+    """Per row, the first ``k`` distinct non-negative entries of ``a`` in their order, -1 padded."""
+    o = np.argsort(a, axis=1, kind="stable")
+    s = np.take_along_axis(a, o, axis=1)
+    later = np.zeros(a.shape, dtype=bool)
+    later[:, 1:] = s[:, 1:] == s[:, :-1]
+    dup = np.empty_like(later)
+    np.put_along_axis(dup, o, later, axis=1)
+    keep = ~dup & (a >= 0)
+    pos = np.cumsum(keep, axis=1) - 1
+    out = np.full((len(a), k), -1, dtype=a.dtype)
+    rows, cols = np.nonzero(keep & (pos < k))
+    out[rows, pos[rows, cols]] = a[rows, cols]
+    return out
+
+
+# -----------------------------------------------------------------------------
+
+
+class MeshObstacle:
+    """A closed (watertight), possibly non-convex triangle mesh as a solid obstacle.
+
+    ``vertices`` (V, 3) and ``triangles`` (T, 3) are in the skeleton's space. ``cell`` is
+    the lattice spacing (default: about 64,000 lattice points over the bounds plus
+    margin); ``margin`` how far beyond the mesh bounds the lattice reaches (default 10 %
+    of the bounding-box diagonal) -- queries farther out get a bounding-box lower bound
+    (see the module docstring). ``max_candidates`` caps the per-voxel candidate lists.
+    Raises ValueError for an empty, open or non-orientable mesh.
+    """
+
+    def __init__(
+        self,
+        vertices: np.ndarray,
+        triangles: np.ndarray,
+        name: str = "",
+        cell: float | None = None,
+        *,
+        margin: float | None = None,
+        max_candidates: int = 16,
+        wide_candidates: int = 64,
+    ):
+        self.name = str(name)
+        v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        f = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+        label = self.name or "mesh"
+        if len(v) == 0 or len(f) == 0:
+            raise ValueError(f"obstacle '{label}' has no triangles")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"obstacle '{label}' has non-finite vertex coordinates")
+        if f.min() < 0 or f.max() >= len(v):
+            raise ValueError(f"obstacle '{label}' has triangle indices out of range")
+        # Weld exact duplicates (e.g. STL soups) and drop triangles repeating a vertex.
+        v, inv = np.unique(v, axis=0, return_inverse=True)
+        f = inv.reshape(-1)[f]
+        f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
+        if len(f) == 0:
+            raise ValueError(f"obstacle '{label}' has no non-degenerate triangles")
+        f = _orient(v, f, label)
+        self.vertices = v
+        self.triangles = f
+        self.bounds = np.stack([v.min(axis=0), v.max(axis=0)])
+        diag = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
+        if diag <= 0.0:
+            raise ValueError(f"obstacle '{label}' has zero extent")
+        self.diagonal = diag
+
+        s = v[f]
+        cr = np.linalg.norm(np.cross(s[:, 1] - s[:, 0], s[:, 2] - s[:, 0]), axis=1)
+        longest = np.max(np.linalg.norm(s[:, [1, 2, 0]] - s, axis=2), axis=1)
+        degenerate = cr <= 1e-12 * longest * longest
+        keep = np.flatnonzero(~degenerate)
+        if len(keep) == 0:
+            raise ValueError(f"obstacle '{label}' has only zero-area triangles")
+        pn = _pseudo_normals(v, f, degenerate)
+        fk = f[keep]
+        self._geo, self._il = _tri_tables(v, fk)
+        self._pn = np.ascontiguousarray(pn[keep])  # (Tk, 7, 3)
+        self._fk = fk
+        self._geo32 = self._il32 = None
+
+        # Lattice over bounds + margin.
+        self.margin = float(margin) if margin is not None else _MARGIN_FRACTION * diag
+        if self.margin < 0:
+            raise ValueError("margin must be >= 0")
+        lo = self.bounds[0] - self.margin
+        ext = (self.bounds[1] - self.bounds[0]) + 2.0 * self.margin
+        if cell is None:
+            vol = float(np.prod(np.maximum(ext, diag * 1e-3)))
+            cell = max((vol / _TARGET_POINTS) ** (1.0 / 3.0), diag / 400.0)
+        cell = float(cell)
+        if not cell > 0.0:
+            raise ValueError("cell must be > 0")
+        dims = np.maximum(np.ceil(ext / cell).astype(np.int64) + 1, 2)
+        if int(np.prod(dims)) > 8_000_000:
+            raise ValueError(f"obstacle '{label}': cell {cell:g} gives too many lattice points")
+        self.cell = cell
+        self._origin = lo - 0.5 * ((dims - 1) * cell - ext)
+        self._dims = dims
+        self._umax = (dims - 1).astype(np.float64)
+        self._strides = np.array([dims[1] * dims[2], dims[2], 1], dtype=np.int64)
+        self._corner_off = (np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+                            @ self._strides)
+        self._build(max(1, int(max_candidates)), max(1, int(wide_candidates)))
+
+    # --- construction ----------------------------------------------------------------
+    def _lattice_points(self) -> np.ndarray:
+        axes = [self._origin[i] + self.cell * np.arange(self._dims[i]) for i in range(3)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+    def _pair_dist2(self, pts: np.ndarray, rows: np.ndarray, tris: np.ndarray) -> np.ndarray:
+        """Squared distances of the pairs (pts[rows], triangle tris), in float32 (the
+        construction only ranks candidates with them), in cache-sized chunks."""
+        if self._geo32 is None:
+            self._geo32 = self._geo.astype(np.float32)
+            self._il32 = self._il.astype(np.float32)
+        pt = np.ascontiguousarray(pts.T, dtype=np.float32)
+        out = np.empty(len(rows))
+        for s in range(0, len(rows), _CHUNK):  # chunks of pairs, bounded memory
+            r, t = rows[s:s + _CHUNK], tris[s:s + _CHUNK]
+            out[s:s + _CHUNK] = _dist2(pt[:, r], self._geo32[:, :, t], self._il32[:, t])
+        return out
+
+    def _build(self, max_k: int, wide_k: int) -> None:
+        pts = self._lattice_points()
+        m = len(pts)
+        tk = self._geo.shape[2]
+        self._wide_slot = None
+        self._wide = None
+        if tk <= max_k:
+            # Small mesh: every triangle is a candidate everywhere; exact brute force.
+            rows = np.repeat(np.arange(m), tk)
+            tris = np.tile(np.arange(tk), m)
+            d2 = self._pair_dist2(pts, rows, tris).reshape(m, tk)
+            best = np.argmin(d2, axis=1)
+            lists = np.broadcast_to(np.arange(tk, dtype=np.int64), (m, tk))
+            unc = 0.0
+            self.medial_fraction = 0.0
+        else:
+            cent, parent, rho = _pieces(self.vertices, self._fk, 2.0 * self.cell)
+            tree = cKDTree(cent)
+            kq = min(_SEARCH_K, len(cent))
+            cd, ci = tree.query(pts, k=kq, workers=-1)
+            cd = cd.reshape(m, kq)
+            par = np.sort(parent[ci.reshape(m, kq)], axis=1)
+            first = np.ones(par.shape, dtype=bool)
+            first[:, 1:] = par[:, 1:] != par[:, :-1]
+            rr, cc = np.nonzero(first)
+            d2 = np.full(par.shape, np.inf)
+            d2[rr, cc] = self._pair_dist2(pts, rr, par[rr, cc])
+            order = np.argsort(d2, axis=1)
+            d2 = np.take_along_axis(d2, order, axis=1)
+            par = np.where(np.isfinite(d2), np.take_along_axis(par, order, axis=1), -1)
+            best = par[:, 0]
+            # A triangle not found lies at least (k-th piece distance - piece radius) away.
+            unc = float(np.maximum(0.0, np.sqrt(d2[:, 0]) - (cd[:, -1] - rho)).max()) if kq < len(cent) else 0.0
+            lists = par[:, :max_k].copy()
+            if lists.shape[1] < max_k:
+                lists = np.concatenate([lists, np.full((m, max_k - lists.shape[1]), -1)], axis=1)
+            # Near the medial axis (the feet of neighbouring lattice points far apart) the
+            # nearest triangles all lie on one side; there a wide list gathers the nearest
+            # triangles of the lattice points around (directions all around).
+            bt = best.astype(np.int64)
+            _, foot, _ = _closest(pts.T, self._geo[:, :, bt], self._il[:, bt])
+            foot = foot.T
+            ijk = np.stack(np.unravel_index(np.arange(m), tuple(self._dims)), axis=1)
+            off1 = _offsets(1)
+            spread = np.zeros(m)
+            for o in off1:  # 26 neighbour offsets
+                nb = np.minimum(np.maximum(ijk + o, 0), self._dims - 1) @ self._strides
+                np.maximum(spread, np.linalg.norm(foot[nb] - foot, axis=1), out=spread)
+            medial = np.flatnonzero(spread > _MEDIAL_SPREAD * self.cell)
+            self.medial_fraction = len(medial) / m
+            if len(medial):
+                off2 = _offsets(2)
+                nb = (np.minimum(np.maximum(ijk[medial, None, :] + off2[None], 0), self._dims - 1)
+                      @ self._strides)
+                head = min(8, max_k)
+                merged = np.concatenate([par[medial, :head], best[nb], par[medial, head:]], axis=1)
+                self._wide = np.ascontiguousarray(_dedupe_rows(merged, wide_k), dtype=np.int32)
+                self._wide = np.where(self._wide < 0, self._wide[:, :1], self._wide)
+                self._wide_slot = np.full(m, -1, dtype=np.int32)
+                self._wide_slot[medial] = np.arange(len(medial), dtype=np.int32)
+            lists = np.where(lists < 0, lists[:, :1], lists)
+        self._lists = np.ascontiguousarray(lists, dtype=np.int32)
+        self._k = self._lists.shape[1]
+        # Exact signed values at the lattice points (sign from the pseudo-normals).
+        bt = np.asarray(best, dtype=np.int64)
+        d2, q, feat = _closest(pts.T, self._geo[:, :, bt], self._il[:, bt])
+        sign = np.where(((pts.T - q) * self._pn[bt, feat].T).sum(0) < 0.0, -1.0, 1.0)
+        self._grid = sign * np.sqrt(d2)
+        # |trilinear - exact| <= sqrt(3)/2 cell for a 1-Lipschitz function, plus the
+        # uncertainty of lattice values whose nearest triangle was not certified.
+        self.error_bound = _SQRT3_2 * self.cell + unc
+
+    # --- queries --------------------------------------------------------------------
+    @property
+    def triangle_count(self) -> int:
+        return len(self.triangles)
+
+    def _stage1(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Trilinear SDF (P,), in-lattice mask (P,), bounding-box lower bound (P,)."""
+        u = (p - self._origin) * (1.0 / self.cell)
+        inside = ((u >= 0.0) & (u <= self._umax)).all(axis=1)
+        i0 = np.minimum(np.maximum(np.floor(u), 0.0), self._umax - 1.0)
+        fr = u - i0
+        flat = i0.astype(np.int64) @ self._strides
+        g = self._grid[flat[:, None] + self._corner_off]  # (P, 8), x slowest
+        fx, fy, fz = fr[:, 0:1], fr[:, 1:2], fr[:, 2:3]
+        g = g[:, :4] + fx * (g[:, 4:] - g[:, :4])
+        g = g[:, :2] + fy * (g[:, 2:] - g[:, :2])
+        val = g[:, 0] + fz[:, 0] * (g[:, 1] - g[:, 0])
+        out = np.maximum(np.maximum(self.bounds[0] - p, p - self.bounds[1]), 0.0)
+        lb = np.sqrt((out * out).sum(axis=1))
+        return val, inside, lb
+
+    def _exact(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact signed distance and outward unit normal for points inside the lattice."""
+        u = (p - self._origin) * (1.0 / self.cell)
+        near = np.minimum(np.maximum(np.rint(u), 0.0), self._umax).astype(np.int64) @ self._strides
+        cand = self._lists[near]  # (P, K)
+        pt = p.T
+        d2 = _dist2(pt[:, :, None], self._geo[:, :, cand], self._il[:, cand])
+        tri = cand[np.arange(len(p)), np.argmin(d2, axis=1)]
+        if self._wide_slot is not None:
+            slot = self._wide_slot[near]
+            w = np.flatnonzero(slot >= 0)
+            if len(w):  # voxels near the medial axis: the wide candidate lists
+                wc = self._wide[slot[w]]
+                d2 = _dist2(pt[:, w, None], self._geo[:, :, wc], self._il[:, wc])
+                tri[w] = wc[np.arange(len(w)), np.argmin(d2, axis=1)]
+        d2w, q, feat = _closest(pt, self._geo[:, :, tri], self._il[:, tri])
+        diff = pt - q
+        pn = self._pn[tri, feat].T
+        sign = np.where((diff * pn).sum(0) < 0.0, -1.0, 1.0)
+        dist = np.sqrt(d2w)
+        tiny = dist <= 1e-12 * self.diagonal
+        normal = np.where(tiny, pn, sign * diff / np.where(tiny, 1.0, dist))
+        return sign * dist, normal.T
+
+    def _box_normal(self, p: np.ndarray, lb: np.ndarray) -> np.ndarray:
+        q = np.minimum(np.maximum(p, self.bounds[0]), self.bounds[1])
+        return (p - q) / np.maximum(lb, 1e-300)[:, None]
+
+    def signed_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(P,) signed distance (negative inside) and (P, 3) unit outward normal -- the
+        direction that moves a point out of / away from the mesh (the SDF gradient).
+
+        Exact inside the lattice; beyond it (farther than ``margin`` from the mesh
+        bounds) the distance to the bounding box, a lower bound, and its normal."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        sdf = np.empty(len(p))
+        nrm = np.empty((len(p), 3))
+        _, inside, lb = self._stage1(p)
+        ii = np.flatnonzero(inside)
+        for s in range(0, len(ii), _QUERY_CHUNK):  # chunks of points bound the memory
+            sel = ii[s:s + _QUERY_CHUNK]
+            sdf[sel], nrm[sel] = self._exact(p[sel])
+        oo = np.flatnonzero(~inside)
+        sdf[oo] = lb[oo]
+        nrm[oo] = self._box_normal(p[oo], lb[oo])
+        return sdf, nrm
+
+    def capsule_contacts(
+        self, a: np.ndarray, b: np.ndarray, radius: np.ndarray, samples: int = 5
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Contacts of capsules with axis ``a[i] -> b[i]`` (C, 3) and ``radius[i]``.
+
+        The axis is sampled at ``samples`` evenly spaced points (both ends included);
+        the deepest sample (least signed distance) defines the contact:
+        depth = max(0, radius - sdf) (C,), push-out unit normal (C, 3) -- the SDF
+        gradient there, zero where depth is 0 -- and the deepest axis point (C, 3).
+        Only samples that can be a capsule's deepest contact are evaluated exactly
+        (stage 2); the rest is decided by the SDF grid and its error bound."""
+        a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
+        b = np.asarray(b, dtype=np.float64).reshape(-1, 3)
+        c = len(a)
+        rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (c,))
+        s = max(1, int(samples))
+        t = np.linspace(0.0, 1.0, s) if s > 1 else np.array([0.5])
+        pts = (a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
+        val, inside, lb = self._stage1(pts)
+        e = self.error_bound
+        # Lower / upper bounds of every sample's signed distance.
+        low = np.where(inside, val - e, lb).reshape(c, s)
+        high = np.where(inside, val + e, np.inf).reshape(c, s)
+        cand = (low < rad[:, None]) & (low <= high.min(axis=1, keepdims=True))
+        depth = np.zeros(c)
+        normal = np.zeros((c, 3))
+        point = pts.reshape(c, s, 3)[np.arange(c), np.argmin(np.where(inside, val, lb).reshape(c, s), axis=1)]
+        if not cand.any():
+            return depth, normal, point
+        flat_c = cand.reshape(-1)
+        ins = flat_c & inside
+        best = np.full(c * s, np.inf)
+        nrm = np.zeros((c * s, 3))
+        ii = np.flatnonzero(ins)
+        if len(ii):
+            best[ii], nrm[ii] = self._exact(pts[ii])
+        oo = np.flatnonzero(flat_c & ~inside)
+        if len(oo):
+            best[oo] = lb[oo]
+            nrm[oo] = self._box_normal(pts[oo], lb[oo])
+        best = best.reshape(c, s)
+        j = np.argmin(best, axis=1)
+        rows = np.arange(c)
+        dmin = best[rows, j]
+        hit = dmin < rad
+        if hit.any():
+            k = np.flatnonzero(hit)
+            depth[k] = rad[k] - dmin[k]
+            flat = k * s + j[k]
+            normal[k] = nrm[flat]
+            point[k] = pts[flat]
+        return depth, normal, point
+
+
+class ObstacleSet:
+    """Several obstacles queried together; each query answers for the nearest obstacle
+    (least signed distance) or, for capsules, the deepest contact."""
+
+    def __init__(self, obstacles: list[MeshObstacle]):
+        self.obstacles = list(obstacles)
+        self.triangle_count = int(sum(o.triangle_count for o in self.obstacles))
+        if self.obstacles:
+            self.bounds = np.stack([
+                np.min([o.bounds[0] for o in self.obstacles], axis=0),
+                np.max([o.bounds[1] for o in self.obstacles], axis=0),
+            ])
+        else:
+            self.bounds = np.zeros((2, 3))
+
+    def __len__(self) -> int:
+        return len(self.obstacles)
+
+    def signed_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(P,) least signed distance over the obstacles and (P, 3) its outward normal;
+        +inf and zero normals without obstacles."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        sdf = np.full(len(p), np.inf)
+        nrm = np.zeros((len(p), 3))
+        for ob in self.obstacles:  # a loop over a handful of obstacles
+            d, n = ob.signed_distance(p)
+            closer = d < sdf
+            sdf[closer] = d[closer]
+            nrm[closer] = n[closer]
+        return sdf, nrm
+
+    def capsule_contacts(
+        self, a: np.ndarray, b: np.ndarray, radius: np.ndarray, samples: int = 5
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per capsule, the deepest contact over all obstacles (see
+        :meth:`MeshObstacle.capsule_contacts`). Obstacles whose bounds no capsule comes
+        near are skipped with a bounding-box test."""
+        a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
+        b = np.asarray(b, dtype=np.float64).reshape(-1, 3)
+        c = len(a)
+        rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (c,))
+        depth = np.zeros(c)
+        normal = np.zeros((c, 3))
+        point = 0.5 * (a + b)
+        lo = np.minimum(a, b) - rad[:, None]
+        hi = np.maximum(a, b) + rad[:, None]
+        for ob in self.obstacles:  # a loop over a handful of obstacles
+            if not ((lo <= ob.bounds[1]) & (hi >= ob.bounds[0])).all(axis=1).any():
+                continue
+            d, n, pt = ob.capsule_contacts(a, b, rad, samples)
+            deeper = d > depth
+            depth[deeper] = d[deeper]
+            normal[deeper] = n[deeper]
+            point[deeper] = pt[deeper]
+        return depth, normal, point

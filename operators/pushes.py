@@ -1,0 +1,65 @@
+"""Add and remove the user pushes of the MPCM bake (the list in the sidebar's Pushes panel)."""
+
+from bpy.types import Context, Operator
+
+
+class _ActiveArmatureMixin:
+    """Available when the active object is an armature: a push acts on one of its bones."""
+
+    @classmethod
+    def poll(cls, context: Context) -> bool:
+        obj = context.active_object
+        if obj is None:
+            cls.poll_message_set("No active object; select the armature to push")
+            return False
+        if obj.type != 'ARMATURE':
+            cls.poll_message_set(f"Active object '{obj.name}' is not an armature")
+            return False
+        return True
+
+
+class _ActivePushMixin:
+    """Available when the scene's push list has an active item."""
+
+    @classmethod
+    def poll(cls, context: Context) -> bool:
+        settings = context.scene.mpcm
+        if not settings.pushes:
+            cls.poll_message_set("There are no pushes")
+            return False
+        if not 0 <= settings.active_push_index < len(settings.pushes):
+            cls.poll_message_set("No push is selected")
+            return False
+        return True
+
+
+class MPCM_OT_push_add(_ActiveArmatureMixin, Operator):
+    """Add a push on the active bone, starting at the current frame"""
+
+    bl_idname = "mpcm.push_add"
+    bl_label = "Add Push"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context: Context) -> set[str]:
+        settings = context.scene.mpcm
+        push = settings.pushes.add()
+        bone = context.active_pose_bone
+        if bone is not None and bone.id_data == context.active_object:
+            push.bone = bone.name
+        push.frame = context.scene.frame_current
+        settings.active_push_index = len(settings.pushes) - 1
+        return {'FINISHED'}
+
+
+class MPCM_OT_push_remove(_ActivePushMixin, Operator):
+    """Remove the selected push"""
+
+    bl_idname = "mpcm.push_remove"
+    bl_label = "Remove Push"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context: Context) -> set[str]:
+        settings = context.scene.mpcm
+        settings.pushes.remove(settings.active_push_index)
+        settings.active_push_index = min(settings.active_push_index, len(settings.pushes) - 1)
+        return {'FINISHED'}
