@@ -81,6 +81,18 @@ def _bone_list(text: str) -> list[str]:
 PUSH_FORM = "BONE:FRAME:FX,FY,FZ[:FRAMES]"
 
 
+def _bone_weight(text: str) -> tuple[str, float]:
+    """``BONE:W`` -> (bone, multiplier of the bone's Jacobian-transpose weights)."""
+    bone, sep, value = text.rpartition(":")
+    try:
+        weight = float(value)
+    except ValueError:
+        weight = float("nan")
+    if not sep or not bone.strip() or not weight >= 0.0 or weight == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected BONE:W with W >= 0, got {text!r}")
+    return bone.strip(), weight
+
+
 def _push(text: str):
     """``BONE:FRAME:FX,FY,FZ[:FRAMES]`` -> ``Push``. Bone names may contain ':' (mixamorig:Hips)."""
     from .mpcm_addon.constraints import Push
@@ -196,6 +208,10 @@ def build_parser() -> argparse.ArgumentParser:
     env.add_argument("--obstacle", action="append", default=[], metavar="FILE",
                      help=".bvh only: an obstacle mesh (.obj, .ply or .stl) the body must not pass through "
                           "(repeatable)")
+    env.add_argument("--jacobian-weight", type=_bone_weight, action="append", default=[], metavar="BONE:W",
+                     help="scale how much forces and corrections move BONE's joint (default 1; the weight "
+                          "of a joint for a force on a bone below it is (depth+1)/(depth of the bone+1), "
+                          "so joints nearer the root move less; repeatable)")
     env.add_argument("--recovery-threshold", type=_positive_float, default=constraint_defaults.recovery_threshold,
                      help="a pushed chain has recovered once this close to the capture, in body sizes "
                           f"(default {constraint_defaults.recovery_threshold})")
@@ -215,6 +231,7 @@ def _constraints(args):
         footskate=args.footskate,
         contacts=list(dict.fromkeys(args.contacts)) if args.contacts is not None else None,
         pushes=list(args.push),
+        jacobian_weights=dict(args.jacobian_weight),
         recovery_threshold=args.recovery_threshold,
     )
 
@@ -252,7 +269,8 @@ def _check_obstacles(args, kind: str) -> None:
 
 def _check_bones(constraints, names: list[str], where: str) -> None:
     """Every bone the constraint flags name must be one of ``names``."""
-    for flag, wanted in (("--contacts", constraints.contacts or []), ("--push", [p.bone for p in constraints.pushes])):
+    for flag, wanted in (("--contacts", constraints.contacts or []), ("--push", [p.bone for p in constraints.pushes]),
+                         ("--jacobian-weight", list(constraints.jacobian_weights))):
         unknown = [n for n in dict.fromkeys(wanted) if n not in names]
         if unknown:
             raise CliError(f"{flag}: no bone {', '.join(map(repr, unknown))} in {where}")

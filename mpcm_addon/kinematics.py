@@ -97,6 +97,12 @@ class PoseKinematics:
             anc = np.where(anc >= 0, anc[np.maximum(anc, 0)], -1)
         self._parent_safe = np.maximum(sk.parents, 0)
         self._is_root = sk.parents < 0
+        self._eye = np.eye(3)
+        self._uw = np.stack((lay.basis[:, 0], lay.basis[:, 1]), axis=1)  # (R, 2, 3)
+        self._a_col = lay.basis[:, 2, :, None]
+        self._rest_rot_lb = sk.rest_rotation[lb]
+        self._rest_off_lb = sk.rest_offset[lb]
+        self._nan_pivots = np.full((3 * len(lb), 3), np.nan)
 
     def frame(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World transforms ``(B, 4, 4)`` and DOF axes and pivots ``(n, 3)`` for DOFs ``x``.
@@ -109,34 +115,35 @@ class PoseKinematics:
         rb, lb = lay.rot_bones, lay.loc_bones
         coords = x[: self.split].reshape(-1, 3)
         phi = coords[:, 2, None, None]
-        twist = np.eye(3) + np.sin(phi) * self._twist_k + (1.0 - np.cos(phi)) * self._twist_k2
+        eye = self._eye
+        twist = eye + np.sin(phi) * self._twist_k + (1.0 - np.cos(phi)) * self._twist_k2
         swing_vec = coords[:, 0:1] * self._u + coords[:, 1:2] * self._w
-        theta = np.linalg.norm(swing_vec, axis=1)
+        theta = np.sqrt((swing_vec * swing_vec).sum(axis=1))
         k = swing_vec / np.where(theta > 1e-12, theta, 1.0)[:, None]
         skew = np.einsum("ijk,rk->rij", _LEVI, k)
         ct, st = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
-        swing = ct * np.eye(3) + st * skew + (1.0 - ct) * (k[:, :, None] * k[:, None, :])
+        swing = ct * eye + st * skew + (1.0 - ct) * (k[:, :, None] * k[:, None, :])
         pre_twist = self._pre  # rest @ ref: the frame in which the twist acts
         local = self._base.copy()
-        local[rb, :3, :3] = np.matmul(np.matmul(pre_twist, twist), swing)
+        local[rb, :3, :3] = pre_twist @ twist @ swing
         if len(lb):
             loc = x[self.split:].reshape(-1, 3) + lay.ref_loc
-            local[lb, :3, 3] = self.skeleton.rest_offset[lb] + np.einsum("bij,bj->bi", self._rest_rot[lb], loc)
+            local[lb, :3, 3] = self._rest_off_lb + np.einsum("bij,bj->bi", self._rest_rot_lb, loc)
         world = local
         for idx, anc in self._jumps:
-            world[idx] = np.matmul(world[anc], world[idx])
+            world[idx] = world[anc] @ world[idx]
         # DOF directions, in world space.
         parent_rot = world[self._parent_safe, :3, :3]
-        parent_rot[self._is_root] = np.eye(3)
-        base = np.matmul(parent_rot[rb], pre_twist)
-        after = np.matmul(base, twist)
-        su = _left_jacobian_times(swing_vec, self._u)
-        sw = _left_jacobian_times(swing_vec, self._w)
-        rot_axes = np.stack((np.matmul(after, su[..., None])[..., 0], np.matmul(after, sw[..., None])[..., 0],
-                             np.matmul(base, self._a[..., None])[..., 0]), axis=1).reshape(-1, 3)
-        loc_axes = np.matmul(parent_rot[lb], self._rest_rot[lb]).transpose(0, 2, 1).reshape(-1, 3)
+        parent_rot[self._is_root] = eye
+        base = parent_rot[rb] @ pre_twist
+        # Swing coordinates turn the bone about J(s) u and J(s) w (left Jacobian of SO(3)).
+        uw = _left_jacobian_times(swing_vec[:, None, :], self._uw)  # (R, 2, 3)
+        swing_axes = (base @ twist) @ uw.transpose(0, 2, 1)  # (R, 3, 2)
+        rot_axes = np.concatenate((swing_axes.transpose(0, 2, 1), (base @ self._a_col).transpose(0, 2, 1)),
+                                  axis=1).reshape(-1, 3)
+        loc_axes = (parent_rot[lb] @ self._rest_rot_lb).transpose(0, 2, 1).reshape(-1, 3)
         axes = np.concatenate((rot_axes, loc_axes))
-        pivots = np.concatenate((np.repeat(world[rb, :3, 3], 3, axis=0), np.full((len(loc_axes), 3), np.nan)))
+        pivots = np.concatenate((np.repeat(world[rb, :3, 3], 3, axis=0), self._nan_pivots))
         return world, axes, pivots
 
     # --- poses ---------------------------------------------------------------------

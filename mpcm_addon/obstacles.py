@@ -131,6 +131,36 @@ def _closest(p: np.ndarray, g: np.ndarray, il: np.ndarray) -> tuple[np.ndarray, 
     return d2, q, feat
 
 
+def _query_tables(v: np.ndarray, f: np.ndarray, center: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tables for the per-frame queries, in coordinates relative to ``center`` (keeps
+    the expanded squared distances well conditioned).
+
+    ``aff`` (T, 13, 4): affine functions of the homogeneous point (x, y, z, 1) whose
+    values are, per triangle: the plane distance (1), the three inside tests (3), the
+    three edge parameters before clamping (3), ``|p - S_e|^2 - |p|^2`` (3) and ``|E_e|^2``
+    (3) -- one batched matrix product gives everything a candidate's distance needs.
+    ``gw`` (T, 7, 3): S (3), E (3) and the unit normal, to rebuild the closest point."""
+    s = v[f] - center
+    e = s[:, [1, 2, 0]] - s
+    cr = np.cross(e[:, 0], -e[:, 2])
+    n = cr / np.linalg.norm(cr, axis=1, keepdims=True)
+    m = np.cross(n[:, None, :], e)
+    el = np.einsum("tec,tec->te", e, e)
+    il = 1.0 / np.maximum(el, 1e-300)
+    aff = np.zeros((len(f), 13, 4))
+    aff[:, 0, :3] = n
+    aff[:, 0, 3] = -np.einsum("tc,tc->t", n, s[:, 0])
+    aff[:, 1:4, :3] = m
+    aff[:, 1:4, 3] = -np.einsum("tec,tec->te", m, s)
+    aff[:, 4:7, :3] = e * il[:, :, None]
+    aff[:, 4:7, 3] = -np.einsum("tec,tec->te", e, s) * il
+    aff[:, 7:10, :3] = -2.0 * s
+    aff[:, 7:10, 3] = np.einsum("tec,tec->te", s, s)
+    aff[:, 10:13, 3] = el
+    gw = np.concatenate([s, e, n[:, None, :]], axis=1)
+    return aff, np.ascontiguousarray(gw)
+
+
 # -----------------------------------------------------------------------------
 # Mesh cleaning, orientation and pseudo-normals
 
@@ -311,8 +341,12 @@ class MeshObstacle:
         if f.min() < 0 or f.max() >= len(v):
             raise ValueError(f"obstacle '{label}' has triangle indices out of range")
         # Weld exact duplicates (e.g. STL soups) and drop triangles repeating a vertex.
-        v, inv = np.unique(v, axis=0, return_inverse=True)
-        f = inv.reshape(-1)[f]
+        _, first, inv = np.unique(v, axis=0, return_index=True, return_inverse=True)
+        order = np.argsort(first)
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        v = v[first[order]]  # input order kept (identical without duplicates)
+        f = rank[inv.reshape(-1)][f]
         f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
         if len(f) == 0:
             raise ValueError(f"obstacle '{label}' has no non-degenerate triangles")
@@ -338,6 +372,8 @@ class MeshObstacle:
         self._pn = np.ascontiguousarray(pn[keep])  # (Tk, 7, 3)
         self._fk = fk
         self._geo32 = self._il32 = None
+        self._center = 0.5 * (self.bounds[0] + self.bounds[1])
+        self._aff, self._gw = _query_tables(v, fk, self._center)
 
         # Lattice over bounds + margin.
         self.margin = float(margin) if margin is not None else _MARGIN_FRACTION * diag
@@ -358,6 +394,8 @@ class MeshObstacle:
         self._origin = lo - 0.5 * ((dims - 1) * cell - ext)
         self._dims = dims
         self._umax = (dims - 1).astype(np.float64)
+        self._imax = dims - 2
+        self._inv_cell = 1.0 / cell
         self._strides = np.array([dims[1] * dims[2], dims[2], 1], dtype=np.int64)
         self._corner_off = (np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
                             @ self._strides)
@@ -394,7 +432,7 @@ class MeshObstacle:
             d2 = self._pair_dist2(pts, rows, tris).reshape(m, tk)
             best = np.argmin(d2, axis=1)
             lists = np.broadcast_to(np.arange(tk, dtype=np.int64), (m, tk))
-            unc = 0.0
+            unc_pt = np.zeros(m)
             self.medial_fraction = 0.0
         else:
             cent, parent, rho = _pieces(self.vertices, self._fk, 2.0 * self.cell)
@@ -413,7 +451,8 @@ class MeshObstacle:
             par = np.where(np.isfinite(d2), np.take_along_axis(par, order, axis=1), -1)
             best = par[:, 0]
             # A triangle not found lies at least (k-th piece distance - piece radius) away.
-            unc = float(np.maximum(0.0, np.sqrt(d2[:, 0]) - (cd[:, -1] - rho)).max()) if kq < len(cent) else 0.0
+            unc_pt = (np.maximum(0.0, np.sqrt(d2[:, 0]) - (cd[:, -1] - rho)) if kq < len(cent)
+                      else np.zeros(m))
             lists = par[:, :max_k].copy()
             if lists.shape[1] < max_k:
                 lists = np.concatenate([lists, np.full((m, max_k - lists.shape[1]), -1)], axis=1)
@@ -448,10 +487,15 @@ class MeshObstacle:
         bt = np.asarray(best, dtype=np.int64)
         d2, q, feat = _closest(pts.T, self._geo[:, :, bt], self._il[:, bt])
         sign = np.where(((pts.T - q) * self._pn[bt, feat].T).sum(0) < 0.0, -1.0, 1.0)
-        self._grid = sign * np.sqrt(d2)
-        # |trilinear - exact| <= sqrt(3)/2 cell for a 1-Lipschitz function, plus the
-        # uncertainty of lattice values whose nearest triangle was not certified.
-        self.error_bound = _SQRT3_2 * self.cell + unc
+        dist = np.sqrt(d2)
+        # Grid values are the lower end of each lattice value's interval: outside, the
+        # true distance may be up to ``unc`` below the nearest triangle found.
+        self._grid = np.where(sign > 0.0, np.maximum(dist - unc_pt, 0.0), -dist)
+        # |trilinear - exact| <= sqrt(3)/2 cell for a 1-Lipschitz function; the upper
+        # bound adds the largest uncertainty of a lattice value.
+        self._e_low = _SQRT3_2 * self.cell
+        self._e_high = self._e_low + float(np.max(unc_pt))
+        self.error_bound = self._e_high
 
     # --- queries --------------------------------------------------------------------
     @property
@@ -459,44 +503,71 @@ class MeshObstacle:
         return len(self.triangles)
 
     def _stage1(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Trilinear SDF (P,), in-lattice mask (P,), bounding-box lower bound (P,)."""
-        u = (p - self._origin) * (1.0 / self.cell)
-        inside = ((u >= 0.0) & (u <= self._umax)).all(axis=1)
-        i0 = np.minimum(np.maximum(np.floor(u), 0.0), self._umax - 1.0)
+        """Trilinear SDF value (P,), "outside the lattice" mask (P,) and the distance to
+        the mesh bounding box (P,). Outside points get that distance as their value.
+        "Outside" is "farther than ``margin`` from the bounds" (inside the lattice box)."""
+        u = (p - self._origin) * self._inv_cell
+        u = np.minimum(np.maximum(u, 0.0), self._umax)
+        i0 = np.minimum(u.astype(np.int64), self._imax)
         fr = u - i0
-        flat = i0.astype(np.int64) @ self._strides
-        g = self._grid[flat[:, None] + self._corner_off]  # (P, 8), x slowest
-        fx, fy, fz = fr[:, 0:1], fr[:, 1:2], fr[:, 2:3]
-        g = g[:, :4] + fx * (g[:, 4:] - g[:, :4])
-        g = g[:, :2] + fy * (g[:, 2:] - g[:, :2])
-        val = g[:, 0] + fz[:, 0] * (g[:, 1] - g[:, 0])
-        out = np.maximum(np.maximum(self.bounds[0] - p, p - self.bounds[1]), 0.0)
-        lb = np.sqrt((out * out).sum(axis=1))
-        return val, inside, lb
+        g = self._grid[(i0 @ self._strides)[:, None] + self._corner_off]  # (P, 8), x slowest
+        g = g[:, :4] + fr[:, 0:1] * (g[:, 4:] - g[:, :4])
+        g = g[:, :2] + fr[:, 1:2] * (g[:, 2:] - g[:, :2])
+        val = g[:, 0] + fr[:, 2] * (g[:, 1] - g[:, 0])
+        o = np.maximum(np.maximum(self.bounds[0] - p, p - self.bounds[1]), 0.0)
+        lb = np.sqrt(np.einsum("ij,ij->i", o, o))
+        outside = lb > self.margin
+        return np.where(outside, lb, val), outside, lb
+
+    def _rank(self, ph: np.ndarray, psq: np.ndarray, cand: np.ndarray) -> np.ndarray:
+        """The nearest of each point's candidate triangles (P, K) -> (P,)."""
+        n, k = cand.shape
+        L = np.matmul(self._aff[cand].reshape(n, 13 * k, 4), ph).reshape(n, k, 13)
+        tr = L[:, :, 4:7]
+        t = np.minimum(np.maximum(tr, 0.0), 1.0)
+        de = L[:, :, 7:10] + L[:, :, 10:13] * (t * (t - 2.0 * tr))
+        de = np.minimum(np.minimum(de[:, :, 0], de[:, :, 1]), de[:, :, 2]) + psq[:, None]
+        sd = L[:, :, 1:4]
+        ins = np.minimum(np.minimum(sd[:, :, 0], sd[:, :, 1]), sd[:, :, 2]) >= 0.0
+        pl = L[:, :, 0]
+        d2 = np.where(ins, pl * pl, de)
+        return cand[np.arange(n), np.argmin(d2, axis=1)]
 
     def _exact(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Exact signed distance and outward unit normal for points inside the lattice."""
-        u = (p - self._origin) * (1.0 / self.cell)
-        near = np.minimum(np.maximum(np.rint(u), 0.0), self._umax).astype(np.int64) @ self._strides
-        cand = self._lists[near]  # (P, K)
-        pt = p.T
-        d2 = _dist2(pt[:, :, None], self._geo[:, :, cand], self._il[:, cand])
-        tri = cand[np.arange(len(p)), np.argmin(d2, axis=1)]
+        n = len(p)
+        u = (p - self._origin) * self._inv_cell
+        near = np.minimum(np.maximum(u + 0.5, 0.0), self._umax).astype(np.int64) @ self._strides
+        pc = p - self._center
+        ph = np.empty((n, 4, 1))
+        ph[:, :3, 0] = pc
+        ph[:, 3, 0] = 1.0
+        psq = np.einsum("ij,ij->i", pc, pc)
+        tri = self._rank(ph, psq, self._lists[near])
         if self._wide_slot is not None:
             slot = self._wide_slot[near]
             w = np.flatnonzero(slot >= 0)
             if len(w):  # voxels near the medial axis: the wide candidate lists
-                wc = self._wide[slot[w]]
-                d2 = _dist2(pt[:, w, None], self._geo[:, :, wc], self._il[:, wc])
-                tri[w] = wc[np.arange(len(w)), np.argmin(d2, axis=1)]
-        d2w, q, feat = _closest(pt, self._geo[:, :, tri], self._il[:, tri])
-        diff = pt - q
-        pn = self._pn[tri, feat].T
-        sign = np.where((diff * pn).sum(0) < 0.0, -1.0, 1.0)
-        dist = np.sqrt(d2w)
+                tri[w] = self._rank(ph[w], psq[w], self._wide[slot[w]])
+        # The winner's closest point, feature and pseudo-normal.
+        L = np.matmul(self._aff[tri], ph)[:, :, 0]
+        tr = L[:, 4:7]
+        t = np.minimum(np.maximum(tr, 0.0), 1.0)
+        de = L[:, 7:10] + L[:, 10:13] * (t * (t - 2.0 * tr))
+        k = np.argmin(de, axis=1)
+        ins = np.minimum(np.minimum(L[:, 1], L[:, 2]), L[:, 3]) >= 0.0
+        rows = np.arange(n)
+        tk = t[rows, k]
+        feat = np.where(ins, 0, np.where(tk <= 0.0, 4 + k, np.where(tk >= 1.0, 4 + (k + 1) % 3, 1 + k)))
+        gw = self._gw[tri]
+        q = np.where(ins[:, None], pc - L[:, 0:1] * gw[:, 6], gw[rows, k] + tk[:, None] * gw[rows, 3 + k])
+        diff = pc - q
+        dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        pn = self._pn[tri, feat]
+        sign = np.where(np.einsum("ij,ij->i", diff, pn) < 0.0, -1.0, 1.0)
         tiny = dist <= 1e-12 * self.diagonal
-        normal = np.where(tiny, pn, sign * diff / np.where(tiny, 1.0, dist))
-        return sign * dist, normal.T
+        normal = np.where(tiny[:, None], pn, diff * (sign / np.where(tiny, 1.0, dist))[:, None])
+        return sign * dist, normal
 
     def _box_normal(self, p: np.ndarray, lb: np.ndarray) -> np.ndarray:
         q = np.minimum(np.maximum(p, self.bounds[0]), self.bounds[1])
@@ -506,18 +577,16 @@ class MeshObstacle:
         """(P,) signed distance (negative inside) and (P, 3) unit outward normal -- the
         direction that moves a point out of / away from the mesh (the SDF gradient).
 
-        Exact inside the lattice; beyond it (farther than ``margin`` from the mesh
-        bounds) the distance to the bounding box, a lower bound, and its normal."""
+        Exact within ``margin`` of the mesh bounds; farther out the distance to the
+        bounding box (a lower bound) and its normal."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        sdf = np.empty(len(p))
+        sdf, outside, lb = self._stage1(p)
         nrm = np.empty((len(p), 3))
-        _, inside, lb = self._stage1(p)
-        ii = np.flatnonzero(inside)
+        ii = np.flatnonzero(~outside)
         for s in range(0, len(ii), _QUERY_CHUNK):  # chunks of points bound the memory
             sel = ii[s:s + _QUERY_CHUNK]
             sdf[sel], nrm[sel] = self._exact(p[sel])
-        oo = np.flatnonzero(~inside)
-        sdf[oo] = lb[oo]
+        oo = np.flatnonzero(outside)
         nrm[oo] = self._box_normal(p[oo], lb[oo])
         return sdf, nrm
 
@@ -529,49 +598,58 @@ class MeshObstacle:
         The axis is sampled at ``samples`` evenly spaced points (both ends included);
         the deepest sample (least signed distance) defines the contact:
         depth = max(0, radius - sdf) (C,), push-out unit normal (C, 3) -- the SDF
-        gradient there, zero where depth is 0 -- and the deepest axis point (C, 3).
-        Only samples that can be a capsule's deepest contact are evaluated exactly
-        (stage 2); the rest is decided by the SDF grid and its error bound."""
+        gradient there, zero where depth is 0 -- and the deepest axis point (C, 3)
+        (for capsules without contact, the sample nearest the obstacle by the grid, or
+        the axis midpoint for capsules nowhere near the bounds).
+
+        Capsules whose bounding box misses the mesh bounds are skipped; the others'
+        samples get the grid value, and only samples that can be a capsule's deepest
+        contact (by the grid's error bound) are evaluated exactly."""
         a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
         b = np.asarray(b, dtype=np.float64).reshape(-1, 3)
         c = len(a)
         rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (c,))
-        s = max(1, int(samples))
-        t = np.linspace(0.0, 1.0, s) if s > 1 else np.array([0.5])
-        pts = (a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
-        val, inside, lb = self._stage1(pts)
-        e = self.error_bound
-        # Lower / upper bounds of every sample's signed distance.
-        low = np.where(inside, val - e, lb).reshape(c, s)
-        high = np.where(inside, val + e, np.inf).reshape(c, s)
-        cand = (low < rad[:, None]) & (low <= high.min(axis=1, keepdims=True))
         depth = np.zeros(c)
         normal = np.zeros((c, 3))
-        point = pts.reshape(c, s, 3)[np.arange(c), np.argmin(np.where(inside, val, lb).reshape(c, s), axis=1)]
-        if not cand.any():
+        point = 0.5 * (a + b)
+        r2 = rad[:, None]
+        hit = ((np.minimum(a, b) - r2 <= self.bounds[1]) & (np.maximum(a, b) + r2 >= self.bounds[0])).all(axis=1)
+        near = np.flatnonzero(hit)
+        if len(near) == 0:
             return depth, normal, point
-        flat_c = cand.reshape(-1)
-        ins = flat_c & inside
-        best = np.full(c * s, np.inf)
-        nrm = np.zeros((c * s, 3))
-        ii = np.flatnonzero(ins)
+        s = max(1, int(samples))
+        t = np.linspace(0.0, 1.0, s)[:, None] if s > 1 else np.array([[0.5]])
+        an = a[near]
+        pts = (an[:, None, :] + t * (b[near] - an)[:, None, :]).reshape(-1, 3)
+        val, outside, lb = self._stage1(pts)
+        # Bounds of every sample's signed distance (outside: lb is a lower bound).
+        low = val - np.where(outside, 0.0, self._e_low)
+        high = np.where(outside, np.inf, val + self._e_high).reshape(-1, s)
+        rn = rad[near]
+        cand = (low.reshape(-1, s) < rn[:, None]) & (low.reshape(-1, s) <= high.min(axis=1)[:, None])
+        best = np.argmin(val.reshape(-1, s), axis=1)
+        point[near] = pts.reshape(-1, s, 3)[np.arange(len(near)), best]
+        flat = np.flatnonzero(cand)
+        if len(flat) == 0:
+            return depth, normal, point
+        ex = np.full(len(pts), np.inf)
+        nr = np.zeros((len(pts), 3))
+        fo = outside[flat]
+        ii = flat[~fo]
         if len(ii):
-            best[ii], nrm[ii] = self._exact(pts[ii])
-        oo = np.flatnonzero(flat_c & ~inside)
-        if len(oo):
-            best[oo] = lb[oo]
-            nrm[oo] = self._box_normal(pts[oo], lb[oo])
-        best = best.reshape(c, s)
-        j = np.argmin(best, axis=1)
-        rows = np.arange(c)
-        dmin = best[rows, j]
-        hit = dmin < rad
-        if hit.any():
-            k = np.flatnonzero(hit)
-            depth[k] = rad[k] - dmin[k]
-            flat = k * s + j[k]
-            normal[k] = nrm[flat]
-            point[k] = pts[flat]
+            ex[ii], nr[ii] = self._exact(pts[ii])
+        if fo.any():
+            oo = flat[fo]
+            ex[oo] = lb[oo]
+            nr[oo] = self._box_normal(pts[oo], lb[oo])
+        j = np.argmin(ex.reshape(-1, s), axis=1)
+        sel = np.arange(len(near)) * s + j
+        dmin = ex[sel]
+        inc = dmin < rn
+        k = near[inc]
+        depth[k] = rn[inc] - dmin[inc]
+        normal[k] = nr[sel[inc]]
+        point[k] = pts[sel[inc]]
         return depth, normal, point
 
 

@@ -75,7 +75,7 @@ def test_blender_style_argv_after_double_dash(mocap, tmp_path):
 
 
 @pytest.mark.parametrize("case", ["missing", "malformed", "same", "wrong_ext", "bad_weight", "bad_solver",
-                                  "bad_speed", "no_output", "not_bvh"])
+                                  "bad_speed", "no_output", "not_bvh", "bad_jacobian", "unknown_jacobian_bone"])
 def test_bad_input_gives_one_line_and_exit_2(mocap, tmp_path, case):
     good = tmp_path / "in.bvh"
     good.write_bytes(mocap("bandai-namco/dataset-2_run_normal_001.bvh").read_bytes())
@@ -95,6 +95,8 @@ def test_bad_input_gives_one_line_and_exit_2(mocap, tmp_path, case):
         "bad_speed": ["bake", good, "-o", out, "--speed", "3"],
         "no_output": ["bake", good],
         "not_bvh": ["bake", text, "-o", out],
+        "bad_jacobian": ["bake", good, "-o", out, "--jacobian-weight", "Hips"],
+        "unknown_jacobian_bone": ["bake", good, "-o", out, "--jacobian-weight", "Tail:0.5"],
     }[case]
     before = digest(good)
     proc = run(*args)
