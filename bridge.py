@@ -253,16 +253,22 @@ def read_armature(obj: Object) -> SourceClip:
 # Result -> Blender channel values
 
 
-def _nearest_source_frames(clip: SourceClip, stamps: np.ndarray) -> np.ndarray:
+def _nearest_source_frames(clip: SourceClip, stamps: np.ndarray, result: BakeResult | None = None) -> np.ndarray:
+    frames = getattr(result, "source_frames", None)
+    if frames is not None and len(frames) == len(stamps):  # a motion graph bake maps frames itself
+        return np.clip(np.asarray(frames, dtype=np.int64), 0, clip.frame_count - 1)
     return np.clip(np.rint(stamps).astype(np.int64), 0, clip.frame_count - 1)
 
 
-def _rotation_channels(clip: SourceClip, quats: np.ndarray, nearest: np.ndarray) -> dict[int, np.ndarray]:
+def _rotation_channels(
+    clip: SourceClip, quats: np.ndarray, nearest: np.ndarray, continuous: frozenset = frozenset()
+) -> dict[int, np.ndarray]:
     """Per rotation DOF bone, ``(T, 3|4)`` channel values in the bone's own mode.
 
     ``quats`` ``(T, B, 4)`` holds every bone, ``nearest`` the source frame of each output
     frame. Values are chosen close to the source at that frame, so writing the unchanged
-    motion gives back the source curves, and are made continuous in time.
+    motion gives back the source curves, and are made continuous in time. Euler bones in
+    ``continuous`` (a motion graph's turned root) follow the motion alone.
     """
     out: dict[int, np.ndarray] = {}
     for mode in sorted({clip.rotation_modes[b] for b in clip.rot_bones}):
@@ -279,6 +285,9 @@ def _rotation_channels(clip: SourceClip, quats: np.ndarray, nearest: np.ndarray)
         else:
             order = _euler_order(mode)
             angles = euler_nearest(q, mode.lower(), near=near[..., order])
+            free = [k for k, b in enumerate(bones) if b in continuous]
+            if free:
+                angles[:, free] = euler_nearest(q[:, free], mode.lower())
             values = np.empty_like(angles)
             values[..., order] = angles
             values = np.unwrap(values, axis=0)
@@ -396,16 +405,19 @@ def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action
     if len(stamps) != frame_total:
         raise BridgeError("bake result time stamps do not match its frames")
     frames = clip.frame_start + np.arange(frame_total)
-    # Source frames advance by the speed per output frame; other curves follow.
-    speed = float(stamps[1] - stamps[0]) if frame_total > 1 else 1.0
+    # Source frames advance by the speed per output frame; other curves follow (a motion
+    # graph bake rearranges the frames, so its other curves are copied as they are).
+    graph = getattr(result, "motion_graph", None)
+    speed = float(stamps[1] - stamps[0]) if frame_total > 1 and not graph else 1.0
     time_scale = 1.0 if abs(speed - 1.0) < 1e-9 or speed <= 0.0 else 1.0 / speed
+    turned = frozenset([clip.bone_names.index(graph["root_bone"])] if graph else [])
 
     source = clip.action
     anim_data = clip.obj.animation_data
     channelbag_src = anim_utils.action_get_channelbag_for_slot(source, clip.slot)
     if channelbag_src is None:
         raise BridgeError(f"action '{source.name}' lost its animation for '{clip.obj.name}'")
-    rotations = _rotation_channels(clip, result.motion.quats, _nearest_source_frames(clip, stamps))
+    rotations = _rotation_channels(clip, result.motion.quats, _nearest_source_frames(clip, stamps, result), turned)
 
     # The properties baked from the result: path -> (bone, (T, width) channel values).
     baked: dict[str, tuple[str, np.ndarray]] = {}
@@ -488,7 +500,58 @@ def _metadata(clip: SourceClip, result: BakeResult, settings: BakeSettings) -> d
         "settings": settings.as_dict(),
         "metrics": result.metrics,
         "timings": result.timings,
+        "motion_graph": getattr(result, "motion_graph", None) or {},
     }
+
+
+# -----------------------------------------------------------------------------
+# Motion graph inputs: the keyframed speed and the path curve
+
+
+def sample_speed(scene: bpy.types.Scene, first: int, count: int) -> list[float] | None:
+    """The scene's MPCM speed at ``count`` frames from ``first``, if it is keyframed; else ``None``.
+
+    Frame ``first + t`` is output frame ``t`` of the baked action, so a key at a scene
+    frame sets the speed where the baked action shows that frame.
+    """
+    anim_data = scene.animation_data
+    action = anim_data.action if anim_data else None
+    if action is None or anim_data.action_slot is None:
+        return None
+    channelbag = anim_utils.action_get_channelbag_for_slot(action, anim_data.action_slot)
+    fcurve = channelbag.fcurves.find("mpcm.speed") if channelbag is not None else None
+    if fcurve is None or fcurve.mute:
+        return None
+    values = _sample(fcurve, np.arange(first, first + count))
+    return [float(v) for v in np.clip(values, 0.5, 2.0)]
+
+
+def curve_path(curve: Object, armature: Object) -> list[tuple[float, float, float]]:
+    """The evaluated points of ``curve`` (its first spline, as Blender draws it) in ``armature``'s space.
+
+    Raises :class:`BridgeError` when the curve has fewer than two points.
+    """
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = curve.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        co = np.empty(3 * len(mesh.vertices))
+        mesh.vertices.foreach_get("co", co)
+        edges = np.empty(2 * len(mesh.edges), dtype=np.int64)
+        mesh.edges.foreach_get("vertices", edges)
+    finally:
+        evaluated.to_mesh_clear()
+    points = co.reshape(-1, 3)
+    if len(edges):  # the first spline: vertices joined by edges from the first one on
+        pairs = edges.reshape(-1, 2)
+        breaks = np.flatnonzero(pairs[1:, 0] != pairs[:-1, 1])
+        last = pairs[: breaks[0] + 1] if len(breaks) else pairs
+        points = points[np.concatenate((last[:, 0], last[-1:, 1]))]
+    if len(points) < 2:
+        raise BridgeError(f"curve '{curve.name}' has fewer than two points to walk along")
+    to_local = np.array(armature.matrix_world.inverted() @ curve.matrix_world)
+    local = points @ to_local[:3, :3].T + to_local[:3, 3]
+    return [tuple(float(v) for v in p) for p in local]
 
 
 def bake_object(

@@ -50,6 +50,26 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _frame_count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number of frames: {text!r}") from None
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"must be at least 2 frames, got {text}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text}")
+    return value
+
+
 def _finite_float(text: str) -> float:
     try:
         value = float(text)
@@ -161,6 +181,7 @@ for a .blend input; FRAMES (default 6) is how long the push lasts.
 def build_parser() -> argparse.ArgumentParser:
     from .mpcm_addon import MODES, SOLVERS
     from .mpcm_addon.constraints import ConstraintSettings, Push
+    from .mpcm_addon.motion_graph import DEFAULT_THRESHOLD
 
     constraint_defaults = ConstraintSettings()
     push_frames = Push("", 0, (0.0, 0.0, 0.0)).frames
@@ -194,6 +215,18 @@ def build_parser() -> argparse.ArgumentParser:
                       help="matcher weight of velocity against position error (default 1.0)")
     bake.add_argument("--armature", action="append", default=[],
                       help=".blend only: bake this armature object (repeatable; default: every armature with an action)")
+    graph = bake.add_argument_group("motion graph (unlimited motion from a little capture)")
+    graph.add_argument("--extend", type=_frame_count, default=0, metavar="FRAMES",
+                       help="output FRAMES frames of a walk through the capture's motion graph "
+                            "(transitions between similar frames; smoothed by the bake)")
+    graph.add_argument("--turn", type=_finite_float, default=None, metavar="DEG_PER_S",
+                       help="with --extend: turn the heading this many degrees per second "
+                            "(positive: counter-clockwise seen from above)")
+    graph.add_argument("--seed", type=_seed, default=None, metavar="N",
+                       help="with --extend: seed of the graph walk (default 0)")
+    graph.add_argument("--graph-threshold", type=_positive_float, default=None, metavar="T",
+                       help="with --extend: largest transition distance, in body sizes (default "
+                            f"{DEFAULT_THRESHOLD}); higher finds more transitions")
     env = bake.add_argument_group("environment (units and axes: see below)")
     env.add_argument("--ground", type=_ground, default=("auto", 0.0), metavar="auto|off|HEIGHT",
                      help="auto: estimated from the planted contacts (default); off; or a level ground at "
@@ -249,7 +282,41 @@ def _settings(args):
         speed=args.speed,
         velocity_weight=args.velocity_weight,
         constraints=_constraints(args),
+        extend=args.extend,
+        turn=args.turn or 0.0,
+        seed=args.seed or 0,
+        graph_threshold=args.graph_threshold,
     )
+
+
+SHOWN_TRANSITIONS = 12  # transitions listed on stdout; the JSON report has them all
+
+
+def _check_graph_flags(args) -> None:
+    given = [flag for flag, value in (("--turn", args.turn), ("--seed", args.seed),
+                                      ("--graph-threshold", args.graph_threshold)) if value is not None]
+    if given and not args.extend:
+        raise CliError(f"{', '.join(given)} need{'s' if len(given) == 1 else ''} --extend FRAMES")
+
+
+def _graph_lines(info: dict | None, metrics: dict) -> list[str]:
+    """What the report says about a motion graph bake: the graph, then each transition used."""
+    if not info:
+        return []
+    lines = [
+        f"motion graph: {info['transitions']} transitions, largest component {info['component_frames']} "
+        f"of {info['source_frames']} frames, longest loop {info['longest_loop_frames']} frames "
+        f"(built in {info['build_seconds']:.2f} s); {len(info['transitions_used'])} transitions used",
+        f"transition discontinuity: plain motion graph {metrics['reference']['transition_discontinuity']:.4g}, "
+        f"MPCM {metrics['result']['transition_discontinuity']:.4g} (capture's own discontinuity "
+        f"{info['capture']['discontinuity']:.4g})",
+    ]
+    used = info["transitions_used"]
+    lines += [f"  output frame {t['output_frame']}: source frame {t['from']} -> {t['to']} "
+              f"(distance {t['cost']:.3f})" for t in used[:SHOWN_TRANSITIONS]]
+    if len(used) > SHOWN_TRANSITIONS:
+        lines.append(f"  ... {len(used) - SHOWN_TRANSITIONS} more (every transition is in --report)")
+    return lines
 
 
 def _check_obstacles(args, kind: str) -> None:
@@ -321,12 +388,16 @@ def bake_bvh(args) -> dict:
     t1 = time.perf_counter()
     result = _run_to_end(bake_iter(skeleton, motion, rot, loc, settings, obstacles=obstacles))
     t2 = time.perf_counter()
-    near = bvh.values[np.round(result.time_stamps).astype(int)]
-    write_bvh(args.output, bvh, bvh.values_for(result.motion, near))
+    near = bvh.values[result.source_frames]
+    # A motion graph turns the travelling root: its angles follow the motion, not the source rows.
+    free = [skeleton.index(result.motion_graph["root_bone"])] if result.motion_graph else []
+    write_bvh(args.output, bvh, bvh.values_for(result.motion, near, continuous=free))
     t3 = time.perf_counter()
     timings = dict(result.timings, read=t1 - t0, bake=t2 - t1, write=t3 - t2, total=t3 - t0)
     print(f"mpcm: baked {args.input} -> {args.output}: {len(result.time_stamps)} frames, "
           f"{result.dof_count} DOFs; {_metric_line(result.metrics)}")
+    for line in _graph_lines(result.motion_graph, result.metrics):
+        print(f"mpcm: {line}")
     for note in bvh.notes:
         print(f"mpcm: note: {note}", file=sys.stderr)
     return {
@@ -338,6 +409,7 @@ def bake_bvh(args) -> dict:
         "metrics": result.metrics,
         "timings": timings,
         "notes": bvh.notes,
+        "motion_graph": result.motion_graph,
     }
 
 
@@ -409,9 +481,11 @@ def bake_blend(args) -> dict:
             raise CliError(f"{obj.name}: {exc}") from None
         print(f"mpcm: baked {obj.name!r} -> action {action.name!r}: {len(result.time_stamps)} frames, "
               f"{result.dof_count} DOFs; {_metric_line(result.metrics)}")
+        for line in _graph_lines(result.motion_graph, result.metrics):
+            print(f"mpcm: {line}")
         baked.append({"armature": obj.name, "action": action.name, "frames": len(result.time_stamps),
                       "dofs": result.dof_count, "metrics": result.metrics, "timings": result.timings,
-                      "settings": result.settings})
+                      "settings": result.settings, "motion_graph": result.motion_graph})
     out = Path(args.output).resolve()
     tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}.blend")
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=False)
@@ -426,6 +500,7 @@ def run_bake(args) -> int:
 
     kind = _check_paths(args.input, args.output)
     _check_obstacles(args, kind)
+    _check_graph_flags(args)
     try:
         _settings(args).validate()
         report = bake_bvh(args) if kind == ".bvh" else bake_blend(args)

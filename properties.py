@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from .mpcm_addon.constraints import ConstraintSettings
 
 OBSTACLE_COLLECTION = "MPCM Obstacles"  # used when no obstacle collection is chosen
+GRAPH_THRESHOLD = 0.04  # body sizes; the engine's motion_graph.DEFAULT_THRESHOLD (not imported: no numpy here)
 
 CONTACT_MODES = (
     ('auto', "Auto",
@@ -116,8 +117,44 @@ class MPCM_PG_settings(PropertyGroup):
     )
     speed: FloatProperty(
         name="Speed",
-        description="Playback speed of the capture; the baked action is shorter or longer to match",
+        description=(
+            "Playback speed of the capture; the baked action is shorter or longer to match. "
+            "Keyframe it to change the speed over time: it is read at every frame of the baked action"
+        ),
         default=1.0, min=0.5, max=2.0,
+        options={'ANIMATABLE'},
+    )
+    extend: IntProperty(
+        name="Length",
+        description=(
+            "Frames of motion to make from the capture with a motion graph (walks through "
+            "transitions between similar frames, for as long as wanted); 0 bakes the capture as it is"
+        ),
+        default=0, min=0, soft_max=10000,
+    )
+    turn: FloatProperty(
+        name="Turn Rate",
+        description="Degrees per second the heading turns (positive: to the left, counter-clockwise seen from above)",
+        default=0.0, soft_min=-180.0, soft_max=180.0,
+    )
+    seed: IntProperty(
+        name="Seed",
+        description="Seed of the walk through the motion graph: each seed gives another arrangement",
+        default=0, min=0,
+    )
+    graph_threshold: FloatProperty(
+        name="Threshold",
+        description=(
+            "Largest pose difference a transition may have, in body heights; higher finds "
+            "more transitions (the bake smooths what remains of each jump)"
+        ),
+        default=GRAPH_THRESHOLD, min=1e-4, soft_max=0.2, precision=3, step=0.1,
+    )
+    path_curve: PointerProperty(
+        type=Object,
+        name="Path",
+        description="Curve object to walk along (optional); the walk starts at its first point",
+        poll=lambda _self, obj: obj.type == 'CURVE',
     )
     velocity_weight: FloatProperty(
         name="Velocity Weight",
@@ -403,6 +440,22 @@ def to_settings(pg: MPCM_PG_settings, obj: Object | None = None) -> "BakeSetting
     # Imported here so registering the add-on does not load numpy and scipy.
     from .mpcm_addon.bake import BakeSettings
 
+    extend = int(pg.extend)
+    path, speed_curve = None, None
+    if obj is not None and obj.type == 'ARMATURE':
+        from . import bridge  # numpy and scipy, loaded only when baking
+
+        first, last = action_frame_range(obj)
+        # Every output frame: the extended length, or the longest a speed of 0.5 can make.
+        count = extend if extend else 2 * (last - first) + 1
+        speed_curve = bridge.sample_speed(pg.id_data, first, count)
+        if extend and pg.path_curve is not None:
+            if pg.path_curve.type != 'CURVE':
+                raise _settings_error(f"the path '{pg.path_curve.name}' is not a curve object")
+            try:
+                path = bridge.curve_path(pg.path_curve, obj)
+            except bridge.BridgeError as ex:
+                raise _settings_error(str(ex)) from None
     return BakeSettings(
         mode=pg.mode,
         solver=pg.solver,
@@ -414,6 +467,12 @@ def to_settings(pg: MPCM_PG_settings, obj: Object | None = None) -> "BakeSetting
         velocity_weight=float(pg.velocity_weight),
         bone_weights=bone_weights(obj),
         constraints=constraint_settings(pg, obj),
+        extend=extend,
+        turn=float(pg.turn) if extend and path is None else 0.0,
+        seed=int(pg.seed),
+        graph_threshold=float(pg.graph_threshold),
+        path=path,
+        speed_curve=speed_curve,
     )
 
 

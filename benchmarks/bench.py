@@ -1,4 +1,4 @@
-"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling]``.
+"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling] [constraints] [motion_graph]``.
 
 Prints tables with the figures the issues ask for; tests check behaviour, this
 checks speed and memory. Real clips are read from ../shared/mocap.
@@ -252,7 +252,91 @@ def constraints() -> None:
           f"{full:.3f} ms: {verdict(full <= 0.5)}")
 
 
-SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints}
+def motion_graph() -> None:
+    print("\n== Motion graph: build time and acceptance figures (walks extended to 3,000 frames) ==")
+    from mpcm_addon import Motion
+    from mpcm_addon import motion_graph as mg
+    from mpcm_addon.constraints import ConstraintSettings
+
+    jumps = MOCAP / "cmu" / "01_01_forward_jumps.bvh"
+    if jumps.exists():
+        bvh = read_bvh(str(jumps))
+        bvh.values = bvh.values[1:].copy()  # synthetic T-pose frame
+        skeleton, motion = bvh.skeleton(), bvh.motion()
+        extra = 3000 - motion.frame_count  # a second clip, from the same take, makes 3,000 frames
+        clips = [motion, Motion(motion.quats[:extra], motion.locs[:extra], motion.fps)]
+        best, graph = float("inf"), None
+        for _ in range(3):
+            graph = mg.build(skeleton, clips, bvh.animated_bones()[1])
+            best = min(best, graph.build_seconds)
+        print(f"build, CMU 01_01 jumps + its first {extra} frames as a 2nd clip = 3,000 frames at 120 fps: "
+              f"{best:.3f} s (target <= 2 s: {verdict(best <= 2.0)}); {len(graph.transitions)} transitions, "
+              f"component {graph.component_frames} frames, longest loop {graph.longest_loop} frames")
+    frames = 3000
+    for clip in ("cmu/12_01_walk.bvh", "bandai-namco/dataset-1_walk_normal_001.bvh"):
+        path = MOCAP / clip
+        if not path.exists():
+            print(f"{clip}: skipped ({path} absent)")
+            continue
+        bvh = read_bvh(str(path))
+        if clip in TPOSE_FIRST:
+            bvh.values = bvh.values[1:].copy()
+        skeleton, motion = bvh.skeleton(), bvh.motion()
+        rot, loc = bvh.animated_bones()
+        runs = {}
+        start = time.perf_counter()
+        for speed in (0.5, 1.0, 2.0):
+            runs[speed] = bake(skeleton, motion, rot, loc, BakeSettings(extend=frames, speed=speed))
+        seconds = (time.perf_counter() - start) / 3
+        feet = ConstraintSettings(ground="auto", footskate=True)
+        turned = bake(skeleton, motion, rot, loc, BakeSettings(extend=frames, turn=30.0, constraints=feet))
+        plain = bake(skeleton, motion, rot, loc, BakeSettings(constraints=feet))
+        one = runs[1.0]
+        info, m = one.motion_graph, one.metrics
+        cap = info["capture"]
+        print(f"\n{clip}: {motion.frame_count} frames at {motion.fps:.0f} fps -> {frames} frames; "
+              f"{info['transitions']} transitions, largest component {info['component_frames']} frames, "
+              f"longest loop {info['longest_loop_frames']} frames; build {info['build_seconds']:.3f} s, "
+              f"bake incl. metrics {seconds:.2f} s; {len(info['transitions_used'])} transitions used")
+        base = m["result"]["travel_per_second"]
+        print(f"  {'speed':>5} | {'travel/s (body sizes)':>21} | {'ratio to speed 1':>16} | {'vs speed':>8}")
+        for speed, result in runs.items():
+            travel = result.metrics["result"]["travel_per_second"]
+            ok = abs(travel / base / speed - 1.0) <= 0.15
+            print(f"  {speed:5.1f} | {travel:21.3f} | {travel / base:16.3f} | {verdict(ok):>8}")
+        rate = turned.metrics["result"]["heading_rate"] - m["result"]["heading_rate"]
+        secs_out, secs_cap = (frames - 1) / motion.fps, (motion.frame_count - 1) / motion.fps
+        slide = turned.metrics["result"]["foot_slide"] / secs_out
+        slide_plain_graph = turned.metrics["reference"]["foot_slide"] / secs_out
+        slide_cap = plain.metrics["reference"]["foot_slide"] / secs_cap
+        print(f"  --turn 30: heading {turned.metrics['result']['heading_rate']:.1f} deg/s "
+              f"({rate:.1f} deg/s beyond the walk's own drift of {m['result']['heading_rate']:.1f}): "
+              f"{verdict(abs(rate - 30.0) <= 4.5)}")
+        print(f"  foot slide while planted, body sizes per second: capture {slide_cap:.4f}, turned plain graph "
+              f"{slide_plain_graph:.4f}, turned + footskate bake {slide:.4f}: {verdict(slide <= slide_cap)}")
+        step_ratio = m["result"]["max_joint_step"] / cap["max_joint_step"]
+        plain_ratio = m["reference"]["max_joint_step"] / cap["max_joint_step"]
+        print(f"  largest joint step / capture's: plain graph {plain_ratio:.2f}, "
+              f"MPCM {step_ratio:.2f} (target <= 1.5: {verdict(step_ratio <= 1.5)})")
+        print(f"  discontinuity: capture {cap['discontinuity']:.4f}, "
+              f"plain graph {m['reference']['discontinuity']:.4f}, MPCM {m['result']['discontinuity']:.4f} (<= capture: "
+              f"{verdict(m['result']['discontinuity'] <= cap['discontinuity'])})")
+        print(f"  at transitions (+-{mg_transition_frames(motion.fps)} frames): plain motion graph "
+              f"{m['reference']['transition_discontinuity']:.4f}, MPCM {m['result']['transition_discontinuity']:.4f}, "
+              f"baseline {m['baseline']['transition_discontinuity']:.4f} (DOFs); positions "
+              f"{m['reference']['transition_position_discontinuity']:.5f} -> "
+              f"{m['result']['transition_position_discontinuity']:.5f} body sizes; MPCM delay "
+              f"{m['result']['delay_frames']:.2f} frames (baseline {m['baseline']['delay_frames']:.2f})")
+
+
+def mg_transition_frames(fps: float) -> int:
+    from mpcm_addon.bake import TRANSITION_SECONDS
+
+    return max(2, int(round(TRANSITION_SECONDS * fps)))
+
+
+SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
+            "motion_graph": motion_graph}
 
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "_scale":

@@ -43,6 +43,15 @@ class BakeSettings:
     velocity_weight: float = 1.0  # matcher weight of velocity vs position error
     bone_weights: dict[str, float] = field(default_factory=dict)  # per-bone weight overrides
     constraints: ConstraintSettings = field(default_factory=ConstraintSettings)  # ground, footskate, pushes
+    # Motion graph (off when extend is 0): the output has ``extend`` frames of a walk
+    # through the capture's motion graph, turning ``turn`` degrees per second (positive:
+    # counter-clockwise about the up axis) or steered along ``path``.
+    extend: int = 0  # output frames; 0: bake the capture as it is
+    turn: float = 0.0  # degrees per second of output
+    seed: int = 0  # the graph walk's random seed
+    graph_threshold: float | None = None  # largest transition distance, body sizes (None: default)
+    path: list[tuple[float, float, float]] | None = None  # polyline to walk along, skeleton space
+    speed_curve: list[float] | None = None  # speed per output frame (0.5-2.0); overrides speed
 
     def validate(self, bone_names: list[str] | None = None) -> None:
         def need(ok: bool, message: str) -> None:
@@ -58,6 +67,22 @@ class BakeSettings:
                  f"{name} must be {'positive' if name == 'weight' else 'non-negative'} and finite, got {value}")
         need(SPEED_RANGE[0] <= self.speed <= SPEED_RANGE[1],
              f"speed must be between {SPEED_RANGE[0]} and {SPEED_RANGE[1]}, got {self.speed}")
+        if self.speed_curve is not None:
+            curve = np.asarray(self.speed_curve, dtype=np.float64).reshape(-1)
+            need(curve.size > 0 and bool(np.all((curve >= SPEED_RANGE[0]) & (curve <= SPEED_RANGE[1]))),
+                 f"every speed of the speed curve must be between {SPEED_RANGE[0]} and {SPEED_RANGE[1]}")
+        need(float(self.extend) == int(self.extend) and (int(self.extend) == 0 or int(self.extend) >= 2),
+             f"extend must be 0 (off) or at least 2 frames, got {self.extend}")
+        need(np.isfinite(self.turn), f"turn must be a finite number of degrees per second, got {self.turn}")
+        need(self.graph_threshold is None or (np.isfinite(self.graph_threshold) and self.graph_threshold > 0.0),
+             f"graph threshold must be a positive number, got {self.graph_threshold}")
+        need(float(self.seed) == int(self.seed), f"seed must be a whole number, got {self.seed}")
+        if self.path is not None:
+            pts = np.asarray(self.path, dtype=np.float64)
+            need(pts.ndim == 2 and pts.shape[1] == 3 and len(pts) >= 2 and bool(np.all(np.isfinite(pts))),
+                 "a path must be at least two finite 3D points")
+        if not self.extend:
+            need(self.turn == 0.0 and self.path is None, "turn and path need extend (a motion graph bake)")
         for bone, value in self.bone_weights.items():
             need(np.isfinite(value) and value > 0.0, f"weight of bone {bone!r} must be positive, got {value}")
             if bone_names is not None:
@@ -71,11 +96,15 @@ class BakeSettings:
 class BakeResult:
     motion: Motion  # the result, one frame per time stamp
     dofs: np.ndarray  # (T, n) result DOFs
-    time_stamps: np.ndarray  # (T,) source frame of every output frame
+    time_stamps: np.ndarray  # (T,) time stamp of every output frame, in frames of the motion baked
     metrics: dict  # {"result"|"baseline"|"reference": {metric: value}}
     timings: dict  # seconds: "setup", "steps", "metrics"; "per_frame_ms"
     settings: dict
     dof_count: int
+    # Frame of the input clip shown at each output frame (the nearest one).
+    source_frames: np.ndarray | None = None
+    # Motion graph bakes: the graph's size, the transitions used and the capture's own figures.
+    motion_graph: dict | None = None
 
 
 def dof_weights(skeleton: Skeleton, layout: DofLayout, settings: BakeSettings) -> np.ndarray:
@@ -99,9 +128,15 @@ def bake_iter(
     """
     settings.validate(skeleton.names)
     t0 = time.perf_counter()
+    source, graph, walk, constraint_settings = motion, None, None, settings.constraints
+    if settings.extend:
+        graph, walk = _extend(skeleton, motion, rot_bones, loc_bones, settings)
+        motion = walk.motion  # the plain motion graph's walk is what the bake now plays
+        constraint_settings = _walk_constraints(settings.constraints, walk.frames)
     layout = DofLayout.fit(motion, rot_bones, loc_bones)
     reference_dofs = layout.encode(motion)
-    provider = Provider(reference_dofs, motion.fps, settings.speed)
+    speed = settings.speed if settings.speed_curve is None else np.asarray(settings.speed_curve, dtype=np.float64)
+    provider = Provider(reference_dofs, motion.fps, speed, frames=int(settings.extend) or None)
     dt = 1.0 / motion.fps
     bundles = DiscreteBundles.build(
         dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping)
@@ -111,14 +146,14 @@ def bake_iter(
         matcher = Matcher(bundles, dt, settings.solver, int(settings.iterations), settings.velocity_weight)
         steppers.insert(0, OnlineStepper(bundles, matcher, "mpcm"))
     env = None
-    if settings.constraints.active or obstacles:
+    if constraint_settings.active or obstacles:
         try:
             obstacle_set = None
             if obstacles:
                 from .obstacles import ObstacleSet  # built only when there are obstacles
 
                 obstacle_set = ObstacleSet(obstacles)
-            env = Environment(skeleton, layout, motion, settings.constraints, obstacle_set, bundles.weights)
+            env = Environment(skeleton, layout, motion, constraint_settings, obstacle_set, bundles.weights)
         except (ConstraintError, ContactError) as exc:
             raise SettingsError(str(exc)) from None
     t1 = time.perf_counter()
@@ -152,6 +187,12 @@ def bake_iter(
         for name, values in constraint_metrics(env, poses, stamps).items():
             scores[name].update(values)
         scores["result"]["recovery_frames"] = env.recovery_frames()
+        scores["baseline"]["recovery_frames"] = env.recovery_frames(baseline=len(steppers) > 1)
+    nearest = np.clip(np.rint(stamps).astype(np.int64), 0, motion.frame_count - 1)
+    graph_info = None
+    if graph is not None:
+        graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, named, stamps, scores)
+        nearest = walk.frames[nearest]
     t3 = time.perf_counter()
     return BakeResult(
         motion=poses["result"],
@@ -166,7 +207,104 @@ def bake_iter(
         },
         settings=settings.as_dict(),
         dof_count=layout.size,
+        source_frames=nearest,
+        motion_graph=graph_info,
     )
+
+
+def _extend(skeleton: Skeleton, motion: Motion, rot_bones, loc_bones, settings: BakeSettings):
+    """The capture's motion graph and a walk through it long enough for ``extend`` output frames."""
+    from .motion_graph import MotionGraphError, build, synthesize
+
+    try:
+        graph = build(skeleton, motion, loc_bones, settings.graph_threshold)
+    except MotionGraphError as exc:
+        raise SettingsError(str(exc)) from None
+    if graph.root not in set(int(b) for b in np.asarray(rot_bones).reshape(-1)):
+        raise SettingsError(f"the travelling root {skeleton.names[graph.root]!r} has no animated rotation, "
+                            "so the motion graph cannot turn it")
+    frames = int(settings.extend)
+    if settings.speed_curve is None:
+        steps = np.full(frames - 1, float(settings.speed))
+    else:
+        curve = np.asarray(settings.speed_curve, dtype=np.float64).reshape(-1)
+        steps = curve[np.minimum(np.arange(frames - 1), len(curve) - 1)]
+    stamps = np.concatenate(([0.0], np.cumsum(steps)))
+    count = max(2, int(np.ceil(stamps[-1] - 1e-9)) + 1)
+    # When each walk frame is shown: the time warp's inverse (frames past the end keep the last speed).
+    k = np.arange(count, dtype=np.float64)
+    seconds = np.interp(k, stamps, np.arange(frames) / motion.fps)
+    past = k > stamps[-1]
+    seconds[past] = (frames - 1) / motion.fps + (k[past] - stamps[-1]) / (steps[-1] * motion.fps)
+    try:
+        walk = synthesize(graph, count, seed=int(settings.seed), turn_rate=np.radians(settings.turn),
+                          path=None if settings.path is None else np.asarray(settings.path, dtype=np.float64),
+                          seconds=seconds)
+    except MotionGraphError as exc:
+        raise SettingsError(str(exc)) from None
+    return graph, walk
+
+
+def _walk_constraints(constraints: ConstraintSettings, frames: np.ndarray) -> ConstraintSettings:
+    """``constraints`` with contact frame ranges (frames of the capture) moved onto the walk's frames."""
+    if not constraints.contact_ranges:
+        return constraints
+    from dataclasses import replace
+
+    ranges = {}
+    for bone, spans in constraints.contact_ranges.items():
+        held = np.zeros(len(frames), dtype=bool)
+        for a, b in spans:
+            held |= (frames >= a) & (frames <= b)
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], held.astype(np.int8), [0]))))
+        ranges[bone] = [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2])]
+    return replace(constraints, contact_ranges=ranges)
+
+
+TRANSITION_SECONDS = 0.1  # output frames this close to a transition count as "at" it
+
+
+def _graph_report(skeleton, layout, graph, walk, source, poses, named, stamps, scores) -> dict:
+    """Graph size, transitions used (with their output frames) and the figures a motion graph
+    bake is judged by; the per-track figures are added to ``scores``, the capture's returned."""
+    from .motion_graph import heading_rate
+
+    fps, size, root = source.fps, skeleton.size(), graph.root
+    frames = len(stamps)
+    used = []
+    for t in walk.transitions:
+        # The first output frame that shows any of the frame jumped to.
+        out = int(np.searchsorted(stamps, t["frame"] - 1 + 1e-9, side="right"))
+        if out < frames:
+            used.append(dict(t, output_frame=out))
+    near = np.zeros(frames, dtype=bool)
+    half = max(2, int(round(TRANSITION_SECONDS * fps)))
+    for t in used:
+        near[max(0, t["output_frame"] - half):t["output_frame"] + half + 1] = True
+    near = near[1:-1]  # the per-frame discontinuity of frame t sits at index t - 1
+
+    def figures(motion: Motion) -> tuple[dict, np.ndarray]:
+        pts = skeleton.points(motion.quats, motion.locs) / size
+        steps = np.linalg.norm(np.diff(pts, axis=0), axis=-1)
+        ground = np.delete(pts[:, root], skeleton.up_axis, axis=1)
+        seconds = max(len(pts) - 1, 1) / fps
+        return {
+            "max_joint_step": float(steps.max()) if steps.size else 0.0,  # body sizes per frame
+            "travel_per_second": float(np.linalg.norm(np.diff(ground, axis=0), axis=1).sum() / seconds),
+            "heading_rate": heading_rate(graph, motion),  # degrees per second
+        }, pts
+
+    for name, dofs in named.items():
+        fig, pts = figures(poses[name])
+        per, per_pos = metrics.discontinuity_per_frame(dofs), metrics.discontinuity_per_frame(pts)
+        pick = near[:len(per)]
+        fig["transition_discontinuity"] = float(per[pick].mean()) if pick.any() else 0.0
+        fig["transition_position_discontinuity"] = float(per_pos[pick].mean()) if pick.any() else 0.0
+        scores[name].update(fig)
+    capture, pts = figures(source)
+    capture["discontinuity"] = metrics.discontinuity(layout.encode(source))
+    capture["position_discontinuity"] = metrics.discontinuity(pts)
+    return dict(graph.summary(), output_frames=frames, transitions_used=used, capture=capture)
 
 
 def _run(steppers: list[OnlineStepper], obs: np.ndarray) -> Generator[float, None, np.ndarray]:
@@ -192,21 +330,24 @@ def _run_constrained(
     """The online loop with the environment: the time stamp advances frame by frame
     (waiting while a pushed chain recovers), the observation is corrected for the
     constraints and the environmental forces act on the bundles."""
-    last, speed = provider.last, provider.speed
-    limit = int(np.ceil(last / speed)) + 1 + env.max_frames_waited * max(1, len(env.pushes))
+    last, end = provider.last, provider.end
+    slowest = provider.speed if provider.curve is None else float(provider.curve.min())
+    limit = int(np.ceil(end / slowest)) + 1 + env.max_frames_waited * max(1, len(env.pushes))
     xi, t = 0.0, 0
     now = env.target(0, xi, provider.observe(xi))
     for stepper in steppers:
         stepper.reset(now)
     stamps, obs, tracks = [xi], [now], [[now[0].copy()] for _ in steppers]
-    chunk = max(1.0, last / PROGRESS_STEPS)
+    chunk = max(1.0, end / PROGRESS_STEPS)
     next_report = chunk
     # The same time stamps as the free loop (0, speed, 2 speed, ... up to the last
-    # source frame), longer only where a push made the time stamp wait.
-    while (xi + speed <= last + 1e-9 or env.waiting) and t < limit:
+    # frame played), longer only where a push made the time stamp wait.
+    while (xi + provider.step_speed(t + 1) <= end + 1e-9 or env.waiting) and t < limit:
         t += 1
         rate = env.rate(t, steppers[0].perturbation)
-        xi = min(xi + speed * rate, last)
+        if len(steppers) > 1:
+            env.watch_baseline(t, steppers[-1].perturbation)
+        xi = min(xi + provider.step_speed(t) * rate, last)
         target = env.target(t, xi, provider.observe(xi))
         forces = env.forces(t, [s.perturbation for s in steppers])
         for k, stepper in enumerate(steppers):
@@ -216,7 +357,7 @@ def _run_constrained(
         obs.append(target)
         if xi >= next_report:
             next_report += chunk
-            yield min(xi / last, 0.99)
+            yield min(xi / end, 0.99)
     return np.array(stamps), np.array(obs), np.array(tracks)
 
 

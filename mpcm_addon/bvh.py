@@ -103,14 +103,18 @@ class BvhFile:
                     locs[:, i, axis] = self.values[:, c] - joint.offset[axis]
         return Motion(quats, locs, self.fps)
 
-    def values_for(self, motion: Motion, near: np.ndarray | None = None) -> np.ndarray:
-        """Channel values ``(F, C)`` for ``motion``; Euler triples nearest to ``near`` rows."""
+    def values_for(self, motion: Motion, near: np.ndarray | None = None, continuous=()) -> np.ndarray:
+        """Channel values ``(F, C)`` for ``motion``; Euler triples nearest to ``near`` rows.
+
+        Joints in ``continuous`` get triples that are continuous in time instead (a
+        motion graph turns its root away from every source row).
+        """
         frames = motion.frame_count
         out = np.zeros((frames, self.values.shape[1]))
         for i, (joint, cols) in enumerate(zip(self.joints, self.channel_columns())):
             rot_cols = [c for c, n in zip(cols, joint.channels) if n.lower().endswith("rotation")]
             if len(rot_cols) == 3:
-                ref = None if near is None else np.radians(near[:, rot_cols])
+                ref = None if near is None or i in continuous else np.radians(near[:, rot_cols])
                 out[:, rot_cols] = np.degrees(euler_nearest(motion.quats[:, i], joint.rotation_seq(), ref))
             for c, n in zip(cols, joint.channels):
                 if n.lower().endswith("position"):

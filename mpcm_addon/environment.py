@@ -49,7 +49,8 @@ class PushState:
     start: int
     frames: int
     force: np.ndarray
-    recovered_at: int | None = None
+    recovered_at: int | None = None  # frame the result came back within the threshold
+    baseline_recovered_at: int | None = None
 
     def active(self, t: int) -> bool:
         return self.start <= t < self.start + self.frames
@@ -146,6 +147,7 @@ class Environment:
         self.cap_owner, self.cap_start, ends = _capsules(skeleton)
         self.cap_end_bone = np.array([b for _, b in ends], dtype=np.int64)
         self.cap_end_is_tip = np.array([k == "tip" for k, _ in ends])
+        self.cap_tip = np.nan_to_num(skeleton.tips[self.cap_end_bone])
         radii = np.full(len(self.cap_owner), CAPSULE_RADIUS * self.size)
         for name, value in settings.capsule_radii.items():
             radii[self.cap_owner == bone(name, "a capsule radius")] = value
@@ -182,8 +184,7 @@ class Environment:
         start = world[..., self.cap_start, :, :]
         end_frame = world[..., self.cap_end_bone, :, :]
         end = end_frame[..., :3, 3]
-        tip = end + np.einsum("...cij,cj->...ci", end_frame[..., :3, :3],
-                              np.nan_to_num(self.sk.tips[self.cap_end_bone]))
+        tip = end + np.einsum("...cij,cj->...ci", end_frame[..., :3, :3], self.cap_tip)
         return start[..., :3, 3], np.where(self.cap_end_is_tip[:, None], tip, end)
 
     def capsule_depths(self, world: np.ndarray) -> np.ndarray:
@@ -255,7 +256,9 @@ class Environment:
 
         # Push points join the constraint points: one Jacobian serves the IK rows and
         # the force map.
-        pushed = [i for i, p in enumerate(self.pushes) if t >= p.start and (p.active(t) or p.recovered_at is None)]
+        pushed = [i for i, p in enumerate(self.pushes)
+                  if t >= p.start and (p.active(t) or p.recovered_at is None
+                                       or p.baseline_recovered_at is None and t - p.start <= self.max_frames_waited)]
         push_bones = np.array([self.pushes[i].bone for i in pushed], dtype=np.int64)
         pts = np.concatenate(rows_pts + [world[push_bones, :3, 3]]) if rows_pts or pushed else np.zeros((0, 3))
         bones = np.concatenate(rows_bones + [push_bones]) if rows_pts or pushed else np.zeros(0, np.int64)
@@ -341,6 +344,8 @@ class Environment:
             if kind != "push":
                 continue
             push = self.pushes[k]
+            if push.recovered_at is not None:
+                continue
             err = float(np.linalg.norm(g.jac[row] @ perturbation[0]))
             if push.active(t):
                 rate = min(rate, float(np.clip((2.0 * thr - err) / thr, 0.0, 1.0)))
@@ -351,12 +356,27 @@ class Environment:
                     rate = min(rate, float(np.clip((2.0 * thr - err) / thr, 0.0, 1.0)))
         return rate
 
+    def watch_baseline(self, t: int, perturbation: np.ndarray) -> None:
+        """Record when the baseline's pushed points come back (it does not hold the time stamp)."""
+        g = self.geometry
+        if g is None:
+            return
+        thr = self.settings.recovery_threshold * self.size
+        for row, (kind, k) in enumerate(g.kinds):
+            push = self.pushes[k] if kind == "push" else None
+            if push is None or push.active(t) or push.baseline_recovered_at is not None:
+                continue
+            if np.linalg.norm(g.jac[row] @ perturbation[0]) < thr or t - push.start > self.max_frames_waited:
+                push.baseline_recovered_at = t
+
     @property
     def waiting(self) -> bool:
         return any(p.recovered_at is None for p in self.pushes)
 
-    def recovery_frames(self) -> list[int | None]:
-        return [None if p.recovered_at is None else p.recovered_at - p.start for p in self.pushes]
+    def recovery_frames(self, baseline: bool = False) -> list[int | None]:
+        """Frames from each push's start until the result (or baseline) was back; None: never."""
+        ends = [p.baseline_recovered_at if baseline else p.recovered_at for p in self.pushes]
+        return [None if end is None else end - p.start for end, p in zip(ends, self.pushes)]
 
 
 def constraint_metrics(env: Environment, poses: dict[str, Motion], stamps: np.ndarray) -> dict[str, dict]:

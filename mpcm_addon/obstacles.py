@@ -50,6 +50,7 @@ A :class:`MeshObstacle` is built once per obstacle and queried every frame.
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import map_coordinates
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 from scipy.spatial import cKDTree
@@ -62,6 +63,8 @@ _CHUNK = 1 << 13  # pairs per chunk in the construction's distances (cache-sized
 _QUERY_CHUNK = 4096  # points per chunk in exact queries
 _SQRT3_2 = float(np.sqrt(3.0) / 2.0)
 _SEARCH_K = 32  # nearest triangle pieces searched per lattice point
+_BRUTE_T = 64  # up to this many triangles the lattice distances are brute force
+_PIECE = 1.0  # largest piece (centroid-to-vertex radius) in cells
 _MEDIAL_SPREAD = 3.0  # feet of neighbours this many cells apart: near the medial axis
 
 
@@ -135,10 +138,10 @@ def _query_tables(v: np.ndarray, f: np.ndarray, center: np.ndarray) -> tuple[np.
     """Tables for the per-frame queries, in coordinates relative to ``center`` (keeps
     the expanded squared distances well conditioned).
 
-    ``aff`` (T, 13, 4): affine functions of the homogeneous point (x, y, z, 1) whose
-    values are, per triangle: the plane distance (1), the three inside tests (3), the
-    three edge parameters before clamping (3), ``|p - S_e|^2 - |p|^2`` (3) and ``|E_e|^2``
-    (3) -- one batched matrix product gives everything a candidate's distance needs.
+    ``aff`` (T, 13, 5): linear functions of (x, y, z, 1, |p|^2) whose values are, per
+    triangle: the plane distance (1), the three inside tests (3), the three edge
+    parameters before clamping (3), ``|p - S_e|^2`` (3) and ``|E_e|^2`` (3) -- one
+    batched matrix product gives everything a candidate's distance needs.
     ``gw`` (T, 7, 3): S (3), E (3) and the unit normal, to rebuild the closest point."""
     s = v[f] - center
     e = s[:, [1, 2, 0]] - s
@@ -147,7 +150,7 @@ def _query_tables(v: np.ndarray, f: np.ndarray, center: np.ndarray) -> tuple[np.
     m = np.cross(n[:, None, :], e)
     el = np.einsum("tec,tec->te", e, e)
     il = 1.0 / np.maximum(el, 1e-300)
-    aff = np.zeros((len(f), 13, 4))
+    aff = np.zeros((len(f), 13, 5))
     aff[:, 0, :3] = n
     aff[:, 0, 3] = -np.einsum("tc,tc->t", n, s[:, 0])
     aff[:, 1:4, :3] = m
@@ -156,6 +159,7 @@ def _query_tables(v: np.ndarray, f: np.ndarray, center: np.ndarray) -> tuple[np.
     aff[:, 4:7, 3] = -np.einsum("tec,tec->te", e, s) * il
     aff[:, 7:10, :3] = -2.0 * s
     aff[:, 7:10, 3] = np.einsum("tec,tec->te", s, s)
+    aff[:, 7:10, 4] = 1.0
     aff[:, 10:13, 3] = el
     gw = np.concatenate([s, e, n[:, None, :]], axis=1)
     return aff, np.ascontiguousarray(gw)
@@ -327,7 +331,7 @@ class MeshObstacle:
         cell: float | None = None,
         *,
         margin: float | None = None,
-        max_candidates: int = 16,
+        max_candidates: int = 10,
         wide_candidates: int = 64,
     ):
         self.name = str(name)
@@ -373,6 +377,7 @@ class MeshObstacle:
         self._fk = fk
         self._geo32 = self._il32 = None
         self._center = 0.5 * (self.bounds[0] + self.bounds[1])
+        self._half = 0.5 * (self.bounds[1] - self.bounds[0])
         self._aff, self._gw = _query_tables(v, fk, self._center)
 
         # Lattice over bounds + margin.
@@ -395,6 +400,7 @@ class MeshObstacle:
         self._dims = dims
         self._umax = (dims - 1).astype(np.float64)
         self._imax = dims - 2
+        self._dmax = dims - 1
         self._inv_cell = 1.0 / cell
         self._strides = np.array([dims[1] * dims[2], dims[2], 1], dtype=np.int64)
         self._corner_off = (np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
@@ -419,6 +425,27 @@ class MeshObstacle:
             out[s:s + _CHUNK] = _dist2(pt[:, r], self._geo32[:, :, t], self._il32[:, t])
         return out
 
+    def _search(self, tree, parent, rho, pts, kq):
+        """The ``kq`` nearest triangle pieces of ``pts``: their distinct parent triangles
+        sorted by exact distance (-1 padded), the squared distances, and how much the
+        true nearest distance may lie below the first (a triangle not found lies at
+        least k-th piece distance - piece radius away)."""
+        m = len(pts)
+        cd, ci = tree.query(pts, k=kq, workers=-1)
+        cd = cd.reshape(m, kq)
+        par = np.sort(parent[ci.reshape(m, kq)], axis=1)
+        first = np.ones(par.shape, dtype=bool)
+        first[:, 1:] = par[:, 1:] != par[:, :-1]
+        rr, cc = np.nonzero(first)
+        d2 = np.full(par.shape, np.inf)
+        d2[rr, cc] = self._pair_dist2(pts, rr, par[rr, cc])
+        order = np.argsort(d2, axis=1)
+        d2 = np.take_along_axis(d2, order, axis=1)
+        par = np.where(np.isfinite(d2), np.take_along_axis(par, order, axis=1), -1)
+        if kq >= len(parent):
+            return par, d2, np.zeros(m)
+        return par, d2, np.maximum(0.0, np.sqrt(d2[:, 0]) - (cd[:, -1] - rho))
+
     def _build(self, max_k: int, wide_k: int) -> None:
         pts = self._lattice_points()
         m = len(pts)
@@ -435,24 +462,18 @@ class MeshObstacle:
             unc_pt = np.zeros(m)
             self.medial_fraction = 0.0
         else:
-            cent, parent, rho = _pieces(self.vertices, self._fk, 2.0 * self.cell)
-            tree = cKDTree(cent)
-            kq = min(_SEARCH_K, len(cent))
-            cd, ci = tree.query(pts, k=kq, workers=-1)
-            cd = cd.reshape(m, kq)
-            par = np.sort(parent[ci.reshape(m, kq)], axis=1)
-            first = np.ones(par.shape, dtype=bool)
-            first[:, 1:] = par[:, 1:] != par[:, :-1]
-            rr, cc = np.nonzero(first)
-            d2 = np.full(par.shape, np.inf)
-            d2[rr, cc] = self._pair_dist2(pts, rr, par[rr, cc])
-            order = np.argsort(d2, axis=1)
-            d2 = np.take_along_axis(d2, order, axis=1)
-            par = np.where(np.isfinite(d2), np.take_along_axis(par, order, axis=1), -1)
+            if tk <= _BRUTE_T:
+                # Few triangles: exact distances to all of them, sorted.
+                rows = np.repeat(np.arange(m), tk)
+                d2 = self._pair_dist2(pts, rows, np.tile(np.arange(tk), m)).reshape(m, tk)
+                order = np.argsort(d2, axis=1)
+                par = order[:, :_SEARCH_K]
+                unc_pt = np.zeros(m)
+            else:
+                cent, parent, rho = _pieces(self.vertices, self._fk, _PIECE * self.cell)
+                tree = cKDTree(cent)
+                par, _, unc_pt = self._search(tree, parent, rho, pts, min(_SEARCH_K, len(cent)))
             best = par[:, 0]
-            # A triangle not found lies at least (k-th piece distance - piece radius) away.
-            unc_pt = (np.maximum(0.0, np.sqrt(d2[:, 0]) - (cd[:, -1] - rho)) if kq < len(cent)
-                      else np.zeros(m))
             lists = par[:, :max_k].copy()
             if lists.shape[1] < max_k:
                 lists = np.concatenate([lists, np.full((m, max_k - lists.shape[1]), -1)], axis=1)
@@ -491,82 +512,108 @@ class MeshObstacle:
         # Grid values are the lower end of each lattice value's interval: outside, the
         # true distance may be up to ``unc`` below the nearest triangle found.
         self._grid = np.where(sign > 0.0, np.maximum(dist - unc_pt, 0.0), -dist)
-        # |trilinear - exact| <= sqrt(3)/2 cell for a 1-Lipschitz function; the upper
-        # bound adds the largest uncertainty of a lattice value.
+        # |trilinear - exact| <= sqrt(3)/2 cell for a 1-Lipschitz function, plus the
+        # largest uncertainty of a lattice value near the surface (deep inside, where
+        # many triangles are about as far, lattice values can be a little too deep).
         self._e_low = _SQRT3_2 * self.cell
-        self._e_high = self._e_low + float(np.max(unc_pt))
-        self.error_bound = self._e_high
+        band = np.abs(self._grid) <= 4.0 * self.cell
+        self.error_bound = self._e_low + (float(np.max(unc_pt[band])) if band.any() else 0.0)
+        self._grid3 = self._grid.reshape(tuple(self._dims))
+        self._center_u = (self._center - self._origin) * self._inv_cell
+        self._buffers: dict[tuple[int, int], tuple] = {}
+        self._lat0 = -self._origin * self._inv_cell  # lattice coordinates of the origin
+        self._center_u_cell = self._center - self._origin  # u * cell - this = p - centre
+        self._big = 1e6 * (self.diagonal + self.margin)
+        self._tiny = 1e-12 * self.diagonal
+        # Per triangle, edge k, (t > 0), (t >= 1) and "inside": S_k, E_k, the face
+        # normal and the pseudo-normal of the closest feature (start vertex, edge, end
+        # vertex, or the face when inside).
+        gw, pn = self._gw, self._pn
+        z = np.empty((len(gw), 3, 2, 2, 2, 12))
+        for e in range(3):
+            z[:, e, ..., 0:3] = gw[:, None, None, None, e]
+            z[:, e, ..., 3:6] = gw[:, None, None, None, 3 + e]
+            z[:, e, ..., 6:9] = gw[:, None, None, None, 6]
+            z[:, e, :, :, 1, 9:12] = pn[:, None, None, 0]
+            for s1, s2, feat in ((0, 0, 4 + e), (1, 0, 1 + e), (1, 1, 4 + (e + 1) % 3), (0, 1, 1 + e)):
+                z[:, e, s1, s2, 0, 9:12] = pn[:, feat]
+        self._z = z
+        self.grid_tolerance = min(self._interpolation_error(), self.error_bound)
+
+    def _interpolation_error(self) -> float:
+        """Twice the largest trilinear error at the centres of the cells near the surface
+        (where the error of a smooth SDF peaks) -- a measured, not a guaranteed, bound."""
+        g = self._grid3
+        lo = np.minimum.reduce([np.abs(g[i:g.shape[0] - 1 + i, j:g.shape[1] - 1 + j, k:g.shape[2] - 1 + k])
+                                for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+        cells = np.argwhere(lo <= 2.0 * self.cell)
+        if len(cells) == 0:
+            return self._e_low
+        if len(cells) > 20_000:  # a subset is plenty
+            cells = cells[np.random.default_rng(0).choice(len(cells), 20_000, replace=False)]
+        u = cells + 0.5
+        p = self._origin + u * self.cell
+        exact = np.concatenate([self._exact(p[i:i + _QUERY_CHUNK] - self._center, u[i:i + _QUERY_CHUNK])[0]
+                                for i in range(0, len(p), _QUERY_CHUNK)])
+        interp = map_coordinates(self._grid3, u.T, order=1, prefilter=False)
+        return 2.0 * float(np.max(np.abs(interp - exact))) + 1e-9 * self.diagonal
 
     # --- queries --------------------------------------------------------------------
     @property
     def triangle_count(self) -> int:
         return len(self.triangles)
 
-    def _stage1(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Trilinear SDF value (P,), "outside the lattice" mask (P,) and the distance to
-        the mesh bounding box (P,). Outside points get that distance as their value.
-        "Outside" is "farther than ``margin`` from the bounds" (inside the lattice box)."""
-        u = (p - self._origin) * self._inv_cell
-        u = np.minimum(np.maximum(u, 0.0), self._umax)
-        i0 = np.minimum(u.astype(np.int64), self._imax)
-        fr = u - i0
-        g = self._grid[(i0 @ self._strides)[:, None] + self._corner_off]  # (P, 8), x slowest
-        g = g[:, :4] + fr[:, 0:1] * (g[:, 4:] - g[:, :4])
-        g = g[:, :2] + fr[:, 1:2] * (g[:, 2:] - g[:, :2])
-        val = g[:, 0] + fr[:, 2] * (g[:, 1] - g[:, 0])
+    def _outside(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance to the mesh bounding box (P,) and "outside the lattice" mask (P,)."""
         o = np.maximum(np.maximum(self.bounds[0] - p, p - self.bounds[1]), 0.0)
-        lb = np.sqrt(np.einsum("ij,ij->i", o, o))
-        outside = lb > self.margin
-        return np.where(outside, lb, val), outside, lb
-
-    def _rank(self, ph: np.ndarray, psq: np.ndarray, cand: np.ndarray) -> np.ndarray:
-        """The nearest of each point's candidate triangles (P, K) -> (P,)."""
-        n, k = cand.shape
-        L = np.matmul(self._aff[cand].reshape(n, 13 * k, 4), ph).reshape(n, k, 13)
-        tr = L[:, :, 4:7]
-        t = np.minimum(np.maximum(tr, 0.0), 1.0)
-        de = L[:, :, 7:10] + L[:, :, 10:13] * (t * (t - 2.0 * tr))
-        de = np.minimum(np.minimum(de[:, :, 0], de[:, :, 1]), de[:, :, 2]) + psq[:, None]
-        sd = L[:, :, 1:4]
-        ins = np.minimum(np.minimum(sd[:, :, 0], sd[:, :, 1]), sd[:, :, 2]) >= 0.0
-        pl = L[:, :, 0]
-        d2 = np.where(ins, pl * pl, de)
-        return cand[np.arange(n), np.argmin(d2, axis=1)]
-
-    def _exact(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Exact signed distance and outward unit normal for points inside the lattice."""
-        n = len(p)
         u = (p - self._origin) * self._inv_cell
-        near = np.minimum(np.maximum(u + 0.5, 0.0), self._umax).astype(np.int64) @ self._strides
-        pc = p - self._center
-        ph = np.empty((n, 4, 1))
-        ph[:, :3, 0] = pc
-        ph[:, 3, 0] = 1.0
-        psq = np.einsum("ij,ij->i", pc, pc)
-        tri = self._rank(ph, psq, self._lists[near])
-        if self._wide_slot is not None:
-            slot = self._wide_slot[near]
-            w = np.flatnonzero(slot >= 0)
-            if len(w):  # voxels near the medial axis: the wide candidate lists
-                tri[w] = self._rank(ph[w], psq[w], self._wide[slot[w]])
-        # The winner's closest point, feature and pseudo-normal.
-        L = np.matmul(self._aff[tri], ph)[:, :, 0]
+        out = ((u < 0.0) | (u > self._umax)).any(axis=1)
+        return np.sqrt(np.einsum("ij,ij->i", o, o)), out
+
+    def _rank(self, ph: np.ndarray, cand: np.ndarray):
+        """The nearest of each point's candidate triangles (n, K): the triangle (n,) and,
+        for it, the 13 affine values (n, 13), clamped edge parameters (n, 3), edge
+        squared distances (n, 3) and the inside test (n,)."""
+        n, k = cand.shape
+        L = np.matmul(self._aff[cand].reshape(n, 13 * k, 5), ph).reshape(n * k, 13)
         tr = L[:, 4:7]
         t = np.minimum(np.maximum(tr, 0.0), 1.0)
         de = L[:, 7:10] + L[:, 10:13] * (t * (t - 2.0 * tr))
-        k = np.argmin(de, axis=1)
         ins = np.minimum(np.minimum(L[:, 1], L[:, 2]), L[:, 3]) >= 0.0
-        rows = np.arange(n)
-        tk = t[rows, k]
-        feat = np.where(ins, 0, np.where(tk <= 0.0, 4 + k, np.where(tk >= 1.0, 4 + (k + 1) % 3, 1 + k)))
-        gw = self._gw[tri]
-        q = np.where(ins[:, None], pc - L[:, 0:1] * gw[:, 6], gw[rows, k] + tk[:, None] * gw[rows, 3 + k])
-        diff = pc - q
+        pl = L[:, 0]
+        d2 = np.where(ins, pl * pl, np.minimum(np.minimum(de[:, 0], de[:, 1]), de[:, 2]))
+        w = np.argmin(d2.reshape(n, k), axis=1) + np.arange(0, n * k, k)
+        return cand.reshape(-1)[w], L[w], t[w], de[w], ins[w]
+
+    def _exact(self, pc: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact signed distance and outward unit normal of points ``pc`` (relative to
+        the bounds centre) with lattice coordinates ``u``. Points beyond the lattice use
+        the boundary voxel's candidates (a true distance to the mesh, an upper bound)."""
+        n = len(pc)
+        vox = np.minimum(np.maximum((u + 0.5).astype(np.intp), 0), self._dmax) @ self._strides
+        ph = np.empty((n, 5, 1))  # (x, y, z, 1, |p|^2)
+        ph[:, :3, 0] = pc
+        ph[:, 3, 0] = 1.0
+        ph[:, 4, 0] = np.einsum("ij,ij->i", pc, pc)
+        tri, L, t, de, ins = self._rank(ph, self._lists[vox])
+        if self._wide_slot is not None:
+            slot = self._wide_slot[vox]
+            w = np.flatnonzero(slot >= 0)
+            if len(w):  # voxels near the medial axis: the wide candidate lists
+                tri[w], L[w], t[w], de[w], ins[w] = self._rank(ph[w], self._wide[slot[w]])
+        k = np.argmin(de, axis=1)
+        tk = t[np.arange(n), k]
+        # Closest feature: the face, or on edge k its start vertex (t = 0), the edge or
+        # its end vertex (t = 1). The table row holds S_k, E_k, the face normal and the
+        # feature's pseudo-normal.
+        z = self._z[tri, k, (tk > 0.0).view(np.int8), (tk >= 1.0).view(np.int8), ins.view(np.int8)]
+        diff = np.where(ins[:, None], L[:, 0:1] * z[:, 6:9], pc - z[:, 0:3] - tk[:, None] * z[:, 3:6])
         dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        pn = self._pn[tri, feat]
-        sign = np.where(np.einsum("ij,ij->i", diff, pn) < 0.0, -1.0, 1.0)
-        tiny = dist <= 1e-12 * self.diagonal
-        normal = np.where(tiny[:, None], pn, diff * (sign / np.where(tiny, 1.0, dist))[:, None])
+        sign = np.copysign(1.0, np.einsum("ij,ij->i", diff, z[:, 9:12]))
+        normal = diff * (sign / np.maximum(dist, self._tiny))[:, None]
+        if dist.min() <= self._tiny:  # on the surface: the pseudo-normal
+            on = dist <= self._tiny
+            normal[on] = z[on, 9:12]
         return sign * dist, normal
 
     def _box_normal(self, p: np.ndarray, lb: np.ndarray) -> np.ndarray:
@@ -577,17 +624,17 @@ class MeshObstacle:
         """(P,) signed distance (negative inside) and (P, 3) unit outward normal -- the
         direction that moves a point out of / away from the mesh (the SDF gradient).
 
-        Exact within ``margin`` of the mesh bounds; farther out the distance to the
-        bounding box (a lower bound) and its normal."""
+        Exact within ``margin`` of the mesh bounds (the lattice); farther out the
+        distance to the bounding box (a lower bound) and its normal."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        sdf, outside, lb = self._stage1(p)
-        nrm = np.empty((len(p), 3))
+        lb, outside = self._outside(p)
+        sdf = lb.copy()
+        nrm = self._box_normal(p, lb)
         ii = np.flatnonzero(~outside)
         for s in range(0, len(ii), _QUERY_CHUNK):  # chunks of points bound the memory
             sel = ii[s:s + _QUERY_CHUNK]
-            sdf[sel], nrm[sel] = self._exact(p[sel])
-        oo = np.flatnonzero(outside)
-        nrm[oo] = self._box_normal(p[oo], lb[oo])
+            q = p[sel]
+            sdf[sel], nrm[sel] = self._exact(q - self._center, (q - self._origin) * self._inv_cell)
         return sdf, nrm
 
     def capsule_contacts(
@@ -599,58 +646,64 @@ class MeshObstacle:
         the deepest sample (least signed distance) defines the contact:
         depth = max(0, radius - sdf) (C,), push-out unit normal (C, 3) -- the SDF
         gradient there, zero where depth is 0 -- and the deepest axis point (C, 3)
-        (for capsules without contact, the sample nearest the obstacle by the grid, or
-        the axis midpoint for capsules nowhere near the bounds).
+        (without contact: the sample the grid finds nearest the obstacle).
 
-        Capsules whose bounding box misses the mesh bounds are skipped; the others'
-        samples get the grid value, and only samples that can be a capsule's deepest
-        contact (by the grid's error bound) are evaluated exactly."""
-        a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
-        b = np.asarray(b, dtype=np.float64).reshape(-1, 3)
+        Every sample gets the trilinear grid value (``margin`` beyond the lattice, a
+        lower bound); only samples that can be a capsule's deepest contact by the grid's
+        error bound are evaluated exactly. Samples beyond the lattice that still count
+        (a radius larger than ``margin``) use the nearest voxel's candidates."""
+        a = np.asarray(a, dtype=np.float64)
+        b = np.asarray(b, dtype=np.float64)
+        rad = np.asarray(radius, dtype=np.float64)
         c = len(a)
-        rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (c,))
-        depth = np.zeros(c)
-        normal = np.zeros((c, 3))
-        point = 0.5 * (a + b)
-        r2 = rad[:, None]
-        hit = ((np.minimum(a, b) - r2 <= self.bounds[1]) & (np.maximum(a, b) + r2 >= self.bounds[0])).all(axis=1)
-        near = np.flatnonzero(hit)
-        if len(near) == 0:
-            return depth, normal, point
-        s = max(1, int(samples))
-        t = np.linspace(0.0, 1.0, s)[:, None] if s > 1 else np.array([[0.5]])
-        an = a[near]
-        pts = (an[:, None, :] + t * (b[near] - an)[:, None, :]).reshape(-1, 3)
-        val, outside, lb = self._stage1(pts)
-        # Bounds of every sample's signed distance (outside: lb is a lower bound).
-        low = val - np.where(outside, 0.0, self._e_low)
-        high = np.where(outside, np.inf, val + self._e_high).reshape(-1, s)
-        rn = rad[near]
-        cand = (low.reshape(-1, s) < rn[:, None]) & (low.reshape(-1, s) <= high.min(axis=1)[:, None])
-        best = np.argmin(val.reshape(-1, s), axis=1)
-        point[near] = pts.reshape(-1, s, 3)[np.arange(len(near)), best]
-        flat = np.flatnonzero(cand)
-        if len(flat) == 0:
-            return depth, normal, point
-        ex = np.full(len(pts), np.inf)
-        nr = np.zeros((len(pts), 3))
-        fo = outside[flat]
-        ii = flat[~fo]
-        if len(ii):
-            ex[ii], nr[ii] = self._exact(pts[ii])
-        if fo.any():
-            oo = flat[fo]
-            ex[oo] = lb[oo]
-            nr[oo] = self._box_normal(pts[oo], lb[oo])
-        j = np.argmin(ex.reshape(-1, s), axis=1)
-        sel = np.arange(len(near)) * s + j
-        dmin = ex[sel]
-        inc = dmin < rn
-        k = near[inc]
-        depth[k] = rn[inc] - dmin[inc]
-        normal[k] = nr[sel[inc]]
-        point[k] = pts[sel[inc]]
-        return depth, normal, point
+        s = int(samples)
+        key = (c, s)
+        buf = self._buffers.get(key)
+        if buf is None:  # per shape: the sample weights and row offsets
+            t = np.linspace(0.0, 1.0, s) if s > 1 else np.array([0.5])
+            buf = self._buffers[key] = (np.stack([1.0 - t, t], axis=1), np.arange(0, c * s, s))
+        w, offs = buf
+        if rad.ndim == 0:
+            rad = np.full(c, float(rad))
+        ab = np.empty((c, 2, 3))
+        ab[:, 0] = a
+        ab[:, 1] = b
+        # Samples in lattice coordinates, (C * S, 3).
+        u = (w @ ab).reshape(-1, 3) * self._inv_cell + self._lat0
+        val = map_coordinates(self._grid3, u.T, order=1, mode="constant", cval=self.margin,
+                              prefilter=False).reshape(c, s)
+        # Samples that can be in contact and be their capsule's deepest, by the grid
+        # tolerance: within it of the radius and of the capsule's least grid value.
+        e = self.grid_tolerance
+        cand = val < (rad + e)[:, None]
+        if cand.any():
+            cand &= val <= np.minimum.reduce(val, axis=1)[:, None] + e
+            flat = np.flatnonzero(cand)
+            pc = u[flat] * self.cell - self._center_u_cell
+            # Beyond the lattice the grid only knows "at least margin": there the
+            # distance to the bounding box decides (radii larger than the margin).
+            out = val.reshape(-1)[flat] >= self.margin
+            if out.any():
+                o = np.maximum(np.abs(pc) - self._half, 0.0)
+                keep = ~out | (np.einsum("ij,ij->i", o, o) < (rad[flat // s] + e) ** 2)
+                flat, pc = flat[keep], pc[keep]
+            if len(flat) == 0:
+                return np.zeros(c), np.zeros((c, 3)), u[np.argmin(val, axis=1) + offs] * self.cell + self._origin
+            sd, nr = self._exact(pc, u[flat])
+            # Exact values where evaluated, elsewhere the grid value far above them: one
+            # argmin picks a capsule's deepest exact sample, else its least grid value.
+            ex = val.reshape(-1) + self._big
+            ex[flat] = sd
+            jj = np.argmin(ex.reshape(c, s), axis=1) + offs
+            depth = np.maximum(rad - ex[jj], 0.0)
+            full = np.zeros((c * s, 3))
+            full[flat] = nr
+            normal = full[jj] * (depth > 0.0)[:, None]
+        else:
+            jj = np.argmin(val, axis=1) + offs
+            depth = np.zeros(c)
+            normal = np.zeros((c, 3))
+        return depth, normal, u[jj] * self.cell + self._origin
 
 
 class ObstacleSet:

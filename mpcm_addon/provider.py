@@ -1,8 +1,10 @@
 """Provider: the observation (DOF values and velocities) at a time stamp.
 
 The time stamp ``xi`` is measured in source frames. Each output frame advances it by
-the speed factor (0.5-2.0). DOFs are continuous rotation vectors, so linear
-interpolation between neighbouring frames is consistent with the representation.
+the speed factor (0.5-2.0): one constant speed, or a speed curve with one value per
+output frame (the time warp of a motion graph bake; its last value holds beyond its
+end). DOFs are continuous rotation vectors, so linear interpolation between
+neighbouring frames is consistent with the representation.
 """
 
 from __future__ import annotations
@@ -13,25 +15,72 @@ SPEED_RANGE = (0.5, 2.0)
 
 
 class Provider:
-    def __init__(self, dofs: np.ndarray, fps: float, speed: float = 1.0) -> None:
-        if not SPEED_RANGE[0] <= speed <= SPEED_RANGE[1]:
+    def __init__(self, dofs: np.ndarray, fps: float, speed=1.0, frames: int | None = None) -> None:
+        """``speed``: a number, or ``(T,)`` speeds per output frame (frame t advances by
+        ``speed[t - 1]``). ``frames``: play exactly this many output frames (they must
+        fit in the clip); by default, as many as the clip holds."""
+        curve = np.atleast_1d(np.asarray(speed, dtype=np.float64))
+        if curve.size == 0 or not np.all((curve >= SPEED_RANGE[0]) & (curve <= SPEED_RANGE[1])):
             raise ValueError(f"speed must be between {SPEED_RANGE[0]} and {SPEED_RANGE[1]}, got {speed}")
         if len(dofs) < 2:
             raise ValueError("a motion needs at least 2 frames")
         self.dofs = np.asarray(dofs, dtype=np.float64)
         self.fps = float(fps)
-        self.speed = float(speed)
+        self.curve = curve if np.ndim(speed) else None
+        self.speed = float(curve[0])  # the constant speed (the first, for a curve)
+        self.frames = frames
         # d(theta)/d(source frame) * fps: velocity per second at speed 1.
         self.rates = np.gradient(self.dofs, axis=0) * self.fps
+        self._stamps = None
+        if self.curve is not None or frames is not None:
+            self._stamps = self._warped_stamps()
 
     @property
     def last(self) -> float:
         return float(len(self.dofs) - 1)
 
+    @property
+    def end(self) -> float:
+        """The last time stamp played: the clip's last frame, or that of ``frames`` frames."""
+        return self.last if self._stamps is None or self.frames is None else float(self._stamps[-1])
+
+    def step_speed(self, t: int) -> float:
+        """How far output frame ``t`` (>= 1) advances the time stamp."""
+        if self.curve is None:
+            return self.speed
+        return float(self.curve[min(max(t - 1, 0), len(self.curve) - 1)])
+
+    def _warped_stamps(self) -> np.ndarray:
+        if self.frames is not None:
+            count = int(self.frames)
+        else:  # as many frames as fit: at least the clip at the slowest speed could need
+            count = int(np.ceil(self.last / SPEED_RANGE[0])) + 2
+        if self.curve is None:
+            steps = np.full(count - 1, self.speed)
+        else:
+            steps = self.curve[np.minimum(np.arange(count - 1), len(self.curve) - 1)]
+        stamps = np.concatenate(([0.0], np.cumsum(steps)))
+        if self.frames is None:
+            stamps = stamps[stamps <= self.last + 1e-9]
+        elif stamps[-1] > self.last + 1e-9:
+            raise ValueError(f"{self.frames} output frames need {stamps[-1]:.1f} source frames; "
+                             f"the clip has {self.last:.0f}")
+        return np.minimum(stamps, self.last)
+
     def time_stamps(self) -> np.ndarray:
-        """Time stamps of every output frame for a constant speed."""
+        """Time stamps of every output frame."""
+        if self._stamps is not None:
+            return self._stamps.copy()
         count = int(np.floor(self.last / self.speed + 1e-9)) + 1
         return np.minimum(np.arange(count) * self.speed, self.last)
+
+    def speeds_at(self, xi: np.ndarray | float) -> np.ndarray | float:
+        """The speed in effect at time stamps ``xi`` (the constant speed, or the curve's)."""
+        if self.curve is None:
+            return self.speed
+        stamps = self._stamps
+        speeds = self.curve[np.minimum(np.arange(len(stamps)), len(self.curve) - 1)]
+        return np.interp(xi, stamps, speeds)
 
     def observe(self, xi: np.ndarray | float) -> np.ndarray:
         """Observation ``(..., 2, n)``: value and velocity (per output second) at ``xi``."""
@@ -39,5 +88,7 @@ class Provider:
         i0 = np.minimum(np.floor(xi).astype(np.int64), len(self.dofs) - 2)
         frac = (xi - i0)[..., None]
         pos = self.dofs[i0] * (1.0 - frac) + self.dofs[i0 + 1] * frac
-        vel = (self.rates[i0] * (1.0 - frac) + self.rates[i0 + 1] * frac) * self.speed
+        speed = self.speeds_at(xi)
+        speed = speed[..., None] if np.ndim(speed) else speed
+        vel = (self.rates[i0] * (1.0 - frac) + self.rates[i0 + 1] * frac) * speed
         return np.stack((pos, vel), axis=-2)

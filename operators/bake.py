@@ -49,7 +49,28 @@ def summarize(source: str, action: str, result) -> dict:
         "mode": result.settings.get("mode", ""),
         "seconds": float(sum(v for k, v in result.timings.items() if k != "per_frame_ms")),
         "metrics": {track: _summary_metrics(values, keys) for track, values in result.metrics.items()},
+        "motion_graph": graph_summary(getattr(result, "motion_graph", None)),
     }
+
+
+GRAPH_KEYS = ("transitions", "component_frames", "longest_loop_frames", "source_frames")
+
+
+def graph_summary(info: dict | None) -> dict:
+    """The motion graph's size and how many transitions the bake used; empty for a plain bake."""
+    if not info:
+        return {}
+    out = {k: int(info[k]) for k in GRAPH_KEYS if k in info}
+    out["transitions_used"] = len(info.get("transitions_used", ()))
+    return out
+
+
+def graph_words(graph: dict) -> str:
+    """The motion graph in words, e.g. "26 transitions, largest component 486 frames, longest loop 155 frames"."""
+    if not graph:
+        return ""
+    return (f"{graph.get('transitions', 0)} transitions, largest component {graph.get('component_frames', 0)} "
+            f"frames, longest loop {graph.get('longest_loop_frames', 0)} frames")
 
 
 def _number(value):
@@ -80,7 +101,8 @@ def _summary_metrics(values: dict, keys: tuple[str, ...]) -> dict:
 def report_line(summary: dict) -> str:
     """One line for the status bar, e.g. "Baked 'walk' → 'walk.mpcm': 523 frames, ..."."""
     m = summary["metrics"]
-    return (
+    graph = graph_words(summary.get("motion_graph", {}))
+    return (graph and f"Motion graph: {graph}; ") + (
         f"Baked '{summary['source']}' \u2192 '{summary['action']}': {summary['frames']} frames, "
         f"{summary['dofs']} DOFs, delay {m['result']['delay_frames']:.2f} vs baseline "
         f"{m['baseline']['delay_frames']:.1f} frames, discontinuity {m['result']['discontinuity']:.3f} "

@@ -7,6 +7,7 @@ from .sidebar import (
     VIEW3D_PT_mpcm,
     VIEW3D_PT_mpcm_bone,
     VIEW3D_PT_mpcm_environment,
+    VIEW3D_PT_mpcm_extend,
     VIEW3D_PT_mpcm_pushes,
     VIEW3D_PT_mpcm_results,
 )
@@ -16,6 +17,7 @@ classes = (
     MPCM_UL_pushes,
     VIEW3D_PT_mpcm,
     VIEW3D_PT_mpcm_environment,
+    VIEW3D_PT_mpcm_extend,
     VIEW3D_PT_mpcm_pushes,
     VIEW3D_PT_mpcm_bone,
     VIEW3D_PT_mpcm_results,

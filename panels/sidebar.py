@@ -3,7 +3,9 @@
 import math
 
 from bpy.types import Context, Panel, UIList, UILayout
+from bpy_extras import anim_utils
 
+from ..operators.bake import graph_summary, graph_words
 from ..properties import OBSTACLE_COLLECTION, contact_frames_error, obstacle_collection
 
 TRACKS = (("result", "Result"), ("baseline", "Baseline"), ("reference", "Reference"))
@@ -32,6 +34,16 @@ def _metrics_source(context: Context) -> tuple[str, dict]:
         return action.name, meta.get("metrics", {})
     summary = context.scene.mpcm.last_summary()
     return summary.get("action", ""), summary.get("metrics", {})
+
+
+def _graph_source(context: Context) -> dict:
+    """The motion graph summary to show, from the same place as the metrics."""
+    obj = context.active_object
+    action = obj.animation_data.action if obj and obj.animation_data else None
+    if action is not None and "mpcm" in action:
+        info = action["mpcm"].to_dict().get("motion_graph", {})
+        return graph_summary(info) if isinstance(info, dict) else {}
+    return context.scene.mpcm.last_summary().get("motion_graph", {}) or {}
 
 
 def _draw_metrics(layout: UILayout, metrics: dict) -> None:
@@ -115,6 +127,46 @@ class VIEW3D_PT_mpcm(_MPCMPanel, Panel):
 
         layout.separator()
         layout.operator("mpcm.bake", icon='ACTION')
+
+
+def _speed_keyframed(scene) -> bool:
+    """Whether the scene's MPCM speed has an F-curve (the bake then reads it per frame)."""
+    anim = scene.animation_data
+    if anim is None or anim.action is None or anim.action_slot is None:
+        return False
+    bag = anim_utils.action_get_channelbag_for_slot(anim.action, anim.action_slot)
+    return bag is not None and bag.fcurves.find("mpcm.speed") is not None
+
+
+class VIEW3D_PT_mpcm_extend(_MPCMPanel, Panel):
+    """Unlimited motion from a little capture: a walk through the capture's motion graph."""
+
+    bl_label = "Extend"
+    bl_parent_id = "VIEW3D_PT_mpcm"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context: Context) -> None:
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.mpcm
+
+        layout.prop(settings, "extend")
+        col = layout.column()
+        col.active = settings.extend > 0
+        row = col.row()
+        row.use_property_decorate = True  # the speed can be keyframed
+        row.prop(settings, "speed")
+        if _speed_keyframed(context.scene):
+            col.label(text="Speed is keyframed: read at every baked frame", icon='KEYFRAME')
+        col.prop(settings, "path_curve")
+        sub = col.column()
+        sub.active = settings.path_curve is None  # a path steers the heading itself
+        sub.prop(settings, "turn")
+        col.prop(settings, "seed")
+        col.prop(settings, "graph_threshold")
+        if settings.extend == 0:
+            layout.label(text="Length 0 bakes the capture as it is", icon='INFO')
 
 
 class VIEW3D_PT_mpcm_environment(_MPCMPanel, Panel):
@@ -228,6 +280,12 @@ class VIEW3D_PT_mpcm_results(_MPCMPanel, Panel):
             layout.label(text="Nothing baked yet")
             return
         layout.label(text=name, icon='ACTION')
+        graph = _graph_source(context)
+        if graph:
+            col = layout.column(align=True)
+            col.label(text=f"Motion graph: {graph_words(graph)}", icon='GRAPH')
+            if "transitions_used" in graph:
+                col.label(text=f"{graph['transitions_used']} transitions used in this bake")
         _draw_metrics(layout, metrics)
         _draw_constraint_metrics(layout, metrics)
         summary = context.scene.mpcm.last_summary()

@@ -1,0 +1,506 @@
+"""Motion graph (Kovar, Gleicher, Pighin 2002): unlimited motion from a little capture.
+
+``build`` finds, in one or more clips of one skeleton, the frames where the capture
+can jump to another frame without a visible change of pose:
+
+* every frame is described by the world positions of the joints at and below the
+  travelling root, and their velocities, in the frame's own *ground frame* (root
+  heading about the up axis and horizontal root position removed), so poses compare
+  wherever and whichever way the body walks;
+* the distance of a transition ``i -> j`` is the RMS point distance between the
+  window that would have followed ``i`` (frames ``i+1 ...``) and the window at ``j``
+  (a short window, ``WINDOW_SECONDS``), in body sizes;
+* transitions are the local minima of that distance below a threshold, and the graph
+  (natural playback ``f -> f+1`` plus the transitions) is pruned to its largest
+  strongly connected component, so every walk through it can continue for ever.
+
+``synthesize`` walks the graph for any number of frames: a seeded random walk, or
+steered along a path; the root's heading and horizontal position are carried on
+continuously across every transition (the jump changes the pose, never where the body
+is), and a turn rate adds a heading offset over time. The bundles and matchers of the
+bake then smooth what is left of each jump, which is why the threshold can be looser
+than a plain motion graph could afford.
+
+Numpy and scipy only; the distance matrix is computed with a few matrix products on
+the candidate frames (subsampled for very long inputs), never a loop over frames.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, shortest_path
+
+from .rotations import matrix_to_quat
+from .skeleton import Motion, Skeleton
+
+WINDOW_SECONDS = 0.1  # the window of frames compared for a transition
+VELOCITY_SECONDS = 0.1  # a velocity counts like the distance it covers in this time
+MIN_JUMP_SECONDS = 0.5  # a transition skips at least this much of its own clip
+DEFAULT_THRESHOLD = 0.04  # body sizes (RMS point distance over the window)
+MAX_CANDIDATES = 3000  # frames in the dense distance matrix; longer inputs are subsampled
+MIN_DWELL_SECONDS = 0.5  # a walk plays at least this long between optional transitions
+TAKE_PROBABILITY = 0.5  # a random walk takes an optional transition this often
+STEER_GAIN = 2.0  # 1/s: how fast the heading turns toward a path's look-ahead point
+MAX_STEER_RATE = np.radians(90.0)  # rad/s: the fastest steering turn
+LOOKAHEAD_SECONDS = 1.0  # the path's look-ahead point, in seconds of walking
+
+
+class MotionGraphError(ValueError):
+    """A capture a motion graph cannot be built from; the message says why."""
+
+
+def _subtree(skeleton: Skeleton, root: int) -> np.ndarray:
+    """Bool mask of ``root`` and every bone below it (parents come first)."""
+    inside = np.zeros(skeleton.bone_count, dtype=bool)
+    inside[root] = True
+    for b in range(root + 1, skeleton.bone_count):
+        p = skeleton.parents[b]
+        inside[b] = p >= 0 and inside[p]
+    return inside
+
+
+def travelling_root(skeleton: Skeleton, world: np.ndarray, loc_bones) -> int:
+    """The location-animated bone that carries the body's travel.
+
+    Of the bones with animated locations, the one whose own location adds the most
+    horizontal travel to what its parent already does; ties go to the bone nearest
+    the root. For a CMU clip that is ``Hips`` (the BVH root); for Bandai's, whose
+    ``joint_Root`` stays at the origin, it is ``Hips`` too.
+    """
+    loc_bones = [int(b) for b in np.asarray(loc_bones).reshape(-1)]
+    if not loc_bones:
+        raise MotionGraphError("a motion graph needs a bone with animated location (the body's travel)")
+    up = skeleton.up_axis
+    flat = [a for a in range(3) if a != up]
+    pos = world[:, :, :3, 3][..., flat]
+    travel = np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum(axis=0)  # (B,)
+    own = np.array([travel[b] - (travel[skeleton.parents[b]] if skeleton.parents[b] >= 0 else 0.0)
+                    for b in loc_bones])
+    best = own.max()
+    return loc_bones[int(np.flatnonzero(own >= best - 1e-9 * max(best, 1.0))[0])]
+
+
+def _plane(up: int) -> tuple[int, int]:
+    """The horizontal axes ``(a, b)``: a turn about ``up`` by theta maps a to cos a + sin b."""
+    return (up + 1) % 3, (up + 2) % 3
+
+
+def headings(rotations: np.ndarray, up: int, axis: int) -> np.ndarray:
+    """Heading angle about ``up`` of local ``axis`` of world rotations ``(F, 3, 3)``, unwrapped."""
+    a, b = _plane(up)
+    v = rotations[:, :, axis]
+    return np.unwrap(np.arctan2(v[:, b], v[:, a]))
+
+
+def turn_matrix(angle: np.ndarray, up: int) -> np.ndarray:
+    """Rotations ``(..., 3, 3)`` about the up axis by ``angle``."""
+    a, b = _plane(up)
+    c, s = np.cos(angle), np.sin(angle)
+    m = np.zeros(np.shape(angle) + (3, 3))
+    m[..., up, up] = 1.0
+    m[..., a, a], m[..., a, b] = c, -s
+    m[..., b, a], m[..., b, b] = s, c
+    return m
+
+
+def _rotate2(vec: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Plane vectors ``(..., 2)`` turned by ``angle``."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack((c * vec[..., 0] - s * vec[..., 1], s * vec[..., 0] + c * vec[..., 1]), axis=-1)
+
+
+def _wrap(angle):
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass
+class MotionGraph:
+    """Frames of the source clips, natural playback and the transitions between them."""
+
+    skeleton: Skeleton
+    motion: Motion  # the clips, concatenated
+    clip_starts: np.ndarray  # (C + 1,) first frame of every clip, then the frame count
+    root: int  # the travelling root bone
+    heading_axis: int  # the root's local axis whose horizontal direction is the heading
+    heading: np.ndarray  # (F,) root heading, unwrapped within each clip
+    ground: np.ndarray  # (F, 2) horizontal root position (plane axes a, b)
+    step: np.ndarray  # (F, 2) move to the next frame in the frame's own ground frame
+    turn: np.ndarray  # (F,) heading change to the next frame
+    root_world: np.ndarray  # (F, 4, 4) the root's world transform
+    parent_world: np.ndarray  # (F, 4, 4) its parent's (identity for a root bone)
+    component: np.ndarray  # (F,) bool: in the largest strongly connected component
+    transitions: np.ndarray  # (T, 2) [from, to] inside the component, sorted by from
+    costs: np.ndarray  # (T,) distance of each transition, body sizes
+    loop_frames: np.ndarray  # (T,) length of the shortest loop through each transition
+    threshold: float
+    candidates_found: int  # transitions found before pruning
+    build_seconds: float = 0.0
+    _first_out: np.ndarray = field(default=None, repr=False)  # CSR start of each frame's transitions
+
+    @property
+    def fps(self) -> float:
+        return self.motion.fps
+
+    @property
+    def frame_count(self) -> int:
+        return self.motion.frame_count
+
+    @property
+    def component_frames(self) -> int:
+        return int(self.component.sum())
+
+    @property
+    def longest_loop(self) -> int:
+        return int(self.loop_frames.max()) if len(self.loop_frames) else 0
+
+    def clip_of(self, frames: np.ndarray) -> np.ndarray:
+        return np.searchsorted(self.clip_starts, frames, side="right") - 1
+
+    def natural(self) -> np.ndarray:
+        """(F,) bool: frame f plays on into f + 1 inside the component."""
+        f = np.arange(self.frame_count)
+        ok = np.zeros(self.frame_count, dtype=bool)
+        inner = f[:-1][self.clip_of(f[:-1]) == self.clip_of(f[1:])]
+        ok[inner] = self.component[inner] & self.component[inner + 1]
+        return ok
+
+    def out_edges(self, frame: int) -> np.ndarray:
+        """Indices into ``transitions`` of the transitions leaving ``frame``."""
+        return np.arange(self._first_out[frame], self._first_out[frame + 1])
+
+    def travel_direction(self) -> float:
+        """Mean direction of travel in the ground frame (angle from plane axis a)."""
+        mean = self.step[self.natural()].sum(axis=0)
+        return float(np.arctan2(mean[1], mean[0])) if np.linalg.norm(mean) > 0 else 0.0
+
+    def travel_speed(self) -> float:
+        """Mean root speed along the ground while playing naturally, length units per second."""
+        nat = self.natural()
+        return float(np.linalg.norm(self.step[nat], axis=-1).mean() * self.fps) if nat.any() else 0.0
+
+    def summary(self) -> dict:
+        return {
+            "source_frames": self.frame_count,
+            "clips": len(self.clip_starts) - 1,
+            "root_bone": self.skeleton.names[self.root],
+            "threshold": self.threshold,
+            "transitions_found": self.candidates_found,
+            "transitions": int(len(self.transitions)),
+            "component_frames": self.component_frames,
+            "longest_loop_frames": self.longest_loop,
+            "longest_loop_seconds": self.longest_loop / self.fps,
+            "build_seconds": self.build_seconds,
+        }
+
+
+def _concatenate(motions: list[Motion]) -> tuple[Motion, np.ndarray]:
+    fps = motions[0].fps
+    if any(abs(m.fps - fps) > 1e-6 * fps for m in motions):
+        raise MotionGraphError("all clips of a motion graph need the same frame rate")
+    if any(m.quats.shape[1:] != motions[0].quats.shape[1:] for m in motions):
+        raise MotionGraphError("all clips of a motion graph need the same skeleton")
+    starts = np.cumsum([0] + [m.frame_count for m in motions])
+    return Motion(np.concatenate([m.quats for m in motions]), np.concatenate([m.locs for m in motions]), fps), starts
+
+
+def build(
+    skeleton: Skeleton,
+    motions: Motion | list[Motion],
+    loc_bones,
+    threshold: float | None = None,
+) -> MotionGraph:
+    """The motion graph of ``motions`` (one clip or several of ``skeleton``).
+
+    ``threshold`` is the largest transition distance, in body sizes (default
+    ``DEFAULT_THRESHOLD``). Raises :class:`MotionGraphError` when no loop can be made.
+    """
+    t0 = time.perf_counter()
+    motion, starts = _concatenate(list(motions) if isinstance(motions, (list, tuple)) else [motions])
+    threshold = DEFAULT_THRESHOLD if threshold is None else float(threshold)
+    if not (np.isfinite(threshold) and threshold > 0.0):
+        raise MotionGraphError(f"the graph threshold must be a positive number, got {threshold}")
+    fps, frames, up = motion.fps, motion.frame_count, skeleton.up_axis
+    size = skeleton.size()
+    window = max(2, int(round(WINDOW_SECONDS * fps)))
+    if np.diff(starts).max() < window + 2:
+        raise MotionGraphError(f"a motion graph needs a clip of at least {window + 2} frames")
+    world = np.concatenate([skeleton.world_transforms(motion.quats[s:s + 2048], motion.locs[s:s + 2048])
+                            for s in range(0, frames, 2048)])
+    root = travelling_root(skeleton, world, loc_bones)
+    clip = np.searchsorted(starts, np.arange(frames), side="right") - 1
+    last_of_clip = np.zeros(frames, dtype=bool)
+    last_of_clip[starts[1:] - 1] = True
+
+    # Ground frame of every frame: heading of the root's most horizontal local axis.
+    rot = world[:, root, :3, :3]
+    axis = int(np.argmin(np.abs(rot[:, up, :]).mean(axis=0)))
+    heading = np.concatenate([headings(rot[s:e], up, axis) for s, e in zip(starts[:-1], starts[1:])])
+    a, b = _plane(up)
+    ground = world[:, root, :3, 3][:, [a, b]]
+    nxt = np.minimum(np.arange(frames) + 1, frames - 1)
+    step = _rotate2(ground[nxt] - ground, -heading)
+    turn = heading[nxt] - heading
+    step[last_of_clip], turn[last_of_clip] = 0.0, 0.0
+
+    # Features: subtree points and velocities in the ground frame, in body sizes.
+    has_tip = ~np.isnan(skeleton.tips[:, 0])
+    inside = _subtree(skeleton, root)
+    keep = np.concatenate((inside, inside[has_tip]))
+    pts = skeleton.points(motion.quats, motion.locs)[:, keep]  # (F, Q, 3)
+    vel = (pts[nxt] - pts) * (fps * VELOCITY_SECONDS)
+    prev = np.flatnonzero(last_of_clip & (np.arange(frames) > 0))
+    vel[prev] = vel[prev - 1]
+    local = pts.copy()
+    local[..., a] -= ground[:, None, 0]
+    local[..., b] -= ground[:, None, 1]
+
+    def to_ground(v: np.ndarray) -> np.ndarray:
+        out = v.copy()
+        out[..., [a, b]] = _rotate2(v[..., [a, b]], -heading[:, None])
+        return out
+
+    feats = np.concatenate((to_ground(local), to_ground(vel)), axis=1).reshape(frames, -1) / size
+    feats = feats.astype(np.float32)
+    points = pts.shape[1]
+
+    # Candidate window starts: the window lies inside one clip; subsampled if very many.
+    start_ok = np.zeros(frames, dtype=bool)
+    for s, e in zip(starts[:-1], starts[1:]):
+        start_ok[s:e - window + 1] = True
+    cand = np.flatnonzero(start_ok)
+    stride = max(1, int(np.ceil(len(cand) / MAX_CANDIDATES)))
+    cand = cand[::stride]
+    offsets = np.unique(np.round(np.linspace(0, window - 1, min(window, 4))).astype(np.int64))
+    dist = np.zeros((len(cand), len(cand)), dtype=np.float32)
+    for w in offsets:
+        x = feats[cand + w]
+        sq = np.einsum("ij,ij->i", x, x)
+        dist += sq[:, None] + sq[None, :] - 2.0 * (x @ x.T)
+    cost = np.sqrt(np.maximum(dist, 0.0) / (len(offsets) * points))
+    # Row = window after the transition's source (i + 1), column = its target j.
+    ca, cb = clip[cand], clip[cand]
+    valid = (cand[:, None] > starts[ca][:, None]) & np.ones(len(cand), dtype=bool)[None, :]
+    min_jump = max(window, int(round(MIN_JUMP_SECONDS * fps)))
+    same = ca[:, None] == cb[None, :]
+    valid &= ~(same & (np.abs(cand[:, None] - cand[None, :]) < min_jump))
+    cost[~valid] = np.inf
+    del dist
+    radius = max(1, window // stride)
+    low = ndimage.minimum_filter(cost, size=2 * radius + 1, mode="constant", cval=np.inf)
+    rows, cols = np.nonzero((cost <= low) & (cost < threshold))
+    found = np.stack((cand[rows] - 1, cand[cols]), axis=1)
+    found_cost = cost[rows, cols].astype(np.float64)
+
+    # Largest strongly connected component of natural playback + transitions.
+    nat_from = np.flatnonzero(~last_of_clip)
+    src = np.concatenate((nat_from, found[:, 0]))
+    dst = np.concatenate((nat_from + 1, found[:, 1]))
+    adjacency = coo_matrix((np.ones(len(src)), (src, dst)), shape=(frames, frames)).tocsr()
+    count, labels = connected_components(adjacency, directed=True, connection="strong")
+    sizes = np.bincount(labels, minlength=count)
+    best = int(np.argmax(sizes))
+    component = labels == best
+    keep_t = component[found[:, 0]] & component[found[:, 1]]
+    if sizes[best] < 2 or not keep_t.any():
+        raise MotionGraphError(
+            f"no loop in the capture at graph threshold {threshold:g} ({len(found)} transitions found); "
+            "try a higher threshold or a longer clip")
+    trans, tcost = found[keep_t], found_cost[keep_t]
+    order = np.lexsort((trans[:, 1], trans[:, 0]))
+    trans, tcost = trans[order], tcost[order]
+
+    # The loop each transition closes: itself plus the shortest way from its target back.
+    inner = component[src] & component[dst]
+    sub = coo_matrix((np.ones(int(inner.sum())), (src[inner], dst[inner])), shape=(frames, frames)).tocsr()
+    targets, back = np.unique(trans[:, 1], return_inverse=True)
+    hops = shortest_path(sub, directed=True, unweighted=True, indices=targets)
+    loops = hops[back, trans[:, 0]] + 1.0
+    loops = np.where(np.isfinite(loops), loops, 0).astype(np.int64)
+
+    parents = skeleton.parents[root]
+    parent_world = world[:, parents] if parents >= 0 else np.broadcast_to(np.eye(4), (frames, 4, 4)).copy()
+    graph = MotionGraph(
+        skeleton=skeleton, motion=motion, clip_starts=starts, root=root, heading_axis=axis,
+        heading=heading, ground=ground, step=step, turn=turn,
+        root_world=world[:, root].copy(), parent_world=np.array(parent_world),
+        component=component, transitions=trans, costs=tcost, loop_frames=loops,
+        threshold=threshold, candidates_found=len(found),
+        _first_out=np.searchsorted(trans[:, 0], np.arange(frames + 1)),
+    )
+    graph.build_seconds = time.perf_counter() - t0
+    return graph
+
+
+# -----------------------------------------------------------------------------
+# Synthesis
+
+
+@dataclass
+class Synthesis:
+    """A walk through the graph, rendered as a motion of the graph's skeleton."""
+
+    motion: Motion
+    frames: np.ndarray  # (N,) source frame (of the graph's clips) of every frame
+    transitions: list[dict]  # {"frame": k, "from": i, "to": j, "cost": c}: frame k jumps i -> j
+    heading: np.ndarray  # (N,) root heading
+    ground: np.ndarray  # (N, 2) horizontal root position
+
+
+class _Path:
+    """A polyline on the ground, followed with a moving closest point."""
+
+    def __init__(self, points: np.ndarray, up: int) -> None:
+        a, b = _plane(up)
+        pts = np.asarray(points, dtype=np.float64)[:, [a, b]]
+        keep = np.concatenate(([True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9))
+        self.pts = pts[keep]
+        if len(self.pts) < 2:
+            raise MotionGraphError("a path needs at least two distinct points")
+        seg = np.diff(self.pts, axis=0)
+        self.seg_len = np.linalg.norm(seg, axis=1)
+        self.cum = np.concatenate(([0.0], np.cumsum(self.seg_len)))
+        self.dirs = seg / self.seg_len[:, None]
+        self.length = float(self.cum[-1])
+        self.progress = 0.0
+
+    def at(self, s: float) -> np.ndarray:
+        s = min(max(s, 0.0), self.length)
+        i = min(int(np.searchsorted(self.cum, s, side="right")) - 1, len(self.dirs) - 1)
+        return self.pts[i] + self.dirs[i] * (s - self.cum[i])
+
+    def advance(self, p: np.ndarray, reach: float) -> None:
+        """Move the closest point forward (never back, at most ``reach``) toward ``p``."""
+        rel = p - self.pts[:-1]
+        t = np.clip(np.einsum("ij,ij->i", rel, self.dirs), 0.0, self.seg_len)
+        s = self.cum[:-1] + t
+        d = np.linalg.norm(self.pts[:-1] + self.dirs * t[:, None] - p, axis=1)
+        ok = (s >= self.progress - 1e-9) & (s <= self.progress + reach)
+        if ok.any():
+            self.progress = float(s[ok][np.argmin(d[ok])])
+
+
+def synthesize(
+    graph: MotionGraph,
+    frames: int,
+    seed: int = 0,
+    turn_rate: float = 0.0,
+    path: np.ndarray | None = None,
+    seconds: np.ndarray | None = None,
+) -> Synthesis:
+    """A walk of ``frames`` frames through ``graph``.
+
+    ``turn_rate`` (rad/s, positive turns counter-clockwise about the up axis) offsets
+    the heading over time; ``path`` (``(M, 3)`` points) steers the walk along a polyline,
+    which it starts on, facing along it (the turn rate is then not used). ``seconds``
+    ``(frames,)`` is when each frame will be shown (a time warp plays frames faster or
+    slower); by default ``k / fps``. The walk is deterministic for a given ``seed``.
+    """
+    if frames < 2:
+        raise MotionGraphError(f"a synthesised motion needs at least 2 frames, got {frames}")
+    fps = graph.fps
+    seconds = np.arange(frames) / fps if seconds is None else np.asarray(seconds, dtype=np.float64)
+    dts = np.diff(seconds)
+    rng = np.random.default_rng(int(seed))
+    natural = graph.natural()
+    min_dwell = int(round(MIN_DWELL_SECONDS * fps))
+    trans = graph.transitions
+    start = int(np.flatnonzero(graph.component)[0])
+    travel = graph.travel_direction()
+    horizon = int(round(LOOKAHEAD_SECONDS * fps))
+    steer = _Path(path, graph.skeleton.up_axis) if path is not None else None
+    # Heading change over the next second of natural playback from each frame.
+    idx = np.arange(graph.frame_count)
+    clip_end = graph.clip_starts[graph.clip_of(idx) + 1] - 1
+    ahead = graph.heading[np.minimum(idx + horizon, clip_end)] - graph.heading
+
+    out_frames = np.empty(frames, dtype=np.int64)
+    heading = np.empty(frames)
+    ground = np.empty((frames, 2))
+    s, h, p = start, float(graph.heading[start]), graph.ground[start].copy()
+    if steer is not None:
+        p = steer.pts[0].copy()
+        first = steer.dirs[0]
+        h = float(np.arctan2(first[1], first[0])) - travel
+        lookahead = max(graph.travel_speed() * LOOKAHEAD_SECONDS, 0.25 * graph.skeleton.size())
+    used: list[dict] = []
+    dwell = 0
+    for k in range(frames):
+        out_frames[k], heading[k], ground[k] = s, h, p
+        if k == frames - 1:
+            break
+        # Where to go next: play on, or take a transition.
+        options = graph.out_edges(s)
+        nxt, chosen = s + 1, -1
+        if len(options) and (not natural[s] or dwell >= min_dwell):
+            if steer is not None:
+                goal = _goal_heading(steer, p, lookahead)
+                if goal is not None or not natural[s]:
+                    cand = list(options) + ([-1] if natural[s] else [])
+                    futures = np.array([ahead[trans[c, 1]] if c >= 0 else ahead[s + 1] for c in cand])
+                    want = goal if goal is not None else h + travel
+                    err = np.abs(_wrap(want - (h + travel + futures)))
+                    err = err + 1e-3 * rng.random(len(err))  # seeded tie-break
+                    chosen = int(cand[int(np.argmin(err))])
+            elif not natural[s] or rng.random() < TAKE_PROBABILITY:
+                chosen = int(options[rng.integers(len(options))])
+        if chosen >= 0:
+            nxt = int(trans[chosen, 1])
+            used.append({"frame": k + 1, "from": int(s), "to": nxt, "cost": float(graph.costs[chosen])})
+            dwell = 0
+        else:
+            dwell += 1
+        # Carry root position and heading on with the natural step out of s.
+        p = p + _rotate2(graph.step[s], h)
+        delta = float(graph.turn[s])
+        if steer is not None:
+            steer.advance(p, 4.0 * lookahead)
+            goal = _goal_heading(steer, p, lookahead)
+            if goal is not None:
+                err = float(_wrap(goal - (h + travel)))
+                limit = MAX_STEER_RATE * dts[k]
+                delta += float(np.clip(STEER_GAIN * err * dts[k], -limit, limit))
+        else:
+            delta += turn_rate * dts[k]
+        h += delta
+        s = nxt
+
+    return Synthesis(_render(graph, out_frames, heading, ground), out_frames, used, heading, ground)
+
+
+def _goal_heading(path: _Path, p: np.ndarray, lookahead: float) -> float | None:
+    """Heading toward the path's look-ahead point; None once the path's end is reached."""
+    target = path.at(path.progress + lookahead)
+    if path.progress + lookahead >= path.length and np.linalg.norm(path.pts[-1] - p) < 0.5 * lookahead:
+        return None
+    d = target - p
+    return float(np.arctan2(d[1], d[0]))
+
+
+def _render(graph: MotionGraph, frames: np.ndarray, heading: np.ndarray, ground: np.ndarray) -> Motion:
+    """The source poses at ``frames``, the root re-placed at ``ground`` facing ``heading``."""
+    sk, up, root = graph.skeleton, graph.skeleton.up_axis, graph.root
+    a, b = _plane(up)
+    src = graph.motion
+    quats, locs = src.quats[frames].copy(), src.locs[frames].copy()
+    world = graph.root_world[frames].copy()
+    world[:, :3, :3] = turn_matrix(heading - graph.heading[frames], up) @ world[:, :3, :3]
+    world[:, a, 3], world[:, b, 3] = ground[:, 0], ground[:, 1]
+    local = np.linalg.solve(graph.parent_world[frames], world)  # in the parent's frame
+    rest_t = sk.rest_rotation[root].T
+    quats[:, root] = matrix_to_quat(rest_t @ local[:, :3, :3])
+    locs[:, root] = (rest_t @ (local[:, :3, 3] - sk.rest_offset[root])[..., None])[..., 0]
+    return Motion(quats, locs, src.fps)
+
+
+def heading_rate(graph: MotionGraph, motion: Motion) -> float:
+    """Mean turning of ``motion``'s travelling root, degrees per second (least squares)."""
+    world = np.concatenate([graph.skeleton.world_transforms(motion.quats[s:s + 2048], motion.locs[s:s + 2048])
+                            [:, graph.root] for s in range(0, motion.frame_count, 2048)])
+    h = headings(world[:, :3, :3], graph.skeleton.up_axis, graph.heading_axis)
+    t = np.arange(len(h)) / motion.fps
+    return float(np.degrees(np.polyfit(t, h, 1)[0])) if len(h) > 1 else 0.0
