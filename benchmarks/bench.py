@@ -31,6 +31,19 @@ TPOSE_FIRST = ("cmu/12_01_walk.bvh", "cmu/01_01_forward_jumps.bvh", "cmu/02_05_p
 PAPER_TABLE1 = {26: (2.04, 17.09), 55: (6.52, 39.45), 73: (10.50, 55.79)}  # ms per frame: GD, CG
 
 
+def load_clip(clip: str):
+    """The clip under ../shared/mocap without cgspeed's synthetic T-pose frame, or None
+    (after saying so) when the mocap folder is absent."""
+    path = MOCAP / clip
+    if not path.exists():
+        print(f"{clip}: skipped ({path} absent)")
+        return None
+    bvh = read_bvh(str(path))
+    if clip in TPOSE_FIRST:
+        bvh.values = bvh.values[1:].copy()
+    return bvh
+
+
 def verdict(ok: bool) -> str:
     return "PASS" if ok else "MISS"
 
@@ -39,13 +52,9 @@ def table3() -> None:
     print("\n== Paper Table 3: discontinuity and delay vs bundle weight (exact matcher) ==")
     print("delay in frames (sub-frame), discontinuity = mean |second difference| of the DOF vector")
     for clip in ("cmu/12_01_walk.bvh", "bandai-namco/dataset-1_kick_normal_001.bvh", "cmu/02_05_punch_strike.bvh"):
-        path = MOCAP / clip
-        if not path.exists():
-            print(f"{clip}: skipped ({path} absent)")
+        bvh = load_clip(clip)
+        if bvh is None:
             continue
-        bvh = read_bvh(str(path))
-        if clip in TPOSE_FIRST:
-            bvh.values = bvh.values[1:]
         skeleton, motion = bvh.skeleton(), bvh.motion()
         rot, loc = bvh.animated_bones()
         print(f"\n{clip}: {len(bvh.values)} frames at {bvh.fps:.0f} fps"
@@ -212,12 +221,9 @@ def constraints() -> None:
     from mpcm_addon.constraints import ConstraintSettings, Push
     from mpcm_addon.obstacles import MeshObstacle
 
-    path = MOCAP / "cmu" / "12_01_walk.bvh"
-    if not path.exists():
-        print(f"skipped ({path} absent)")
+    bvh = load_clip("cmu/12_01_walk.bvh")
+    if bvh is None:
         return
-    bvh = read_bvh(str(path))
-    bvh.values = bvh.values[1:].copy()  # synthetic T-pose frame
     skeleton, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
     size = skeleton.size()
@@ -258,10 +264,8 @@ def motion_graph() -> None:
     from mpcm_addon import motion_graph as mg
     from mpcm_addon.constraints import ConstraintSettings
 
-    jumps = MOCAP / "cmu" / "01_01_forward_jumps.bvh"
-    if jumps.exists():
-        bvh = read_bvh(str(jumps))
-        bvh.values = bvh.values[1:].copy()  # synthetic T-pose frame
+    bvh = load_clip("cmu/01_01_forward_jumps.bvh")
+    if bvh is not None:
         skeleton, motion = bvh.skeleton(), bvh.motion()
         extra = 3000 - motion.frame_count  # a second clip, from the same take, makes 3,000 frames
         clips = [motion, Motion(motion.quats[:extra], motion.locs[:extra], motion.fps)]
@@ -274,13 +278,9 @@ def motion_graph() -> None:
               f"component {graph.component_frames} frames, longest loop {graph.longest_loop} frames")
     frames = 3000
     for clip in ("cmu/12_01_walk.bvh", "bandai-namco/dataset-1_walk_normal_001.bvh"):
-        path = MOCAP / clip
-        if not path.exists():
-            print(f"{clip}: skipped ({path} absent)")
+        bvh = load_clip(clip)
+        if bvh is None:
             continue
-        bvh = read_bvh(str(path))
-        if clip in TPOSE_FIRST:
-            bvh.values = bvh.values[1:].copy()
         skeleton, motion = bvh.skeleton(), bvh.motion()
         rot, loc = bvh.animated_bones()
         runs = {}

@@ -64,6 +64,8 @@ _QUERY_CHUNK = 4096  # points per chunk in exact queries
 _SQRT3_2 = float(np.sqrt(3.0) / 2.0)
 _SEARCH_K = 32  # nearest triangle pieces searched per lattice point
 _BRUTE_T = 64  # up to this many triangles the lattice distances are brute force
+_UNC_TOL = 0.05  # ... search wider where the nearest may be this many cells nearer
+_BAND = 4.0  # ... within this many cells of the surface
 _PIECE = 1.0  # largest piece (centroid-to-vertex radius) in cells
 _MEDIAL_SPREAD = 3.0  # feet of neighbours this many cells apart: near the medial axis
 
@@ -331,7 +333,7 @@ class MeshObstacle:
         cell: float | None = None,
         *,
         margin: float | None = None,
-        max_candidates: int = 10,
+        max_candidates: int | None = None,
         wide_candidates: int = 64,
     ):
         self.name = str(name)
@@ -405,6 +407,11 @@ class MeshObstacle:
         self._strides = np.array([dims[1] * dims[2], dims[2], 1], dtype=np.int64)
         self._corner_off = (np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
                             @ self._strides)
+        if max_candidates is None:
+            # About as many triangles as a voxel's neighbourhood holds: more for
+            # triangles smaller than a cell.
+            size2 = float(np.median(cr[keep]))  # 2 x area: a typical triangle's size squared
+            max_candidates = int(np.clip(np.ceil(8.0 * cell * cell / size2), 10, 32))
         self._build(max(1, int(max_candidates)), max(1, int(wide_candidates)))
 
     # --- construction ----------------------------------------------------------------
@@ -472,7 +479,17 @@ class MeshObstacle:
             else:
                 cent, parent, rho = _pieces(self.vertices, self._fk, _PIECE * self.cell)
                 tree = cKDTree(cent)
-                par, _, unc_pt = self._search(tree, parent, rho, pts, min(_SEARCH_K, len(cent)))
+                kq = min(_SEARCH_K, len(cent))
+                par, d2, unc_pt = self._search(tree, parent, rho, pts, kq)
+                # Near the surface, where contacts are decided, search wider where the
+                # nearest triangle is not certified (small triangles crowding the search).
+                for wide in (8 * kq, 32 * kq):
+                    redo = np.flatnonzero((unc_pt > _UNC_TOL * self.cell)
+                                          & (d2[:, 0] < (_BAND * self.cell) ** 2))
+                    if len(redo) == 0 or kq >= len(cent):
+                        break
+                    p2, d22, u2 = self._search(tree, parent, rho, pts[redo], min(wide, len(cent)))
+                    par[redo], d2[redo], unc_pt[redo] = p2[:, :kq], d22[:, :kq], u2
             best = par[:, 0]
             lists = par[:, :max_k].copy()
             if lists.shape[1] < max_k:
@@ -525,19 +542,18 @@ class MeshObstacle:
         self._center_u_cell = self._center - self._origin  # u * cell - this = p - centre
         self._big = 1e6 * (self.diagonal + self.margin)
         self._tiny = 1e-12 * self.diagonal
-        # Per triangle, edge k, (t > 0), (t >= 1) and "inside": S_k, E_k, the face
-        # normal and the pseudo-normal of the closest feature (start vertex, edge, end
-        # vertex, or the face when inside).
+        # Per triangle and edge k: S_k, E_k and the face normal; per triangle, edge k,
+        # (t > 0), (t >= 1) and "inside": the pseudo-normal of the closest feature (start
+        # vertex, edge, end vertex, or the face when inside).
         gw, pn = self._gw, self._pn
-        z = np.empty((len(gw), 3, 2, 2, 2, 12))
+        self._zse = np.ascontiguousarray(np.concatenate(
+            [gw[:, 0:3], gw[:, 3:6], np.repeat(gw[:, None, 6], 3, axis=1)], axis=2))
+        zpn = np.empty((len(gw), 3, 2, 2, 2, 3))
         for e in range(3):
-            z[:, e, ..., 0:3] = gw[:, None, None, None, e]
-            z[:, e, ..., 3:6] = gw[:, None, None, None, 3 + e]
-            z[:, e, ..., 6:9] = gw[:, None, None, None, 6]
-            z[:, e, :, :, 1, 9:12] = pn[:, None, None, 0]
+            zpn[:, e, :, :, 1] = pn[:, None, None, 0]
             for s1, s2, feat in ((0, 0, 4 + e), (1, 0, 1 + e), (1, 1, 4 + (e + 1) % 3), (0, 1, 1 + e)):
-                z[:, e, s1, s2, 0, 9:12] = pn[:, feat]
-        self._z = z
+                zpn[:, e, s1, s2, 0] = pn[:, feat]
+        self._zpn = zpn
         self.grid_tolerance = min(self._interpolation_error(), self.error_bound)
 
     def _interpolation_error(self) -> float:
@@ -553,8 +569,7 @@ class MeshObstacle:
             cells = cells[np.random.default_rng(0).choice(len(cells), 20_000, replace=False)]
         u = cells + 0.5
         p = self._origin + u * self.cell
-        exact = np.concatenate([self._exact(p[i:i + _QUERY_CHUNK] - self._center, u[i:i + _QUERY_CHUNK])[0]
-                                for i in range(0, len(p), _QUERY_CHUNK)])
+        exact = self._exact_chunked(p - self._center, u)[0]
         interp = map_coordinates(self._grid3, u.T, order=1, prefilter=False)
         return 2.0 * float(np.max(np.abs(interp - exact))) + 1e-9 * self.diagonal
 
@@ -587,34 +602,44 @@ class MeshObstacle:
 
     def _exact(self, pc: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Exact signed distance and outward unit normal of points ``pc`` (relative to
-        the bounds centre) with lattice coordinates ``u``. Points beyond the lattice use
-        the boundary voxel's candidates (a true distance to the mesh, an upper bound)."""
+        the bounds centre) with lattice coordinates ``u`` (within the lattice, or
+        clamped to it: then the boundary voxel's candidates give a true distance to the
+        mesh, an upper bound)."""
         n = len(pc)
-        vox = np.minimum(np.maximum((u + 0.5).astype(np.intp), 0), self._dmax) @ self._strides
+        vox = (u + 0.5).astype(np.intp) @ self._strides
         ph = np.empty((n, 5, 1))  # (x, y, z, 1, |p|^2)
         ph[:, :3, 0] = pc
-        ph[:, 3, 0] = 1.0
-        ph[:, 4, 0] = np.einsum("ij,ij->i", pc, pc)
+        ph[:, 3:, 0] = 1.0
+        np.einsum("ij,ij->i", pc, pc, out=ph[:, 4, 0])
         tri, L, t, de, ins = self._rank(ph, self._lists[vox])
         if self._wide_slot is not None:
             slot = self._wide_slot[vox]
-            w = np.flatnonzero(slot >= 0)
-            if len(w):  # voxels near the medial axis: the wide candidate lists
+            if slot.max() >= 0:  # voxels near the medial axis: the wide candidate lists
+                w = np.flatnonzero(slot >= 0)
                 tri[w], L[w], t[w], de[w], ins[w] = self._rank(ph[w], self._wide[slot[w]])
         k = np.argmin(de, axis=1)
         tk = t[np.arange(n), k]
         # Closest feature: the face, or on edge k its start vertex (t = 0), the edge or
         # its end vertex (t = 1). The table row holds S_k, E_k, the face normal and the
         # feature's pseudo-normal.
-        z = self._z[tri, k, (tk > 0.0).view(np.int8), (tk >= 1.0).view(np.int8), ins.view(np.int8)]
+        z = self._zse[tri, k]
+        pn = self._zpn[tri, k, (tk > 0.0).view(np.int8), (tk >= 1.0).view(np.int8), ins.view(np.int8)]
         diff = np.where(ins[:, None], L[:, 0:1] * z[:, 6:9], pc - z[:, 0:3] - tk[:, None] * z[:, 3:6])
         dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        sign = np.copysign(1.0, np.einsum("ij,ij->i", diff, z[:, 9:12]))
+        sign = np.copysign(1.0, np.einsum("ij,ij->i", diff, pn))
         normal = diff * (sign / np.maximum(dist, self._tiny))[:, None]
         if dist.min() <= self._tiny:  # on the surface: the pseudo-normal
             on = dist <= self._tiny
-            normal[on] = z[on, 9:12]
+            normal[on] = pn[on]
         return sign * dist, normal
+
+    def _exact_chunked(self, pc: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_exact` in chunks of points, bounding the memory of large batches."""
+        if len(pc) <= _QUERY_CHUNK:
+            return self._exact(pc, u)
+        parts = [self._exact(pc[i:i + _QUERY_CHUNK], u[i:i + _QUERY_CHUNK])
+                 for i in range(0, len(pc), _QUERY_CHUNK)]  # a loop over chunks, not points
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
     def _box_normal(self, p: np.ndarray, lb: np.ndarray) -> np.ndarray:
         q = np.minimum(np.maximum(p, self.bounds[0]), self.bounds[1])
@@ -631,10 +656,9 @@ class MeshObstacle:
         sdf = lb.copy()
         nrm = self._box_normal(p, lb)
         ii = np.flatnonzero(~outside)
-        for s in range(0, len(ii), _QUERY_CHUNK):  # chunks of points bound the memory
-            sel = ii[s:s + _QUERY_CHUNK]
-            q = p[sel]
-            sdf[sel], nrm[sel] = self._exact(q - self._center, (q - self._origin) * self._inv_cell)
+        if len(ii):
+            q = p[ii]
+            sdf[ii], nrm[ii] = self._exact_chunked(q - self._center, (q - self._origin) * self._inv_cell)
         return sdf, nrm
 
     def capsule_contacts(
@@ -657,11 +681,13 @@ class MeshObstacle:
         rad = np.asarray(radius, dtype=np.float64)
         c = len(a)
         s = int(samples)
+        if c == 0:
+            return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
         key = (c, s)
         buf = self._buffers.get(key)
-        if buf is None:  # per shape: the sample weights and row offsets
+        if buf is None:  # per shape: the sample weights (in cells) and row offsets
             t = np.linspace(0.0, 1.0, s) if s > 1 else np.array([0.5])
-            buf = self._buffers[key] = (np.stack([1.0 - t, t], axis=1), np.arange(0, c * s, s))
+            buf = self._buffers[key] = (np.stack([1.0 - t, t], axis=1) * self._inv_cell, np.arange(0, c * s, s))
         w, offs = buf
         if rad.ndim == 0:
             rad = np.full(c, float(rad))
@@ -669,7 +695,7 @@ class MeshObstacle:
         ab[:, 0] = a
         ab[:, 1] = b
         # Samples in lattice coordinates, (C * S, 3).
-        u = (w @ ab).reshape(-1, 3) * self._inv_cell + self._lat0
+        u = (w @ ab).reshape(-1, 3) + self._lat0
         val = map_coordinates(self._grid3, u.T, order=1, mode="constant", cval=self.margin,
                               prefilter=False).reshape(c, s)
         # Samples that can be in contact and be their capsule's deepest, by the grid
@@ -682,14 +708,16 @@ class MeshObstacle:
             pc = u[flat] * self.cell - self._center_u_cell
             # Beyond the lattice the grid only knows "at least margin": there the
             # distance to the bounding box decides (radii larger than the margin).
+            uf = u[flat]
             out = val.reshape(-1)[flat] >= self.margin
             if out.any():
                 o = np.maximum(np.abs(pc) - self._half, 0.0)
                 keep = ~out | (np.einsum("ij,ij->i", o, o) < (rad[flat // s] + e) ** 2)
                 flat, pc = flat[keep], pc[keep]
-            if len(flat) == 0:
-                return np.zeros(c), np.zeros((c, 3)), u[np.argmin(val, axis=1) + offs] * self.cell + self._origin
-            sd, nr = self._exact(pc, u[flat])
+                uf = np.minimum(np.maximum(uf[keep], 0.0), self._umax)
+                if len(flat) == 0:
+                    return np.zeros(c), np.zeros((c, 3)), u[np.argmin(val, axis=1) + offs] * self.cell + self._origin
+            sd, nr = self._exact_chunked(pc, uf)
             # Exact values where evaluated, elsewhere the grid value far above them: one
             # argmin picks a capsule's deepest exact sample, else its least grid value.
             ex = val.reshape(-1) + self._big
@@ -743,6 +771,8 @@ class ObstacleSet:
         """Per capsule, the deepest contact over all obstacles (see
         :meth:`MeshObstacle.capsule_contacts`). Obstacles whose bounds no capsule comes
         near are skipped with a bounding-box test."""
+        if len(self.obstacles) == 1:
+            return self.obstacles[0].capsule_contacts(a, b, radius, samples)
         a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
         b = np.asarray(b, dtype=np.float64).reshape(-1, 3)
         c = len(a)
