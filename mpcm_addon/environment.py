@@ -56,18 +56,24 @@ class PushState:
         return self.start <= t < self.start + self.frames
 
 
-@dataclass
-class FrameGeometry:
-    """What the force model needs from this frame's corrected target pose."""
+_EMPTY, _EMPTY3, _EMPTY_JAC = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 0))
 
-    pos: np.ndarray  # (n,) corrected target DOF positions
-    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (k, 3) force points
-    jac: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 0)))  # (k, 3, n) weighted
-    kinds: list[tuple[str, int]] = field(default_factory=list)  # ("push"|"collide"|"plant", index)
-    normals: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    depths: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    anchors: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    force_map: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 0)))  # J weighted for J^T F
+
+class FrameGeometry:
+    """What the force model needs from this frame's corrected target pose.
+
+    Filled in by :meth:`Environment.target`; the empty defaults are shared, never written.
+    """
+
+    __slots__ = ("pos", "points", "jac", "kinds", "normals", "depths", "anchors", "falloff")
+
+    def __init__(self, pos: np.ndarray) -> None:
+        self.pos = pos  # (n,) corrected target DOF positions
+        self.points = _EMPTY3  # (k, 3) force points
+        self.jac = _EMPTY_JAC  # (k, 3, n) Jacobian of the points
+        self.kinds: list[tuple[str, int]] = []  # ("push" | "collide" | "plant", index) per point
+        self.normals, self.depths, self.anchors = _EMPTY3, _EMPTY, _EMPTY3
+        self.falloff = _EMPTY3  # (k, n) Jacobian-transpose weights of the points
 
 
 def _capsules(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -125,6 +131,7 @@ class Environment:
             r = roots[0]
             self.root_cols = 3 * len(layout.rot_bones) + 3 * r + np.arange(3)
             self.root_frame = skeleton.rest_rotation[layout.loc_bones[r]]  # world = frame @ loc
+            self.root_up = self.root_frame[self.up]  # root DOF change that lifts by one unit
         else:
             self.root_cols, self.root_frame = None, None
 
@@ -201,17 +208,15 @@ class Environment:
         kin, up, size = self.kin, self.up, self.size
         before = self.offset.copy()
         pos = obs[0] + self.offset
-        world, axes, pivots = kin.frame(pos)
+        world, _, _ = kin.frame(pos, directions=False)  # directions only if a row needs them
         delta = np.zeros_like(pos)
 
         # Ground: lift the root so the lowest point is on the floor; release slowly.
         if self.ground is not None and self.root_cols is not None:
-            lowest = kin.points(world)[:, up].min() - self.lift
+            lowest = kin.lowest(world, up) - self.lift
             needed = max(0.0, self.ground - lowest)
             lift = max(needed, self.lift * self.release)
-            shift = np.zeros(3)
-            shift[up] = lift - self.lift
-            delta[self.root_cols] += self.root_frame.T @ shift
+            delta[self.root_cols] += self.root_up * (lift - self.lift)
             self.lift = lift
 
         rows_pts, rows_bones, rows_err, rows_mask = [], [], [], []
@@ -219,7 +224,7 @@ class Environment:
         # Footskate: planted contacts keep their point where the contact began.
         plant_idx = np.zeros(0, dtype=np.int64)
         if self.settings.footskate and self.contacts.count:
-            frame = int(np.clip(round(xi), 0, len(self.contacts.planted) - 1))
+            frame = min(max(int(round(xi)), 0), len(self.contacts.planted) - 1)
             planted = self.contacts.planted[frame]
             cp = world_points(world, self.contacts.bones, self.contacts.offsets)
             fresh = planted & np.isnan(self.anchors[:, 0])
@@ -244,7 +249,16 @@ class Environment:
         hit = np.zeros(0, dtype=np.int64)
         if self.obstacles is not None:
             a, b = self.capsule_axes(world)
-            depth, normal, point = self.obstacles.capsule_contacts(a, b, self.cap_radius)
+            # Only capsules whose box meets the obstacles' box are queried.
+            r = self.cap_radius[:, None]
+            lo, hi = self.obstacles.bounds
+            near = np.flatnonzero(((np.minimum(a, b) - r <= hi) & (np.maximum(a, b) + r >= lo)).all(axis=1))
+            depth = np.zeros(len(a))
+            normal = point = np.zeros((len(a), 3))
+            if len(near):
+                depth[near], n_near, p_near = self.obstacles.capsule_contacts(a[near], b[near], self.cap_radius[near])
+                normal, point = normal.copy(), point.copy()
+                normal[near], point[near] = n_near, p_near
             hit = np.flatnonzero(depth > 1e-4 * size)
             if len(hit):
                 margin = 1e-3 * size  # aim just outside so the residual lands under tolerance
@@ -258,12 +272,14 @@ class Environment:
         # the force map.
         pushed = [i for i, p in enumerate(self.pushes)
                   if t >= p.start and (p.active(t) or p.recovered_at is None
-                                       or p.baseline_recovered_at is None and t - p.start <= self.max_frames_waited)]
+                                       or p.baseline_recovered_at is None and t - p.start <= self.max_frames_waited)
+                  ] if self.pushes else []
         push_bones = np.array([self.pushes[i].bone for i in pushed], dtype=np.int64)
         pts = np.concatenate(rows_pts + [world[push_bones, :3, 3]]) if rows_pts or pushed else np.zeros((0, 3))
         bones = np.concatenate(rows_bones + [push_bones]) if rows_pts or pushed else np.zeros(0, np.int64)
         active_dofs = np.zeros(len(pos), dtype=bool)
         if len(pts):
+            axes, pivots = kin.directions(world)
             jac = kin.jacobian(pts, bones, axes, pivots)
             falloff = kin.falloff(bones, self.jac_mult)
         if rows_pts:
@@ -274,7 +290,8 @@ class Environment:
             # every other constrained point. The chains only choose which DOFs move.
             d = (falloff[:rows] * masks).max(axis=0)
             flat = jac[:rows].reshape(-1, len(pos))
-            lhs = (flat * d) @ flat.T + (DAMPING * size) ** 2 * np.eye(len(flat))
+            lhs = (flat * d) @ flat.T
+            lhs.flat[:: len(flat) + 1] += (DAMPING * size) ** 2
             # Cholesky: the damped system is symmetric positive definite.
             delta += d * (flat.T @ cho_solve(cho_factor(lhs, check_finite=False), err.reshape(-1), check_finite=False))
             active_dofs = d > 0.0
@@ -287,8 +304,7 @@ class Environment:
         self.offset += delta
         geometry.pos = obs[0] + self.offset
         if len(pts):
-            geometry.points, geometry.jac = pts, jac
-            geometry.force_map = jac * (falloff * self.column_scale)[:, None, :]
+            geometry.points, geometry.jac, geometry.falloff = pts, jac, falloff
             geometry.kinds = ([("plant", k) for k in range(len(plant_idx))]
                               + [("collide", k) for k in range(len(hit))]
                               + [("push", i) for i in pushed])
@@ -309,6 +325,9 @@ class Environment:
         g = self.geometry
         if g is None or not g.kinds:
             return [None for _ in perturbations]
+        quiet = not any(kind != "plant" for kind, _ in g.kinds)
+        if quiet and not any(p.any() for p in perturbations):
+            return [None for _ in perturbations]  # planted feet and nothing moving them
         m = self.mean_weight
         k_col, k_fs = m * (2 * np.pi * COLLISION_HZ) ** 2, m * (2 * np.pi * FOOTSKATE_HZ) ** 2
         c_fs = 2.0 * m * 2 * np.pi * FOOTSKATE_HZ
@@ -330,7 +349,7 @@ class Environment:
                 f[collide] = k_col * np.maximum(depth, 0.0)[:, None] * g.normals
             if push.any():
                 f[push] = push_force
-            out.append(np.einsum("kin,ki->n", g.force_map, f))
+            out.append(np.einsum("kin,ki,kn->n", g.jac, f, g.falloff) * self.column_scale)
         return out
 
     def rate(self, t: int, perturbation: np.ndarray) -> float:

@@ -104,8 +104,9 @@ class PoseKinematics:
         self._rest_off_lb = sk.rest_offset[lb]
         self._nan_pivots = np.full((3 * len(lb), 3), np.nan)
 
-    def frame(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """World transforms ``(B, 4, 4)`` and DOF axes and pivots ``(n, 3)`` for DOFs ``x``.
+    def frame(self, x: np.ndarray, directions: bool = True):
+        """World transforms ``(B, 4, 4)`` and DOF axes and pivots ``(n, 3)`` for DOFs ``x``
+        (``None`` without ``directions``; :meth:`directions` can add them later).
 
         One pass, a few dozen array operations whatever the skeleton: local rotations
         as matrices (Rodrigues for twist and swing), FK by pointer jumping (log2 of
@@ -132,7 +133,17 @@ class PoseKinematics:
         world = local
         for idx, anc in self._jumps:
             world[idx] = world[anc] @ world[idx]
-        # DOF directions, in world space.
+        self._pieces = (twist, swing_vec)
+        if not directions:
+            return world, None, None
+        return (world,) + self.directions(world)
+
+    def directions(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """DOF axes and pivots ``(n, 3)`` in world space for the pose of the last :meth:`frame`."""
+        twist, swing_vec = self._pieces
+        lay = self.layout
+        rb, lb = lay.rot_bones, lay.loc_bones
+        eye, pre_twist = self._eye, self._pre
         parent_rot = world[self._parent_safe, :3, :3]
         parent_rot[self._is_root] = eye
         base = parent_rot[rb] @ pre_twist
@@ -144,7 +155,7 @@ class PoseKinematics:
         loc_axes = (parent_rot[lb] @ self._rest_rot_lb).transpose(0, 2, 1).reshape(-1, 3)
         axes = np.concatenate((rot_axes, loc_axes))
         pivots = np.concatenate((np.repeat(world[rb, :3, 3], 3, axis=0), self._nan_pivots))
-        return world, axes, pivots
+        return axes, pivots
 
     # --- poses ---------------------------------------------------------------------
     def pose(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -160,6 +171,12 @@ class PoseKinematics:
         """World transforms ``(B, 4, 4)`` of DOF positions ``x``."""
         quats, locs = self.pose(x)
         return self.skeleton.world_transforms(quats[None], locs[None])[0]
+
+    def lowest(self, world: np.ndarray, up: int) -> float:
+        """Height of the lowest head or tip along axis ``up`` (the ground test, every frame)."""
+        tipped = world[self.has_tip]
+        tips = tipped[:, up, 3] + (tipped[:, up, :3] * self.skeleton.tips[self.has_tip]).sum(axis=1)
+        return float(min(world[:, up, 3].min(), tips.min(initial=np.inf)))
 
     def points(self, world: np.ndarray) -> np.ndarray:
         """Heads of all bones then tips of tipped bones, ``(P, 3)`` (the metrics' points)."""

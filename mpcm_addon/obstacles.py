@@ -6,45 +6,57 @@ the caller hands in vertices that are already in that space.
 
 Design
 ------
-A :class:`MeshObstacle` is built once per obstacle and queried every frame.
+A :class:`MeshObstacle` is built once per obstacle (about a second for 5,000
+triangles) and queried every frame.
 
-*Construction* (vectorised, about a second for 5,000 triangles):
+*Construction*
 
-1. The mesh is cleaned: exact duplicate vertices are welded, triangles that repeat a
-   vertex index are dropped, the mesh must be closed (every edge in exactly two
-   triangles) and is re-oriented consistently (a flip-parity spanning tree over the
-   triangle adjacency) with each connected part facing outward (positive signed volume),
-   so inside-out meshes (e.g. from a mirroring transform) work. Zero-area triangles
-   stay in the topology but take no part in the distance queries (their points lie on
-   their neighbours' edges).
-2. Angle-weighted pseudo-normals (Baerentzen & Aanaes 2005) are stored per triangle
-   feature (face, 3 edges, 3 vertices). The sign of ``p - closest`` against the
-   pseudo-normal of the closest feature is exact for closed, consistently oriented
-   meshes, however non-convex, thin or deep the point is -- no ray casting needed.
-3. A lattice of spacing ``cell`` covers the mesh bounds plus ``margin``. At every
-   lattice point the exact signed distance is computed (the "SDF grid"), and a
-   *candidate list* of the triangles that can be closest to any point of the lattice
-   point's voxel (half-diagonal r): all triangles with ``dist(c, T) <= |d(c)| + 2 r``
-   (a triangle closest to some p in the voxel satisfies this by the triangle
-   inequality). Lists are found with a scipy cKDTree over "pieces" -- triangle
-   centroids, large triangles split barycentrically into pieces no larger than a
-   cell -- and exact point-triangle distances. A list longer than ``max_candidates``
-   keeps the nearest ones (only deep inside large curved or finely tiled regions,
-   where many triangles are almost equally far and the choice barely matters).
+1. Cleaning: exact duplicate vertices are welded (STL soups, UV-split PLY), triangles
+   repeating a vertex index are dropped; the mesh must be closed (every edge in exactly
+   two triangles). It is re-oriented consistently (a flip-parity breadth-first tree
+   over the triangle adjacency) with each connected part facing outward (positive
+   signed volume), so inside-out meshes (e.g. after a mirroring transform) work.
+   Zero-area triangles stay in the topology but not in the distance queries (their
+   points lie on their neighbours' edges).
+2. Sign: angle-weighted pseudo-normals (Baerentzen & Aanaes 2005) per triangle feature
+   (face, 3 edges, 3 vertices). The sign of ``(p - closest) . pseudo-normal`` of the
+   closest feature is exact for closed, consistently oriented meshes -- non-convex,
+   thin or deep alike; no ray casting.
+3. A lattice of spacing ``cell`` over the mesh bounds plus ``margin``. At each lattice
+   point: the exact signed distance (the SDF grid), found with a scipy cKDTree over
+   triangle "pieces" (centroids; large triangles split barycentrically into pieces of
+   about a cell) and exact point-triangle distances, brute force for <= 64 triangles;
+   and the point's voxel's *candidate list*: its ``max_candidates`` nearest triangles
+   (10 by default, more for triangles smaller than a cell). Near the medial axis --
+   where the closest points of neighbouring lattice points lie more than 3 cells apart,
+   e.g. deep inside a box, around a sphere's centre -- a list of 64 gathers the nearest
+   triangles of the lattice points two steps around, so all directions are covered.
 
-*Queries*:
+*Queries*
 
-* Stage 1 (every point): trilinear interpolation of the SDF grid, which is within
-  ``sqrt(3)/2 * cell`` of the true value (1-Lipschitz bound), plus the distance to the
-  mesh bounding box for points outside the lattice.
-* Stage 2 (only points that need it): exact closest point on the voxel's candidate
-  triangles, sign from the pseudo-normal -- exact distance and gradient. In
-  :meth:`MeshObstacle.capsule_contacts` only the axis samples that can be a capsule's
-  deepest contact go to stage 2, so a frame without contacts costs only stage 1.
-* Points outside the lattice (farther than ``margin`` from the mesh bounds) are
-  outside; their distance is reported as the distance to the mesh's bounding box, a
-  cheap lower bound (exact for an axis-aligned box). Pass a ``margin`` at least as large
-  as the largest capsule radius so contact depths never rely on it.
+* Grid (every point): trilinear interpolation of the SDF grid
+  (``scipy.ndimage.map_coordinates``). Its guaranteed error is ``error_bound``
+  (sqrt(3)/2 cell: the SDF is 1-Lipschitz); ``grid_tolerance`` is twice the largest
+  error measured at the cell centres near the surface, usually far smaller.
+* Exact (only points that need it): the closest point on the voxel's candidates (one
+  batched matrix product of per-triangle affine tables gives plane distance, inside
+  tests and clamped edge parameters), sign from the pseudo-normal -- the exact
+  distance and gradient. :meth:`MeshObstacle.signed_distance` is exact within the
+  lattice; :meth:`MeshObstacle.capsule_contacts` evaluates exactly only the axis
+  samples within ``grid_tolerance`` of contact and of their capsule's least grid value,
+  so a frame without contacts costs one interpolation.
+* Beyond the lattice (farther than ``margin`` from the mesh bounds) a point is outside
+  and its distance at least ``margin``; ``signed_distance`` reports the distance to the
+  bounding box (a lower bound, exact for an axis-aligned box). Pass a ``margin`` larger
+  than the largest capsule radius so that contact depths never depend on it.
+
+Limits: candidate lists hold a fixed number of triangles, so where triangles are
+much smaller than a cell *and* crowded into a thin part (a finely tessellated pole
+thinner than two cells) the nearest triangle can be missed; pass a smaller ``cell``.
+Deep inside a finely curved mesh, near its medial axis, the distance can be off by
+up to ~0.1 % of the bounding-box diagonal (many triangles almost equally far). Every
+connected part is taken as a solid of its own, so a hollow shell modelled as an outer
+and an inner surface counts the cavity as solid.
 """
 
 from __future__ import annotations
@@ -321,7 +333,14 @@ class MeshObstacle:
     the lattice spacing (default: about 64,000 lattice points over the bounds plus
     margin); ``margin`` how far beyond the mesh bounds the lattice reaches (default 10 %
     of the bounding-box diagonal) -- queries farther out get a bounding-box lower bound
-    (see the module docstring). ``max_candidates`` caps the per-voxel candidate lists.
+    (see the module docstring). ``max_candidates`` is the per-voxel candidate count
+    (default 10, up to 32 for triangles smaller than a cell), ``wide_candidates`` that
+    of voxels near the medial axis.
+
+    Attributes: ``name``; ``vertices`` (V, 3) float64 (welded, input order kept);
+    ``triangles`` (T, 3) int64 (re-oriented outward, index-degenerate ones dropped);
+    ``bounds`` (2, 3); ``diagonal``; ``cell``; ``margin``; ``error_bound`` and
+    ``grid_tolerance`` (the grid's guaranteed and measured errors).
     Raises ValueError for an empty, open or non-orientable mesh.
     """
 
@@ -401,12 +420,8 @@ class MeshObstacle:
         self._origin = lo - 0.5 * ((dims - 1) * cell - ext)
         self._dims = dims
         self._umax = (dims - 1).astype(np.float64)
-        self._imax = dims - 2
-        self._dmax = dims - 1
         self._inv_cell = 1.0 / cell
         self._strides = np.array([dims[1] * dims[2], dims[2], 1], dtype=np.int64)
-        self._corner_off = (np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-                            @ self._strides)
         if max_candidates is None:
             # About as many triangles as a voxel's neighbourhood holds: more for
             # triangles smaller than a cell.
@@ -483,7 +498,7 @@ class MeshObstacle:
                 par, d2, unc_pt = self._search(tree, parent, rho, pts, kq)
                 # Near the surface, where contacts are decided, search wider where the
                 # nearest triangle is not certified (small triangles crowding the search).
-                for wide in (8 * kq, 32 * kq):
+                for wide in (8 * kq,):
                     redo = np.flatnonzero((unc_pt > _UNC_TOL * self.cell)
                                           & (d2[:, 0] < (_BAND * self.cell) ** 2))
                     if len(redo) == 0 or kq >= len(cent):
@@ -520,7 +535,6 @@ class MeshObstacle:
                 self._wide_slot[medial] = np.arange(len(medial), dtype=np.int32)
             lists = np.where(lists < 0, lists[:, :1], lists)
         self._lists = np.ascontiguousarray(lists, dtype=np.int32)
-        self._k = self._lists.shape[1]
         # Exact signed values at the lattice points (sign from the pseudo-normals).
         bt = np.asarray(best, dtype=np.int64)
         d2, q, feat = _closest(pts.T, self._geo[:, :, bt], self._il[:, bt])
@@ -536,7 +550,6 @@ class MeshObstacle:
         band = np.abs(self._grid) <= 4.0 * self.cell
         self.error_bound = self._e_low + (float(np.max(unc_pt[band])) if band.any() else 0.0)
         self._grid3 = self._grid.reshape(tuple(self._dims))
-        self._center_u = (self._center - self._origin) * self._inv_cell
         self._buffers: dict[tuple[int, int], tuple] = {}
         self._lat0 = -self._origin * self._inv_cell  # lattice coordinates of the origin
         self._center_u_cell = self._center - self._origin  # u * cell - this = p - centre
@@ -560,7 +573,8 @@ class MeshObstacle:
         """Twice the largest trilinear error at the centres of the cells near the surface
         (where the error of a smooth SDF peaks) -- a measured, not a guaranteed, bound."""
         g = self._grid3
-        lo = np.minimum.reduce([np.abs(g[i:g.shape[0] - 1 + i, j:g.shape[1] - 1 + j, k:g.shape[2] - 1 + k])
+        n0, n1, n2 = g.shape
+        lo = np.minimum.reduce([np.abs(g[i:n0 - 1 + i, j:n1 - 1 + j, k:n2 - 1 + k])
                                 for i in (0, 1) for j in (0, 1) for k in (0, 1)])
         cells = np.argwhere(lo <= 2.0 * self.cell)
         if len(cells) == 0:
@@ -673,9 +687,13 @@ class MeshObstacle:
         (without contact: the sample the grid finds nearest the obstacle).
 
         Every sample gets the trilinear grid value (``margin`` beyond the lattice, a
-        lower bound); only samples that can be a capsule's deepest contact by the grid's
-        error bound are evaluated exactly. Samples beyond the lattice that still count
-        (a radius larger than ``margin``) use the nearest voxel's candidates."""
+        lower bound); only samples within ``grid_tolerance`` of contact and of their
+        capsule's least grid value are evaluated exactly, so depths and normals are
+        exact while frames without contacts cost one interpolation. (The tolerance is
+        measured, not guaranteed: a contact shallower than the grid's error in excess of
+        it could be missed for a frame.) Samples beyond the lattice that still count (a
+        radius larger than ``margin``) are screened with the bounding box and evaluated
+        with the nearest voxel's candidates (a true distance, an upper bound)."""
         a = np.asarray(a, dtype=np.float64)
         b = np.asarray(b, dtype=np.float64)
         rad = np.asarray(radius, dtype=np.float64)
@@ -687,7 +705,8 @@ class MeshObstacle:
         buf = self._buffers.get(key)
         if buf is None:  # per shape: the sample weights (in cells) and row offsets
             t = np.linspace(0.0, 1.0, s) if s > 1 else np.array([0.5])
-            buf = self._buffers[key] = (np.stack([1.0 - t, t], axis=1) * self._inv_cell, np.arange(0, c * s, s))
+            buf = self._buffers[key] = (np.stack([1.0 - t, t], axis=1) * self._inv_cell,
+                                        np.arange(0, c * s, s))
         w, offs = buf
         if rad.ndim == 0:
             rad = np.full(c, float(rad))
@@ -716,7 +735,8 @@ class MeshObstacle:
                 flat, pc = flat[keep], pc[keep]
                 uf = np.minimum(np.maximum(uf[keep], 0.0), self._umax)
                 if len(flat) == 0:
-                    return np.zeros(c), np.zeros((c, 3)), u[np.argmin(val, axis=1) + offs] * self.cell + self._origin
+                    jj = np.argmin(val, axis=1) + offs
+                    return np.zeros(c), np.zeros((c, 3)), u[jj] * self.cell + self._origin
             sd, nr = self._exact_chunked(pc, uf)
             # Exact values where evaluated, elsewhere the grid value far above them: one
             # argmin picks a capsule's deepest exact sample, else its least grid value.
