@@ -32,3 +32,26 @@ def mocap_path(relative: str) -> Path:
 @pytest.fixture
 def mocap():
     return mocap_path
+
+
+@pytest.fixture
+def ext():
+    """The extension, registered for the duration of one test."""
+    module = load_extension()
+    module.register()
+    try:
+        yield module
+    finally:
+        module.unregister()
+
+
+@pytest.fixture
+def empty_scene():
+    """An empty factory scene with Blender's BVH importer available."""
+    import addon_utils
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if not hasattr(bpy.types, "IMPORT_ANIM_OT_bvh"):
+        addon_utils.enable("io_anim_bvh", default_set=False)
+    yield

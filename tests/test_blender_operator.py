@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
-import addon_utils  # noqa: E402  (ships with bpy)
 
 from conftest import ROOT, load_extension, mocap_path  # noqa: E402
 
@@ -23,19 +22,10 @@ BANDAI_KICK = "bandai-namco/dataset-1_kick_normal_001.bvh"
 SCRIPTS = Path(bpy.utils.resource_path('LOCAL')) / "scripts"
 
 
+pytestmark = pytest.mark.usefixtures("empty_scene")
+
 # -----------------------------------------------------------------------------
 # Fixtures and helpers
-
-
-@pytest.fixture
-def ext():
-    """The extension, registered for the duration of one test."""
-    module = load_extension()
-    module.register()
-    try:
-        yield module
-    finally:
-        module.unregister()
 
 
 @pytest.fixture
@@ -43,14 +33,6 @@ def bridge(ext):
     from mpcm import bridge as module
 
     return module
-
-
-@pytest.fixture(autouse=True)
-def empty_scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    if not hasattr(bpy.types, "IMPORT_ANIM_OT_bvh"):
-        addon_utils.enable("io_anim_bvh", default_set=False)
-    yield
 
 
 def import_bvh(relative: str, **options) -> bpy.types.Object:

@@ -15,7 +15,6 @@ import sys
 import pytest
 
 bpy = pytest.importorskip("bpy")
-import addon_utils  # noqa: E402  (ships with bpy)
 
 from conftest import ROOT, load_extension, mocap_path  # noqa: E402
 
@@ -28,18 +27,10 @@ TYPES = ("MPCM_OT_bake", "MPCM_OT_push_add", "MPCM_OT_push_remove", "MPCM_UL_pus
 POSE_BONE_PROPS = ("mpcm_weight", "mpcm_contact", "mpcm_contact_frames", "mpcm_radius")
 
 
+pytestmark = pytest.mark.usefixtures("empty_scene")
+
 # -----------------------------------------------------------------------------
 # Fixtures and helpers
-
-
-@pytest.fixture
-def ext():
-    module = load_extension()
-    module.register()
-    try:
-        yield module
-    finally:
-        module.unregister()
 
 
 @pytest.fixture
@@ -47,14 +38,6 @@ def props(ext):
     from mpcm import properties
 
     return properties
-
-
-@pytest.fixture(autouse=True)
-def empty_scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    if not hasattr(bpy.types, "IMPORT_ANIM_OT_bvh"):
-        addon_utils.enable("io_anim_bvh", default_set=False)
-    yield
 
 
 def import_bvh(relative: str) -> bpy.types.Object:

@@ -10,12 +10,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from test_blender_operator import (  # noqa: E402  (fixtures and helpers of the operator tests)
-    bake_with_operator, check_bake, empty_scene, ext, import_bvh, snapshot,
+from test_blender_operator import (  # noqa: E402  (helpers of the operator tests)
+    bake_with_operator, check_bake, import_bvh, snapshot,
 )
 
 BANDAI_WALK = "bandai-namco/dataset-1_walk_normal_001.bvh"
-__all__ = ("empty_scene", "ext")  # fixtures used here
+pytestmark = pytest.mark.usefixtures("empty_scene")
 
 
 def _hips_path(obj, frames) -> np.ndarray:
