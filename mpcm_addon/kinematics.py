@@ -133,22 +133,31 @@ class PoseKinematics:
         world = local
         for idx, anc in self._jumps:
             world[idx] = world[anc] @ world[idx]
-        self._pieces = (twist, swing_vec)
+        self._pieces = (twist, swing_vec, coords, theta)
         if not directions:
             return world, None, None
         return (world,) + self.directions(world)
 
     def directions(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """DOF axes and pivots ``(n, 3)`` in world space for the pose of the last :meth:`frame`."""
-        twist, swing_vec = self._pieces
+        twist, swing_vec, coords, theta = self._pieces
         lay = self.layout
         rb, lb = lay.rot_bones, lay.loc_bones
         eye, pre_twist = self._eye, self._pre
         parent_rot = world[self._parent_safe, :3, :3]
         parent_rot[self._is_root] = eye
         base = parent_rot[rb] @ pre_twist
-        # Swing coordinates turn the bone about J(s) u and J(s) w (left Jacobian of SO(3)).
-        uw = _left_jacobian_times(swing_vec[:, None, :], self._uw)  # (R, 2, 3)
+        # Swing coordinates turn the bone about J(s) u and J(s) w, J the left Jacobian of
+        # SO(3). With s = su u + sw w (u x w = a): J u = (1 - b t^2) u - c sw a + b su s and
+        # J w = (1 - b t^2) w + c su a + b sw s, c = (1 - cos t)/t^2, b = (t - sin t)/t^3.
+        t = theta[:, None]
+        small = t < 1e-6
+        ts = np.where(small, 1.0, t)
+        c = np.where(small, 0.5, (1.0 - np.cos(ts)) / ts**2)
+        b = np.where(small, 1.0 / 6.0, (ts - np.sin(ts)) / ts**3)
+        su, sw, keep = coords[:, 0:1], coords[:, 1:2], 1.0 - b * t * t
+        uw = np.stack((keep * self._u - c * sw * self._a + b * su * swing_vec,
+                       keep * self._w + c * su * self._a + b * sw * swing_vec), axis=1)  # (R, 2, 3)
         swing_axes = (base @ twist) @ uw.transpose(0, 2, 1)  # (R, 3, 2)
         rot_axes = np.concatenate((swing_axes.transpose(0, 2, 1), (base @ self._a_col).transpose(0, 2, 1)),
                                   axis=1).reshape(-1, 3)

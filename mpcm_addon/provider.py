@@ -84,6 +84,8 @@ class Provider:
 
     def observe(self, xi: np.ndarray | float) -> np.ndarray:
         """Observation ``(..., 2, n)``: value and velocity (per output second) at ``xi``."""
+        if isinstance(xi, float) and self.curve is None:
+            return self._observe_one(xi)
         xi = np.clip(np.asarray(xi, dtype=np.float64), 0.0, self.last)
         i0 = np.minimum(np.floor(xi).astype(np.int64), len(self.dofs) - 2)
         frac = (xi - i0)[..., None]
@@ -92,3 +94,14 @@ class Provider:
         speed = speed[..., None] if np.ndim(speed) else speed
         vel = (self.rates[i0] * (1.0 - frac) + self.rates[i0 + 1] * frac) * speed
         return np.stack((pos, vel), axis=-2)
+
+    def _observe_one(self, xi: float) -> np.ndarray:
+        """:meth:`observe` for one time stamp at constant speed: the online loop's case."""
+        xi = min(max(xi, 0.0), self.last)
+        i0 = min(int(xi), len(self.dofs) - 2)
+        frac = xi - i0
+        out = np.empty((2, self.dofs.shape[1]))
+        d, r = self.dofs, self.rates
+        out[0] = d[i0] + (d[i0 + 1] - d[i0]) * frac
+        out[1] = (r[i0] + (r[i0 + 1] - r[i0]) * frac) * self.speed
+        return out

@@ -97,7 +97,10 @@ class OnlineStepper:
             if force is not None:
                 p += b.force * force
             self.perturbation = p
-            self._perturbed = True
+            # A response that has died away stops costing anything (and stops being one).
+            self._perturbed = force is not None or bool(np.abs(p).max() > 1e-12 * (1.0 + np.abs(self.nominal).max()))
+            if not self._perturbed:
+                p[:] = 0.0
             self.state = self.nominal + p
         else:
             self.state = self.nominal

@@ -326,3 +326,11 @@ def test_euler_conversions_agree_with_scipy_including_gimbal_lock(seq):
     back = euler_nearest(ours, seq, np.zeros_like(angles))
     again = quat_from_euler(back, seq)
     assert np.allclose(np.abs(np.sum(again * ours, axis=-1)), 1.0, atol=1e-9)
+
+
+def test_single_time_stamp_observation_matches_the_vectorised_one():
+    dofs = _random_track(frames=50, n=5)
+    provider = Provider(dofs, 30.0, speed=1.5)
+    stamps = np.array([0.0, 0.3, 7.75, 48.9, 49.0])
+    np.testing.assert_allclose(np.array([provider.observe(float(x)) for x in stamps]),
+                               provider.observe(stamps), atol=1e-12)
