@@ -1,6 +1,6 @@
 """Single-pose forward kinematics and Jacobians in DOF space, for the per-frame loop.
 
-Everything is vectorised over bones (FK runs level by level) and over DOFs: the
+Everything is vectorised over bones (FK by pointer jumping) and over DOFs: the
 Jacobian of K points with respect to all n DOFs is one ``(K, 3, n)`` array.
 
 DOF directions: a location DOF moves its bone along a fixed axis of the parent frame;
@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .dofs import DofLayout
-from .rotations import quat_multiply, quat_to_matrix, swing_twist_to_quat
+from .rotations import quat_to_matrix
 from .skeleton import Motion, Skeleton
 
 
@@ -32,17 +32,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out[..., 1] = az * bx - ax * bz
     out[..., 2] = ax * by - ay * bx
     return out
-
-
-def _left_jacobian_times(phi: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``J(phi) v`` per row, ``J = I + (1 - cos t)/t^2 [phi]x + (t - sin t)/t^3 [phi]x^2``."""
-    t = np.linalg.norm(phi, axis=-1, keepdims=True)
-    small = t < 1e-6
-    ts = np.where(small, 1.0, t)
-    a = np.where(small, 0.5, (1.0 - np.cos(ts)) / ts**2)
-    b = np.where(small, 1.0 / 6.0, (ts - np.sin(ts)) / ts**3)
-    c1 = _cross(phi, v)
-    return v + a * c1 + b * _cross(phi, c1)
 
 
 class PoseKinematics:
@@ -166,21 +155,6 @@ class PoseKinematics:
         pivots = np.concatenate((np.repeat(world[rb, :3, 3], 3, axis=0), self._nan_pivots))
         return axes, pivots
 
-    # --- poses ---------------------------------------------------------------------
-    def pose(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bone quaternions ``(B, 4)`` and locations ``(B, 3)`` of DOF positions ``x`` (n,)."""
-        lay = self.layout
-        quats, locs = self.quats.copy(), self.locs.copy()
-        coords = x[: self.split].reshape(-1, 3)
-        quats[lay.rot_bones] = quat_multiply(lay.ref_quat, swing_twist_to_quat(coords, lay.basis))
-        locs[lay.loc_bones] = x[self.split:].reshape(-1, 3) + lay.ref_loc
-        return quats, locs
-
-    def world(self, x: np.ndarray) -> np.ndarray:
-        """World transforms ``(B, 4, 4)`` of DOF positions ``x``."""
-        quats, locs = self.pose(x)
-        return self.skeleton.world_transforms(quats[None], locs[None])[0]
-
     def lowest(self, world: np.ndarray, up: int) -> float:
         """Height of the lowest head or tip along axis ``up`` (the ground test, every frame)."""
         tipped = world[self.has_tip]
@@ -200,36 +174,6 @@ class PoseKinematics:
         return np.concatenate((world[..., :3, 3], tips), axis=1)
 
     # --- Jacobians -----------------------------------------------------------------
-    def dof_directions(self, world: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per DOF: world axis ``(n, 3)`` and pivot ``(n, 3)`` (NaN pivot: a translation)."""
-        sk, lay = self.skeleton, self.layout
-        parents = sk.parents
-        # Frame in which a bone's basis acts: parent world rotation times rest rotation.
-        parent_rot = np.where((parents >= 0)[:, None, None], world[np.maximum(parents, 0), :3, :3], np.eye(3))
-        frame = np.matmul(parent_rot, sk.rest_rotation)  # (B, 3, 3)
-        rb = lay.rot_bones
-        ref = quat_to_matrix(lay.ref_quat)  # (R, 3, 3)
-        coords = x[: self.split].reshape(-1, 3)
-        half = 0.5 * coords[:, 2]
-        twist = np.concatenate((lay.basis[:, 2] * np.sin(half)[:, None], np.cos(half)[:, None]), axis=1)
-        base = np.matmul(frame[rb], ref)  # frame of the twist
-        after_twist = np.matmul(base, quat_to_matrix(twist))  # frame of the swing
-        # d Exp(s) = [J(s) ds]x Exp(s) with J the left Jacobian of SO(3), so the swing
-        # coordinates turn the bone about J(s) u and J(s) w.
-        swing = coords[:, 0:1] * lay.basis[:, 0] + coords[:, 1:2] * lay.basis[:, 1]
-        su = _left_jacobian_times(swing, lay.basis[:, 0])
-        sw = _left_jacobian_times(swing, lay.basis[:, 1])
-        rot_axes = np.stack((
-            np.einsum("rij,rj->ri", after_twist, su),
-            np.einsum("rij,rj->ri", after_twist, sw),
-            np.einsum("rij,rj->ri", base, lay.basis[:, 2]),
-        ), axis=1).reshape(-1, 3)
-        rot_pivots = np.repeat(world[rb, :3, 3], 3, axis=0)
-        loc_axes = frame[lay.loc_bones].transpose(0, 2, 1).reshape(-1, 3)  # columns: unit moves
-        axes = np.concatenate((rot_axes, loc_axes))
-        pivots = np.concatenate((rot_pivots, np.full((len(loc_axes), 3), np.nan)))
-        return axes, pivots
-
     def jacobian(self, points: np.ndarray, bones: np.ndarray, axes: np.ndarray, pivots: np.ndarray) -> np.ndarray:
         """``(K, 3, n)`` derivative of world ``points`` (K, 3) fixed to ``bones`` (K,)."""
         moves = self.ancestor[self.dof_bone][:, bones].T  # (K, n): DOF moves the point's bone
