@@ -188,38 +188,11 @@ def scaling() -> None:
               f"linear (<= 1.5x): {verdict(spread <= 1.5)}")
 
 
-def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
-    """Unit icosphere: 20 * 4**subdivisions triangles (4 gives 5,120)."""
-    t = (1.0 + 5 ** 0.5) / 2.0
-    v = [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
-         [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]]
-    f = [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
-         [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11],
-         [6, 2, 10], [8, 6, 7], [9, 8, 1]]
-    verts = [np.array(p, float) / np.linalg.norm(p) for p in v]
-    faces = f
-    for _ in range(subdivisions):
-        cache: dict = {}
-
-        def mid(a: int, b: int) -> int:
-            key = (min(a, b), max(a, b))
-            if key not in cache:
-                m = verts[a] + verts[b]
-                verts.append(m / np.linalg.norm(m))
-                cache[key] = len(verts) - 1
-            return cache[key]
-
-        faces = [[a, ab, ca] for a, b, c in faces for ab, bc, ca in [(mid(a, b), mid(b, c), mid(c, a))]] + \
-                [[b, bc, ab] for a, b, c in faces for ab, bc, ca in [(mid(a, b), mid(b, c), mid(c, a))]] + \
-                [[c, ca, bc] for a, b, c in faces for ab, bc, ca in [(mid(a, b), mid(b, c), mid(c, a))]] + \
-                [[ab, bc, ca] for a, b, c in faces for ab, bc, ca in [(mid(a, b), mid(b, c), mid(c, a))]]
-    return np.array(verts), np.array(faces, dtype=np.int64)
-
-
 def constraints() -> None:
     print("\n== Constraints: per-frame cost and acceptance figures (CMU 12_01 walk, 31 bones) ==")
     from mpcm_addon.constraints import ConstraintSettings, Push
     from mpcm_addon.obstacles import MeshObstacle
+    from sample_scenes.shapes import icosphere
 
     bvh = load_clip("cmu/12_01_walk.bvh")
     if bvh is None:

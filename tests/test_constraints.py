@@ -13,6 +13,7 @@ from mpcm_addon.contacts import contact_bones, detect
 from mpcm_addon.environment import Environment
 from mpcm_addon.kinematics import PoseKinematics
 from mpcm_addon.obstacles import MeshObstacle, ObstacleSet
+from sample_scenes.shapes import box_mesh
 
 
 def _clip(mocap, name, drop_tpose=False):
@@ -23,12 +24,7 @@ def _clip(mocap, name, drop_tpose=False):
 
 
 def _box(lo, hi) -> MeshObstacle:
-    (x0, y0, z0), (x1, y1, z1) = lo, hi
-    v = np.array([[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0],
-                  [x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]], float)
-    f = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
-                  [2, 3, 7], [2, 7, 6], [1, 2, 6], [1, 6, 5], [0, 4, 7], [0, 7, 3]])
-    return MeshObstacle(v, f, "box")
+    return MeshObstacle(*box_mesh(lo, hi), "box")
 
 
 def test_single_pose_kinematics_match_fk_and_finite_differences(mocap):

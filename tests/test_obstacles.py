@@ -9,6 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from mpcm_addon.obstacles import MeshObstacle, ObstacleSet
+from sample_scenes.shapes import icosphere
 
 
 # -----------------------------------------------------------------------------
@@ -16,7 +17,8 @@ from mpcm_addon.obstacles import MeshObstacle, ObstacleSet
 
 
 def box_mesh(lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0)):
-    """A closed box of 12 triangles, wound outward."""
+    """A closed box of 12 triangles, wound outward; corner i is at bits (x, y, z) of i,
+    which the degenerate-triangle test below relies on."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
     v = lo + corners * (hi - lo)
@@ -34,30 +36,6 @@ def box_sdf(p, lo, hi):
     return outside + np.minimum(q.max(axis=1), 0.0)
 
 
-def icosphere(subdivisions: int, radius: float = 1.0):
-    t = (1 + 5 ** 0.5) / 2
-    v = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t), (0, -1, -t), (0, 1, -t),
-         (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
-    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2),
-         (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5),
-         (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
-    v = [np.array(x, float) / np.linalg.norm(x) for x in v]
-    for _ in range(subdivisions):
-        cache, faces = {}, []
-
-        def mid(a, b):
-            key = (min(a, b), max(a, b))
-            if key not in cache:
-                m = v[a] + v[b]
-                v.append(m / np.linalg.norm(m))
-                cache[key] = len(v) - 1
-            return cache[key]
-
-        for a, b, c in f:
-            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
-            faces += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
-        f = faces
-    return np.array(v) * radius, np.array(f)
 
 
 def torus(major=1.0, minor=0.3, nu=48, nv=24):
