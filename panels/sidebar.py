@@ -2,7 +2,7 @@
 
 import math
 
-from bpy.types import Context, Panel, UIList, UILayout
+from bpy.types import Context, Panel, PropertyGroup, UIList, UILayout
 from bpy_extras import anim_utils
 
 from ..operators.bake import graph_summary, graph_words
@@ -23,6 +23,13 @@ class _MPCMPanel:
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
     bl_category = "MPCM"
+
+    def split_layout(self, context: Context) -> tuple[UILayout, PropertyGroup]:
+        """The panel's layout in property-split style, and the scene's MPCM settings."""
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        return layout, context.scene.mpcm
 
 
 def _metrics_source(context: Context) -> tuple[str, dict]:
@@ -105,10 +112,7 @@ class VIEW3D_PT_mpcm(_MPCMPanel, Panel):
     bl_label = "MPCM Bake"
 
     def draw(self, context: Context) -> None:
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        settings = context.scene.mpcm
+        layout, settings = self.split_layout(context)
 
         layout.prop(settings, "mode")
         col = layout.column()
@@ -146,10 +150,7 @@ class VIEW3D_PT_mpcm_extend(_MPCMPanel, Panel):
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context: Context) -> None:
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        settings = context.scene.mpcm
+        layout, settings = self.split_layout(context)
 
         layout.prop(settings, "extend")
         col = layout.column()
@@ -174,10 +175,7 @@ class VIEW3D_PT_mpcm_environment(_MPCMPanel, Panel):
     bl_parent_id = "VIEW3D_PT_mpcm"
 
     def draw(self, context: Context) -> None:
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        settings = context.scene.mpcm
+        layout, settings = self.split_layout(context)
 
         layout.prop(settings, "ground")
         sub = layout.column()
