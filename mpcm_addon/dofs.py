@@ -27,6 +27,8 @@ from .rotations import (
 )
 from .skeleton import Motion, Skeleton
 
+CHUNK = 4096  # frames converted at a time: long takes stay within bounded temporaries
+
 
 @dataclass
 class DofLayout:
@@ -69,12 +71,18 @@ class DofLayout:
         return rot + loc
 
     def encode(self, motion: Motion) -> np.ndarray:
-        """``(F, n)`` DOF values of ``motion``."""
+        """``(F, n)`` DOF values of ``motion``, converted in chunks of frames (bounded memory)."""
         frames = motion.frame_count
-        rel = quat_multiply(quat_conjugate(self.ref_quat), motion.quats[:, self.rot_bones])
-        rot = quat_to_swing_twist(rel, self.basis).reshape(frames, -1)
-        loc = (motion.locs[:, self.loc_bones] - self.ref_loc).reshape(frames, -1)
-        return np.concatenate((rot, loc), axis=1)
+        split = 3 * len(self.rot_bones)
+        out = np.empty((frames, self.size))
+        inverse_ref = quat_conjugate(self.ref_quat)
+        carry = None
+        for start in range(0, frames, CHUNK):
+            rel = quat_multiply(inverse_ref, motion.quats[start:start + CHUNK, self.rot_bones])
+            coords, carry = quat_to_swing_twist(rel, self.basis, carry)
+            out[start:start + CHUNK, :split] = coords.reshape(len(rel), -1)
+        out[:, split:] = (motion.locs[:, self.loc_bones] - self.ref_loc).reshape(frames, -1)
+        return out
 
     def decode(self, dofs: np.ndarray, template: Motion) -> Motion:
         """Motion whose animated channels come from ``dofs`` and the rest from ``template``.
@@ -90,7 +98,9 @@ class DofLayout:
         else:
             quats = np.repeat(template.quats[:1], frames, axis=0)
             locs = np.repeat(template.locs[:1], frames, axis=0)
-        rel = swing_twist_to_quat(dofs[:, :split].reshape(frames, -1, 3), self.basis)
-        quats[:, self.rot_bones] = quat_multiply(self.ref_quat, rel)
+        for start in range(0, frames, CHUNK):  # chunks of frames bound the temporaries
+            rel = swing_twist_to_quat(dofs[start:start + CHUNK, :split].reshape(-1, len(self.rot_bones), 3),
+                                      self.basis)
+            quats[start:start + CHUNK, self.rot_bones] = quat_multiply(self.ref_quat, rel)
         locs[:, self.loc_bones] = dofs[:, split:].reshape(frames, -1, 3) + self.ref_loc
         return Motion(quats, locs, template.fps)

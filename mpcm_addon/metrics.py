@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft
 
+DIM_CHUNK = 16  # dimensions per FFT batch: bounds the spectra of long takes
+
 
 def flat(signal: np.ndarray) -> np.ndarray:
     return signal.reshape(len(signal), -1)
@@ -48,19 +50,19 @@ def lag_errors(results: list[np.ndarray], reference: np.ndarray, max_lag: int) -
     lags = np.arange(-max_lag, max_lag + 1)
     pos = np.abs(lags)
     errs = [np.empty((y.shape[1], len(lags))) for _ in results]
-    for start in range(0, y.shape[1], 64):  # dimension chunks bound the FFT memory
+    for start in range(0, y.shape[1], DIM_CHUNK):  # dimension chunks bound the FFT memory
         # Transposed copies put time on the contiguous axis, where the FFT is fastest.
-        yc = np.ascontiguousarray(y[:, start:start + 64].T)
+        yc = np.ascontiguousarray(y[:, start:start + DIM_CHUNK].T)
         fy = np.conj(scipy.fft.rfft(yc, size, axis=-1))
         ey = np.concatenate((np.zeros((len(yc), 1)), np.cumsum(yc * yc, axis=1)), axis=1)
         # lag >= 0 compares x[lag:] with y[:F-lag]; lag < 0 compares x[:F+lag] with y[-lag:].
         sy = np.where(lags >= 0, ey[:, frames - pos], ey[:, frames:frames + 1] - ey[:, pos])
         for result, err in zip(results, errs):
-            xc = np.ascontiguousarray(flat(result)[:frames, start:start + 64].T)
+            xc = np.ascontiguousarray(flat(result)[:frames, start:start + DIM_CHUNK].T)
             corr = scipy.fft.irfft(scipy.fft.rfft(xc, size, axis=-1) * fy, size, axis=-1)[:, lags % size]
             ex = np.concatenate((np.zeros((len(xc), 1)), np.cumsum(xc * xc, axis=1)), axis=1)
             sx = np.where(lags >= 0, ex[:, frames:frames + 1] - ex[:, pos], ex[:, frames - pos])
-            err[start:start + 64] = np.maximum((sx + sy - 2.0 * corr) / (frames - pos), 0.0)
+            err[start:start + DIM_CHUNK] = np.maximum((sx + sy - 2.0 * corr) / (frames - pos), 0.0)
     return lags, errs
 
 

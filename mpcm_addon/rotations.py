@@ -180,28 +180,39 @@ def orthonormal_basis(axis: np.ndarray) -> np.ndarray:
     return np.stack((u, np.cross(axis, u), axis), axis=-2)
 
 
-def quat_to_swing_twist(quat: np.ndarray, basis: np.ndarray) -> np.ndarray:
+def quat_to_swing_twist(
+    quat: np.ndarray, basis: np.ndarray, carry: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """Continuous 3-DOF coordinates ``(T, ..., 3)`` of rotations ``(T, ..., 4)``.
 
     ``q = twist(phi about a) * swing(s)`` with ``s`` perpendicular to ``a`` (the last
-    row of ``basis``). The result is ``(s . u, s . w, phi)``: a rotation vector in the
-    basis for small rotations, while the twist angle is unwrapped in time so any
+    row of ``basis``). The coordinates are ``(s . u, s . w, phi)``: a rotation vector in
+    the basis for small rotations, while the twist angle is unwrapped in time so any
     number of turns about ``a`` stays continuous; only a swing of 180 degrees (the
     bone's axis flipped against its reference) is singular.
+
+    Long takes are converted in chunks: ``carry`` is the (quaternion, twist angle) of
+    the frame before ``quat[0]``, and the second return value is that of the last frame.
     """
+    if carry is not None:
+        quat = np.concatenate((carry[0][None], quat))
     q = quat_continuous(quat)
     axis = basis[..., 2, :]
     proj = (q[..., :3] * axis).sum(axis=-1)
     phi = 2.0 * np.arctan2(proj, q[..., 3])
+    if carry is not None:
+        phi[0] = carry[1]
     if len(phi) > 1:
         phi = np.unwrap(phi, axis=0, period=4.0 * np.pi)
+    if carry is not None:
+        q, phi = q[1:], phi[1:]
     half = 0.5 * phi
     twist = np.concatenate((axis * np.sin(half)[..., None], np.cos(half)[..., None]), axis=-1)
     swing = quat_multiply(quat_conjugate(twist), q)
     s = quat_log(swing)
     su = (s * basis[..., 0, :]).sum(axis=-1)
     sw = (s * basis[..., 1, :]).sum(axis=-1)
-    return np.stack((su, sw, phi), axis=-1)
+    return np.stack((su, sw, phi), axis=-1), (q[-1].copy(), phi[-1].copy())
 
 
 def swing_twist_to_quat(coords: np.ndarray, basis: np.ndarray) -> np.ndarray:

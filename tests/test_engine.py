@@ -334,3 +334,21 @@ def test_single_time_stamp_observation_matches_the_vectorised_one():
     stamps = np.array([0.0, 0.3, 7.75, 48.9, 49.0])
     np.testing.assert_allclose(np.array([provider.observe(float(x)) for x in stamps]),
                                provider.observe(stamps), atol=1e-12)
+
+
+def test_chunked_conversion_equals_one_pass(monkeypatch):
+    """Converting a long take in chunks must not break continuity at chunk borders."""
+    import mpcm_addon.dofs as dofs_module
+
+    frames = 1000
+    yaw = np.linspace(0.0, np.radians(900.0), frames)  # 2.5 turns, crossing many chunk borders
+    quats = Rotation.from_euler("ZXY", np.stack([0.2 * np.sin(yaw), 0.1 * yaw, yaw], 1)).as_quat()[:, None]
+    quats[::5] *= -1.0
+    motion = _motion_from_quats(quats)
+    layout = DofLayout.fit(motion, [0], [])
+    whole = layout.encode(motion)
+    monkeypatch.setattr(dofs_module, "CHUNK", 37)
+    chunked = layout.encode(motion)
+    np.testing.assert_allclose(chunked, whole, atol=1e-12)
+    back = layout.decode(chunked, motion).quats
+    assert np.allclose(np.abs(np.sum(back * quats, axis=-1)), 1.0, atol=1e-12)
