@@ -486,7 +486,11 @@ def run_bake(args) -> int:
 
 
 def run_demo(args) -> int:
-    from .sample_scenes import generated
+    try:
+        from .sample_scenes import generated
+    except ImportError:
+        raise CliError("the demo needs the repository's sample_scenes folder, which the built "
+                       "extension leaves out; run './mpcm demo' from a clone") from None
 
     out = Path(args.out or Path.cwd() / "out" / "demo")
     out.mkdir(parents=True, exist_ok=True)
