@@ -345,7 +345,7 @@ def _metric_line(metrics: dict) -> str:
 def bake_bvh(args) -> dict:
     import numpy as np
 
-    from .mpcm_addon import bake_iter, read_bvh, write_bvh
+    from .mpcm_addon import bake, read_bvh, write_bvh
 
     t0 = time.perf_counter()
     bvh = read_bvh(args.input)
@@ -358,7 +358,7 @@ def bake_bvh(args) -> dict:
             raise CliError(f"--push on {push.bone!r}: FRAME is a 0-based output frame for a .bvh, got {push.frame}")
     obstacles = _read_obstacles(args.obstacle)
     t1 = time.perf_counter()
-    result = _run_to_end(bake_iter(skeleton, motion, rot, loc, settings, obstacles=obstacles))
+    result = bake(skeleton, motion, rot, loc, settings, obstacles=obstacles)
     t2 = time.perf_counter()
     near = bvh.values[result.source_frames]
     # A motion graph turns the travelling root: its angles follow the motion, not the source rows.
@@ -366,10 +366,7 @@ def bake_bvh(args) -> dict:
     write_bvh(args.output, bvh, bvh.values_for(result.motion, near, continuous=free))
     t3 = time.perf_counter()
     timings = dict(result.timings, read=t1 - t0, bake=t2 - t1, write=t3 - t2, total=t3 - t0)
-    print(f"mpcm: baked {args.input} -> {args.output}: {len(result.time_stamps)} frames, "
-          f"{result.dof_count} DOFs; {_metric_line(result.metrics)}")
-    for line in _graph_lines(result.motion_graph, result.metrics):
-        print(f"mpcm: {line}")
+    _say_baked(f"{args.input} -> {args.output}", result)
     for note in bvh.notes:
         print(f"mpcm: note: {note}", file=sys.stderr)
     return {
@@ -385,13 +382,12 @@ def bake_bvh(args) -> dict:
     }
 
 
-def _run_to_end(gen):
-    """Drive a ``bake_iter`` generator to its ``BakeResult``."""
-    while True:
-        try:
-            next(gen)
-        except StopIteration as stop:
-            return stop.value
+def _say_baked(what: str, result) -> None:
+    """The summary lines of one bake on stdout."""
+    print(f"mpcm: baked {what}: {len(result.time_stamps)} frames, "
+          f"{result.dof_count} DOFs; {_metric_line(result.metrics)}")
+    for line in _graph_lines(result.motion_graph, result.metrics):
+        print(f"mpcm: {line}")
 
 
 def _read_obstacles(paths: list[str]):
@@ -451,10 +447,7 @@ def bake_blend(args) -> dict:
                 obj, local[obj.name], obstacles=obstacle_objects(bpy.data.collections.get(OBSTACLE_COLLECTION), obj))
         except (bridge.BridgeError, SettingsError) as exc:
             raise CliError(f"{obj.name}: {exc}") from None
-        print(f"mpcm: baked {obj.name!r} -> action {action.name!r}: {len(result.time_stamps)} frames, "
-              f"{result.dof_count} DOFs; {_metric_line(result.metrics)}")
-        for line in _graph_lines(result.motion_graph, result.metrics):
-            print(f"mpcm: {line}")
+        _say_baked(f"{obj.name!r} -> action {action.name!r}", result)
         baked.append({"armature": obj.name, "action": action.name, "frames": len(result.time_stamps),
                       "dofs": result.dof_count, "metrics": result.metrics, "timings": result.timings,
                       "settings": result.settings, "motion_graph": result.motion_graph})

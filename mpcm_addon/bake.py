@@ -16,7 +16,7 @@ import numpy as np
 from . import metrics
 from .bundles import BundleParams, DiscreteBundles
 from .constraints import ConstraintSettings
-from .contacts import ContactError
+from .contacts import ContactError, true_runs
 from .dofs import DofLayout
 from .environment import ConstraintError, Environment, constraint_metrics
 from .matchers import SOLVERS, Matcher
@@ -182,7 +182,7 @@ def bake_iter(
     }
     poses.setdefault("baseline", poses["result"])
     poses.setdefault("reference", motion)
-    scores = evaluate(skeleton, poses, named, reference)
+    scores, points = evaluate(skeleton, poses, named, reference)
     if env is not None:
         for name, values in constraint_metrics(env, poses, stamps).items():
             scores[name].update(values)
@@ -191,7 +191,7 @@ def bake_iter(
     nearest = np.clip(np.rint(stamps).astype(np.int64), 0, motion.frame_count - 1)
     graph_info = None
     if graph is not None:
-        graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, named, stamps, scores)
+        graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, named, stamps, scores)
         nearest = walk.frames[nearest]
     t3 = time.perf_counter()
     return BakeResult(
@@ -256,15 +256,14 @@ def _walk_constraints(constraints: ConstraintSettings, frames: np.ndarray) -> Co
         held = np.zeros(len(frames), dtype=bool)
         for a, b in spans:
             held |= (frames >= a) & (frames <= b)
-        edges = np.flatnonzero(np.diff(np.concatenate(([0], held.astype(np.int8), [0]))))
-        ranges[bone] = [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2])]
+        ranges[bone] = [(start, stop - 1) for start, stop in true_runs(held)]
     return replace(constraints, contact_ranges=ranges)
 
 
 TRANSITION_SECONDS = 0.1  # output frames this close to a transition count as "at" it
 
 
-def _graph_report(skeleton, layout, graph, walk, source, poses, named, stamps, scores) -> dict:
+def _graph_report(skeleton, layout, graph, walk, source, poses, points, named, stamps, scores) -> dict:
     """Graph size, transitions used (with their output frames) and the figures a motion graph
     bake is judged by; the per-track figures are added to ``scores``, the capture's returned."""
     from .motion_graph import heading_rate
@@ -283,8 +282,7 @@ def _graph_report(skeleton, layout, graph, walk, source, poses, named, stamps, s
         near[max(0, t["output_frame"] - half):t["output_frame"] + half + 1] = True
     near = near[1:-1]  # the per-frame discontinuity of frame t sits at index t - 1
 
-    def figures(motion: Motion) -> tuple[dict, np.ndarray]:
-        pts = skeleton.points(motion.quats, motion.locs) / size
+    def figures(motion: Motion, pts: np.ndarray) -> dict:
         steps = np.linalg.norm(np.diff(pts, axis=0), axis=-1)
         ground = np.delete(pts[:, root], skeleton.up_axis, axis=1)
         seconds = max(len(pts) - 1, 1) / fps
@@ -292,16 +290,18 @@ def _graph_report(skeleton, layout, graph, walk, source, poses, named, stamps, s
             "max_joint_step": float(steps.max()) if steps.size else 0.0,  # body sizes per frame
             "travel_per_second": float(np.linalg.norm(np.diff(ground, axis=0), axis=1).sum() / seconds),
             "heading_rate": heading_rate(graph, motion),  # degrees per second
-        }, pts
+        }
 
     for name, dofs in named.items():
-        fig, pts = figures(poses[name])
+        pts = points[name]  # the joint positions ``evaluate`` already computed
+        fig = figures(poses[name], pts)
         per, per_pos = metrics.discontinuity_per_frame(dofs), metrics.discontinuity_per_frame(pts)
         pick = near[:len(per)]
         fig["transition_discontinuity"] = float(per[pick].mean()) if pick.any() else 0.0
         fig["transition_position_discontinuity"] = float(per_pos[pick].mean()) if pick.any() else 0.0
         scores[name].update(fig)
-    capture, pts = figures(source)
+    pts = skeleton.points(source.quats, source.locs) / size
+    capture = figures(source, pts)
     capture["discontinuity"] = metrics.discontinuity(layout.encode(source))
     capture["position_discontinuity"] = metrics.discontinuity(pts)
     return dict(graph.summary(), output_frames=frames, transitions_used=used, capture=capture)
@@ -366,10 +366,11 @@ def evaluate(
     poses: dict[str, Motion],
     tracks: dict[str, np.ndarray],
     reference: np.ndarray,
-) -> dict[str, dict[str, float]]:
+) -> tuple[dict[str, dict[str, float]], dict[str, np.ndarray]]:
     """Discontinuity and delay of each DOF track, on DOFs and on joint positions.
 
-    ``poses`` holds each track's decoded motion.
+    ``poses`` holds each track's decoded motion. Also returns each track's joint
+    positions ``(F, P, 3)`` in body sizes, for the other reports to reuse.
     """
     names = list(tracks)
     fps = poses["reference"].fps
@@ -396,7 +397,7 @@ def evaluate(
             "position_delay_seconds": lag_pos / fps,
             "position_error": float(np.sqrt(np.mean(np.sum(err * err, axis=-1)))),
         }
-    return out
+    return out, {name: pts.reshape(frames, -1, 3) for name, pts in zip(names, points)}
 
 
 def bake(

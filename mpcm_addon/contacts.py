@@ -74,11 +74,16 @@ def _hysteresis(low: np.ndarray, high: np.ndarray) -> np.ndarray:
     return state
 
 
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``(start, stop)`` (stop exclusive) of every run of True in a 1-D ``mask``."""
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(np.int8), [0]))))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+
+
 def _drop_short(planted: np.ndarray, min_frames: int) -> np.ndarray:
     out = planted.copy()
-    for k in range(planted.shape[1]):  # per contact run-lengths, once per bake
-        edges = np.flatnonzero(np.diff(np.concatenate(([0], planted[:, k].astype(int), [0]))))
-        for start, stop in zip(edges[::2], edges[1::2]):
+    for k in range(planted.shape[1]):  # per contact, once per bake
+        for start, stop in true_runs(planted[:, k]):
             if stop - start < min_frames:
                 out[start:stop, k] = False
     return out

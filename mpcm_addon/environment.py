@@ -148,7 +148,7 @@ class Environment:
             self.ground = float(settings.ground_height)
         else:
             self.ground = None
-        self.chain_masks = self._chain_masks()
+        self.chain_masks = np.array([self._chain_mask(int(b)) for b in self.contacts.bones]).reshape(-1, n)
 
         # Capsule proxies.
         self.cap_owner, self.cap_start, ends = _capsules(skeleton)
@@ -159,6 +159,7 @@ class Environment:
         for name, value in settings.capsule_radii.items():
             radii[self.cap_owner == bone(name, "a capsule radius")] = value
         self.cap_radius = radii
+        self.cap_masks = np.array([self._chain_mask(int(b)) for b in self.cap_owner]).reshape(-1, n)
 
         self.pushes = [PushState(bone(p.bone, "a push"), int(p.frame), max(1, int(p.frames)),
                                  np.asarray(p.force, dtype=np.float64)) for p in settings.pushes]
@@ -182,9 +183,6 @@ class Environment:
             chain.append(b)
             b = self.sk.parents[b]
         return np.isin(self.kin.dof_bone, chain)
-
-    def _chain_masks(self) -> np.ndarray:
-        return np.array([self._chain_mask(b) for b in self.contacts.bones]).reshape(-1, self.layout.size)
 
     def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""
@@ -265,7 +263,7 @@ class Environment:
                 rows_pts.append(point[hit])
                 rows_bones.append(self.cap_owner[hit])
                 rows_err.append(normal[hit] * (depth[hit] + margin)[:, None])
-                rows_mask.append(np.array([self._chain_mask(int(c)) for c in self.cap_owner[hit]]))
+                rows_mask.append(self.cap_masks[hit])
                 geometry.normals, geometry.depths = normal[hit], depth[hit]
 
         # Push points join the constraint points: one Jacobian serves the IK rows and

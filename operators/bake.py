@@ -4,6 +4,7 @@ import json
 
 from bpy.types import Context, Operator
 
+from .polls import ArmatureWithActionMixin
 from ..properties import obstacle_collection, obstacle_objects, to_settings
 
 # Constraint metrics the sidebar shows when the engine reports them (see panels/sidebar.py).
@@ -11,31 +12,6 @@ CONSTRAINT_SCALARS = (
     "foot_slide", "ground_penetration_max", "ground_penetration_mean",
     "obstacle_penetration_max", "obstacle_penetration_mean",
 )
-
-
-class _ArmatureWithActionMixin:
-    """Available for an armature with an action assigned, outside Edit Mode."""
-
-    @classmethod
-    def poll(cls, context: Context) -> bool:
-        obj = context.active_object
-        if obj is None:
-            cls.poll_message_set("No active object")
-            return False
-        if obj.type != 'ARMATURE':
-            cls.poll_message_set(f"Active object '{obj.name}' is not an armature")
-            return False
-        if obj.mode == 'EDIT':
-            cls.poll_message_set("Leave Edit Mode first")
-            return False
-        anim_data = obj.animation_data
-        if anim_data is None or anim_data.action is None:
-            cls.poll_message_set(f"Armature '{obj.name}' has no action assigned")
-            return False
-        if anim_data.use_tweak_mode:
-            cls.poll_message_set("Exit NLA tweak mode first")
-            return False
-        return True
 
 
 def summarize(source: str, action: str, result) -> dict:
@@ -110,7 +86,7 @@ def report_line(summary: dict) -> str:
     )
 
 
-class MPCM_OT_bake(_ArmatureWithActionMixin, Operator):
+class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
     """Bake the active armature's action with MPCM into a new action, keeping the original"""
 
     bl_idname = "mpcm.bake"

@@ -2,20 +2,7 @@
 
 from bpy.types import Context, Operator
 
-
-class _ActiveArmatureMixin:
-    """Available when the active object is an armature: a push acts on one of its bones."""
-
-    @classmethod
-    def poll(cls, context: Context) -> bool:
-        obj = context.active_object
-        if obj is None:
-            cls.poll_message_set("No active object; select the armature to push")
-            return False
-        if obj.type != 'ARMATURE':
-            cls.poll_message_set(f"Active object '{obj.name}' is not an armature")
-            return False
-        return True
+from .polls import ActiveArmatureMixin
 
 
 class _ActivePushMixin:
@@ -33,7 +20,7 @@ class _ActivePushMixin:
         return True
 
 
-class MPCM_OT_push_add(_ActiveArmatureMixin, Operator):
+class MPCM_OT_push_add(ActiveArmatureMixin, Operator):
     """Add a push on the active bone, starting at the current frame"""
 
     bl_idname = "mpcm.push_add"

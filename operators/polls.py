@@ -1,0 +1,39 @@
+"""Poll mixins shared by the MPCM operators: one place says why an operator is unavailable."""
+
+from bpy.types import Context
+
+
+class ActiveArmatureMixin:
+    """Available when the active object is an armature."""
+
+    @classmethod
+    def poll(cls, context: Context) -> bool:
+        obj = context.active_object
+        if obj is None:
+            cls.poll_message_set("No active object; select an armature")
+            return False
+        if obj.type != 'ARMATURE':
+            cls.poll_message_set(f"Active object '{obj.name}' is not an armature")
+            return False
+        return True
+
+
+class ArmatureWithActionMixin(ActiveArmatureMixin):
+    """Available for an armature with an action assigned, outside Edit Mode."""
+
+    @classmethod
+    def poll(cls, context: Context) -> bool:
+        if not super().poll(context):
+            return False
+        obj = context.active_object
+        if obj.mode == 'EDIT':
+            cls.poll_message_set("Leave Edit Mode first")
+            return False
+        anim_data = obj.animation_data
+        if anim_data is None or anim_data.action is None:
+            cls.poll_message_set(f"Armature '{obj.name}' has no action assigned")
+            return False
+        if anim_data.use_tweak_mode:
+            cls.poll_message_set("Exit NLA tweak mode first")
+            return False
+        return True
