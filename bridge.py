@@ -18,11 +18,10 @@ import bpy
 import numpy as np
 from bpy.types import Action, ActionChannelbag, ActionSlot, FCurve, Object
 from bpy_extras import anim_utils
-from scipy.spatial.transform import Rotation
 
 from .mpcm_addon import BakeResult, BakeSettings, SettingsError, __version__
 from .mpcm_addon.bake import bake_iter
-from .mpcm_addon.rotations import euler_nearest, quat_continuous, quat_from_euler
+from .mpcm_addon.rotations import euler_nearest, quat_continuous, quat_exp, quat_from_euler
 from .mpcm_addon.skeleton import Motion, Skeleton
 
 __all__ = ("BridgeError", "SourceClip", "read_armature", "write_action", "bake_object")
@@ -160,7 +159,7 @@ def _to_quats(mode: str, values: np.ndarray) -> np.ndarray:
         axis = values[..., 1:]
         norm = np.linalg.norm(axis, axis=-1, keepdims=True)
         rotvec = np.where(norm > 1e-12, axis / np.where(norm > 1e-12, norm, 1.0), 0.0) * values[..., :1]
-        return Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_quat().reshape(values.shape[:-1] + (4,))
+        return quat_exp(rotvec)
     return quat_from_euler(values[..., _euler_order(mode)], mode.lower())
 
 
@@ -171,6 +170,12 @@ def _fcurve_lookup(channelbag: ActionChannelbag) -> dict[tuple[str, int], FCurve
 
 # -----------------------------------------------------------------------------
 # Reading
+
+
+def action_frames(action: Action) -> tuple[int, int]:
+    """First and last integer frame of ``action`` that a bake samples (and writes from)."""
+    first, last = (int(round(f)) for f in action.frame_range)
+    return first, last
 
 
 def read_armature(obj: Object) -> SourceClip:
@@ -196,7 +201,7 @@ def read_armature(obj: Object) -> SourceClip:
     if channelbag is None or not any(fc.data_path.startswith("pose.bones[") for fc in channelbag.fcurves):
         raise BridgeError(f"action '{action.name}' has no bone animation for armature '{obj.name}'")
 
-    first, last = (int(round(f)) for f in action.frame_range)
+    first, last = action_frames(action)
     frames = np.arange(first, last + 1)
     if len(frames) < 2:
         raise BridgeError(f"action '{action.name}' spans {len(frames)} frame; at least 2 are needed")
@@ -611,33 +616,14 @@ def _transform(matrix: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v @ matrix[:3, :3].T + matrix[:3, 3]
 
 
-def _open_edges(v: np.ndarray, f: np.ndarray) -> int:
-    """How many edges are not shared by exactly two triangles, counting vertices at the
-    same position as one (files split vertices along UV seams or store triangle soups)."""
-    _, weld = np.unique(v, axis=0, return_inverse=True)
-    f = weld.reshape(-1)[f]
-    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
-    a, b = f.ravel(), f[:, [1, 2, 0]].ravel()
-    _, counts = np.unique(np.minimum(a, b) * np.int64(len(v)) + np.maximum(a, b), return_counts=True)
-    return int(np.count_nonzero(counts != 2)) if len(f) else 1
-
-
 def _obstacle(v: np.ndarray, f: np.ndarray, name: str, what: str, **grid):
-    """A MeshObstacle, after the checks an obstacle needs (one-line BridgeError)."""
+    """A MeshObstacle; the engine's checks (closed, finite, not empty) become one BridgeError line."""
     from .mpcm_addon.obstacles import MeshObstacle
 
-    if len(f) == 0:
-        raise BridgeError(f"obstacle {what} has no faces")
-    if not np.all(np.isfinite(v)):
-        raise BridgeError(f"obstacle {what} has non-finite vertex coordinates")
-    bad = _open_edges(v, f)
-    if bad:
-        raise BridgeError(f"obstacle {what} is not a closed mesh: {bad} edge(s) are not shared by "
-                          f"exactly two faces (obstacles must be watertight)")
     try:
         return MeshObstacle(v, f, name, **grid)
     except ValueError as ex:
-        raise BridgeError(" ".join(str(ex).split())) from ex
+        raise BridgeError(f"{what}: {' '.join(str(ex).split())}") from ex
 
 
 def obstacles_from_objects(objects, armature_obj: Object | None, *, cell: float | None = None,

@@ -294,8 +294,9 @@ def action_frame_range(obj: Object) -> tuple[int, int]:
     action = obj.animation_data.action if obj.animation_data else None
     if action is None:
         raise _settings_error(f"armature '{obj.name}' has no action assigned")
-    first, last = (int(round(f)) for f in action.frame_range)
-    return first, last
+    from .bridge import action_frames  # the bridge's own rounding, so frames line up
+
+    return action_frames(action)
 
 
 def localize_constraints(scene_space: "ConstraintSettings", obj: Object | None) -> "ConstraintSettings":
