@@ -40,19 +40,8 @@ class PoseKinematics:
         self.layout = layout
         self.quats = template.quats[0].copy()  # channels the DOFs do not cover are constant
         self.locs = template.locs[0].copy()
-        count = skeleton.bone_count
-        parents = skeleton.parents
-        # ancestor[a, c]: bone a is bone c or one of its ancestors.
-        ancestor = np.eye(count, dtype=bool)
-        for c in range(count):
-            p = parents[c]
-            if p >= 0:
-                ancestor[:, c] |= ancestor[:, p]
-        self.ancestor = ancestor
-        depth = np.zeros(count, dtype=np.int64)
-        for c in range(count):
-            depth[c] = 0 if parents[c] < 0 else depth[parents[c]] + 1
-        self.depth = depth
+        self.ancestor = skeleton.ancestor
+        self.depth = skeleton.depth
         self.dof_bone = layout.bone_of_dof
         self.split = 3 * len(layout.rot_bones)
         self.has_tip = ~np.isnan(skeleton.tips[:, 0])

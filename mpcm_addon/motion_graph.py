@@ -54,16 +54,6 @@ class MotionGraphError(ValueError):
     """A capture a motion graph cannot be built from; the message says why."""
 
 
-def _subtree(skeleton: Skeleton, root: int) -> np.ndarray:
-    """Bool mask of ``root`` and every bone below it (parents come first)."""
-    inside = np.zeros(skeleton.bone_count, dtype=bool)
-    inside[root] = True
-    for b in range(root + 1, skeleton.bone_count):
-        p = skeleton.parents[b]
-        inside[b] = p >= 0 and inside[p]
-    return inside
-
-
 def travelling_root(skeleton: Skeleton, world: np.ndarray, loc_bones) -> int:
     """The location-animated bone that carries the body's travel.
 
@@ -249,7 +239,7 @@ def build(
 
     # Features: subtree points and velocities in the ground frame, in body sizes.
     has_tip = ~np.isnan(skeleton.tips[:, 0])
-    inside = _subtree(skeleton, root)
+    inside = skeleton.ancestor[root]  # root and every bone below it
     keep = np.concatenate((inside, inside[has_tip]))
     pts = skeleton.points(motion.quats, motion.locs)[:, keep]  # (F, Q, 3)
     vel = (pts[nxt] - pts) * (fps * VELOCITY_SECONDS)

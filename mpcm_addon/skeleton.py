@@ -25,6 +25,8 @@ class Skeleton:
     rest_offset: np.ndarray  # (B, 3) rest translation in the parent's frame
     tips: np.ndarray  # (B, 3) end point in the bone's own frame, NaN where none
     up_axis: int = 2  # index of the vertical world axis (2: Blender Z, 1: BVH Y)
+    depth: np.ndarray = field(init=False, repr=False)  # (B,) tree depth of each bone
+    ancestor: np.ndarray = field(init=False, repr=False)  # (B, B) a is c or an ancestor of c
     _levels: list[np.ndarray] = field(default_factory=list, repr=False)
     _size: float | None = field(default=None, repr=False)
 
@@ -32,9 +34,16 @@ class Skeleton:
         self.parents = np.asarray(self.parents, dtype=np.int64)
         if np.any(self.parents >= np.arange(len(self.parents))):
             raise ValueError("skeleton bones must be ordered parents first")
-        depth = np.zeros(len(self.parents), dtype=np.int64)
+        count = len(self.parents)
+        depth = np.zeros(count, dtype=np.int64)
+        # ancestor[a, c]: bone a is bone c or one of its ancestors (parents come first).
+        ancestor = np.eye(count, dtype=bool)
         for i, p in enumerate(self.parents):
             depth[i] = 0 if p < 0 else depth[p] + 1
+            if p >= 0:
+                ancestor[:, i] |= ancestor[:, p]
+        self.depth = depth
+        self.ancestor = ancestor
         self._levels = [np.flatnonzero(depth == d) for d in range(depth.max(initial=0) + 1)]
 
     @property
