@@ -331,11 +331,12 @@ def _write_keys(fcurve: FCurve, frames: np.ndarray, values: np.ndarray, linear: 
     fcurve.update()  # well-formed handles, should someone switch to Bezier later
 
 
-def _copy_fcurve(src: FCurve, dst: FCurve, time_scale: float, frame_start: int) -> None:
+def _copy_fcurve(src: FCurve, dst: FCurve, retime: Callable[[np.ndarray], np.ndarray] | None) -> None:
     """Copy keys, handles and settings of ``src`` into the empty ``dst``, in bulk.
 
-    ``time_scale`` other than 1 retimes the keys about ``frame_start`` (a bake at a
-    speed other than 1 changes the clip's length, and unbaked curves must follow).
+    ``retime`` maps source frames to output frames when the bake changed the timing
+    (a speed other than 1, a speed curve, a push that held the time stamp), so unbaked
+    curves stay in step with the baked ones.
     """
     # F-curve settings first: their RNA updates recompute automatic handles.
     for name in FCURVE_ATTRS:
@@ -345,8 +346,8 @@ def _copy_fcurve(src: FCurve, dst: FCurve, time_scale: float, frame_start: int) 
     for name in KEY_PAIRS:
         buf = np.empty(2 * count, dtype=np.float32)
         src.keyframe_points.foreach_get(name, buf)
-        if time_scale != 1.0:
-            buf[0::2] = frame_start + (buf[0::2] - frame_start) * time_scale
+        if retime is not None:
+            buf[0::2] = retime(buf[0::2])
         dst.keyframe_points.foreach_set(name, buf)
     for names, dtype in ((KEY_ENUMS, np.int32), (KEY_FLOATS, np.float32), (KEY_BOOLS, bool)):
         for name in names:
@@ -405,16 +406,28 @@ def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action
     """
     _check_result(clip, result)
     frame_total = len(result.motion.quats)
-    stamps = getattr(result, "time_stamps", None)
-    stamps = np.arange(frame_total, dtype=np.float64) if stamps is None else np.asarray(stamps, dtype=np.float64)
+    stamps = np.asarray(result.time_stamps, dtype=np.float64)
     if len(stamps) != frame_total:
         raise BridgeError("bake result time stamps do not match its frames")
     frames = clip.frame_start + np.arange(frame_total)
     # Source frames advance by the speed per output frame; other curves follow (a motion
     # graph bake rearranges the frames, so its other curves are copied as they are).
-    graph = getattr(result, "motion_graph", None)
-    speed = float(stamps[1] - stamps[0]) if frame_total > 1 and not graph else 1.0
-    time_scale = 1.0 if abs(speed - 1.0) < 1e-9 or speed <= 0.0 else 1.0 / speed
+    graph = result.motion_graph
+    retime = None
+    if not graph and not np.array_equal(stamps, np.arange(frame_total)):
+        # Source frame -> output frame through the time stamps (first output frame
+        # showing each stamp, where a push held the time stamp still).
+        shown, first = np.unique(stamps, return_index=True)
+
+        out = first.astype(np.float64)
+
+        def retime(src_frames: np.ndarray) -> np.ndarray:
+            x = src_frames - clip.frame_start
+            y = np.interp(x, shown, out)
+            if len(shown) > 1:  # keys outside the bake keep the speed at its ends
+                y = np.where(x < shown[0], out[0] + (x - shown[0]) * (out[1] - out[0]) / (shown[1] - shown[0]), y)
+                y = np.where(x > shown[-1], out[-1] + (x - shown[-1]) * (out[-1] - out[-2]) / (shown[-1] - shown[-2]), y)
+            return clip.frame_start + y
     turned = frozenset([clip.bone_names.index(graph["root_bone"])] if graph else [])
 
     source = clip.action
@@ -461,7 +474,7 @@ def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action
                 write_baked(src.data_path, group)
             elif not channelbag.fcurves.find(src.data_path, index=src.array_index):
                 dst = new_fcurve(src.data_path, src.array_index, group)
-                _copy_fcurve(src, dst, time_scale, clip.frame_start)
+                _copy_fcurve(src, dst, retime)
         for path in list(baked):
             write_baked(path)
         if source.use_frame_range:

@@ -65,14 +65,12 @@ class FrameGeometry:
     Filled in by :meth:`Environment.target`; the empty defaults are shared, never written.
     """
 
-    __slots__ = ("pos", "points", "jac", "kinds", "normals", "depths", "anchors", "falloff")
+    __slots__ = ("jac", "kinds", "normals", "depths", "falloff")
 
-    def __init__(self, pos: np.ndarray) -> None:
-        self.pos = pos  # (n,) corrected target DOF positions
-        self.points = _EMPTY3  # (k, 3) force points
-        self.jac = _EMPTY_JAC  # (k, 3, n) Jacobian of the points
+    def __init__(self) -> None:
+        self.jac = _EMPTY_JAC  # (k, 3, n) Jacobian of the force points
         self.kinds: list[tuple[str, int]] = []  # ("push" | "collide" | "plant", index) per point
-        self.normals, self.depths, self.anchors = _EMPTY3, _EMPTY, _EMPTY3
+        self.normals, self.depths = _EMPTY3, _EMPTY  # per colliding point
         self.falloff = _EMPTY3  # (k, n) Jacobian-transpose weights of the points
 
 
@@ -137,7 +135,7 @@ class Environment:
 
         # Contacts and ground, from the capture.
         need_contacts = settings.footskate or settings.ground == "auto"
-        excluded = list(getattr(settings, "excluded_contacts", []) or [])
+        excluded = list(settings.excluded_contacts)
         bones = contact_bones(skeleton, settings.contacts, excluded) if need_contacts else []
         world_ref = self._capture_world(motion) if (bones or settings.ground == "auto") else None
         self.contacts = detect(skeleton, world_ref, bones, motion.fps, settings.contact_ranges) if bones else \
@@ -218,7 +216,7 @@ class Environment:
             self.lift = lift
 
         rows_pts, rows_bones, rows_err, rows_mask = [], [], [], []
-        geometry = FrameGeometry(pos)
+        geometry = FrameGeometry()
         # Footskate: planted contacts keep their point where the contact began.
         plant_idx = np.zeros(0, dtype=np.int64)
         if self.settings.footskate and self.contacts.count:
@@ -241,7 +239,6 @@ class Environment:
                 rows_bones.append(self.contacts.bones[plant_idx])
                 rows_err.append(drift)
                 rows_mask.append(self.chain_masks[plant_idx])
-                geometry.anchors = self.anchors[plant_idx].copy()
 
         # Obstacles: push penetrating capsules out along the contact normal.
         hit = np.zeros(0, dtype=np.int64)
@@ -300,9 +297,8 @@ class Environment:
             fade[self.root_cols] = False
         self.offset[fade] *= self.release
         self.offset += delta
-        geometry.pos = obs[0] + self.offset
         if len(pts):
-            geometry.points, geometry.jac, geometry.falloff = pts, jac, falloff
+            geometry.jac, geometry.falloff = jac, falloff
             geometry.kinds = ([("plant", k) for k in range(len(plant_idx))]
                               + [("collide", k) for k in range(len(hit))]
                               + [("push", i) for i in pushed])
