@@ -519,7 +519,17 @@ def _metadata(clip: SourceClip, result: BakeResult, settings: BakeSettings) -> d
         "metrics": result.metrics,
         "timings": result.timings,
         "motion_graph": getattr(result, "motion_graph", None) or {},
+        "worst_frames": worst_frames_in_action(result, clip.frame_start),
     }
+
+
+def worst_frames_in_action(result: BakeResult, frame_start: int) -> dict:
+    """The bake's worst frames numbered as the baked action's frames (its first is ``frame_start``)."""
+    worst = getattr(result, "worst_frames", None) or {}
+    return {track: {metric: {"frames": [int(f) + frame_start for f in entry["frames"]],
+                             "values": list(entry["values"])}
+                    for metric, entry in metrics.items()}
+            for track, metrics in worst.items()}
 
 
 # -----------------------------------------------------------------------------

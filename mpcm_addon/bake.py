@@ -105,6 +105,8 @@ class BakeResult:
     source_frames: np.ndarray | None = None
     # Motion graph bakes: the graph's size, the transitions used and the capture's own figures.
     motion_graph: dict | None = None
+    # The worst frames of every track: {track: {metric: {"frames": [0-based output frames], "values": [...]}}}.
+    worst_frames: dict | None = None
 
 
 def dof_weights(skeleton: Skeleton, layout: DofLayout, settings: BakeSettings) -> np.ndarray:
@@ -183,8 +185,9 @@ def bake_iter(
     poses.setdefault("baseline", poses["result"])
     poses.setdefault("reference", motion)
     scores, points = evaluate(skeleton, poses, named, reference)
+    per_frame: dict[str, dict[str, np.ndarray]] = {}
     if env is not None:
-        for name, values in constraint_metrics(env, poses, stamps).items():
+        for name, values in constraint_metrics(env, poses, stamps, per_frame).items():
             scores[name].update(values)
         scores["result"]["recovery_frames"] = env.recovery_frames()
         scores["baseline"]["recovery_frames"] = env.recovery_frames(baseline=len(steppers) > 1)
@@ -193,6 +196,7 @@ def bake_iter(
     if graph is not None:
         graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, named, stamps, scores)
         nearest = walk.frames[nearest]
+    worst = metrics.worst_report(metrics.frame_figures(named, points, per_frame))
     t3 = time.perf_counter()
     return BakeResult(
         motion=poses["result"],
@@ -209,6 +213,7 @@ def bake_iter(
         dof_count=layout.size,
         source_frames=nearest,
         motion_graph=graph_info,
+        worst_frames=worst,
     )
 
 

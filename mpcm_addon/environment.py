@@ -392,11 +392,14 @@ class Environment:
         return [None if end is None else end - p.start for end, p in zip(ends, self.pushes)]
 
 
-def constraint_metrics(env: Environment, poses: dict[str, Motion], stamps: np.ndarray) -> dict[str, dict]:
+def constraint_metrics(env: Environment, poses: dict[str, Motion], stamps: np.ndarray,
+                       per_frame: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, dict]:
     """Foot slide, ground and obstacle penetration of each track, in body sizes.
 
     Contacts are the ones detected on the capture, at each output frame's time stamp:
-    the same planted frames judge the input, the baseline and the result.
+    the same planted frames judge the input, the baseline and the result. If given,
+    ``per_frame`` receives each track's per-frame ground and obstacle depths (where
+    there is a ground or there are obstacles), for the worst-frame report.
     """
     sk, size, up = env.sk, env.size, env.up
     frames_src = np.clip(np.rint(stamps).astype(np.int64), 0, len(env.contacts.planted) - 1)
@@ -427,6 +430,12 @@ def constraint_metrics(env: Environment, poses: dict[str, Motion], stamps: np.nd
             per_bone[bone_name] = per_bone.get(bone_name, 0.0) + float(slide[k] / size)
         ground_pen = np.maximum(0.0, env.ground - lowest) / size if env.ground is not None else np.zeros(1)
         obstacle = np.concatenate(depth_max) / size if depth_max else np.zeros(1)
+        if per_frame is not None:
+            series = per_frame.setdefault(name, {})
+            if env.ground is not None:
+                series["ground_penetration"] = ground_pen
+            if depth_max:
+                series["obstacle_penetration"] = obstacle
         out[name] = {
             "foot_slide": float(slide.sum() / size),
             "foot_slide_per_bone": per_bone,

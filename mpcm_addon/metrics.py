@@ -122,3 +122,78 @@ def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None)
 
 def summary(signal: np.ndarray, reference: np.ndarray) -> dict[str, float]:
     return {"discontinuity": discontinuity(signal), "delay_frames": delay(signal, reference)}
+
+
+# -----------------------------------------------------------------------------
+# Worst frames: where a take is at its worst, for the sidebar to jump to
+
+WORST_COUNT = 5  # frames listed per track and metric
+WORST_SEPARATION = 2  # frames: a pop raises the second difference of its neighbours too
+
+
+def worst_frames(values: np.ndarray, count: int = WORST_COUNT, first: int = 0,
+                 separation: int = WORST_SEPARATION) -> tuple[np.ndarray, np.ndarray]:
+    """The ``count`` largest peaks of per-frame ``values``: ``(frames, values)``, worst first.
+
+    ``values[i]`` belongs to frame ``first + i``. A frame only counts if it is the largest
+    within ``separation`` frames either side (so one pop is listed once, not as its three
+    raised second differences); frames whose value is 0 or not finite are never listed.
+    Vectorised: a sliding maximum, then one partial sort.
+    """
+    v = np.where(np.isfinite(values), np.asarray(values, dtype=np.float64), 0.0)
+    if v.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0)
+    padded = np.pad(v, separation, constant_values=-np.inf)
+    window = np.lib.stride_tricks.sliding_window_view(padded, 2 * separation + 1).max(axis=1)
+    # Plateaus (equal neighbours) keep their first frame only.
+    earlier = np.lib.stride_tricks.sliding_window_view(padded[:-separation - 1], separation).max(axis=1) \
+        if separation else np.full(v.size, -np.inf)
+    peak = (v >= window) & (v > earlier[:v.size]) & (v > 0.0)
+    index = np.flatnonzero(peak)
+    order = index[np.argsort(-v[index], kind="stable")][:count]
+    return first + order, v[order]
+
+
+def frame_figures(tracks: dict[str, np.ndarray], points: dict[str, np.ndarray],
+                  extra: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, dict[str, tuple[np.ndarray, int]]]:
+    """Per-frame figures of every track: ``{track: {metric: (values, first frame)}}``.
+
+    * ``discontinuity`` / ``position_discontinuity``: eq. 18's summand on the DOFs / on the
+      joint positions (body sizes); the value at index ``i`` is that of frame ``i + 1``.
+    * ``position_error``: RMS distance of the joints from the reference's (not for the
+      reference itself).
+    * ``extra``: further per-frame series of a track (e.g. ground penetration), frame 0 first.
+
+    ``tracks`` are ``(F, n)`` DOF tracks, ``points`` ``(F, P, 3)`` joint positions; both
+    must hold ``"reference"``.
+    """
+    ref = points["reference"]
+    out: dict[str, dict[str, tuple[np.ndarray, int]]] = {}
+    for name, dofs in tracks.items():
+        pts = points[name]
+        figures = {
+            "discontinuity": (discontinuity_per_frame(dofs), 1),
+            "position_discontinuity": (discontinuity_per_frame(pts), 1),
+        }
+        if name != "reference":
+            err = pts - ref
+            figures["position_error"] = (np.sqrt(np.mean(np.sum(err * err, axis=-1), axis=1)), 0)
+        for metric, values in (extra or {}).get(name, {}).items():
+            figures[metric] = (np.asarray(values, dtype=np.float64), 0)
+        out[name] = figures
+    return out
+
+
+def worst_report(figures: dict[str, dict[str, tuple[np.ndarray, int]]],
+                 count: int = WORST_COUNT) -> dict[str, dict[str, dict[str, list]]]:
+    """``{track: {metric: {"frames": [...], "values": [...]}}}``: each figure's worst frames
+    (0-based output frames, worst first); metrics with nothing to list are left out."""
+    out: dict[str, dict[str, dict[str, list]]] = {}
+    for track, metrics in figures.items():
+        listed = {}
+        for metric, (values, first) in metrics.items():
+            frames, worst = worst_frames(values, count, first)
+            if len(frames):
+                listed[metric] = {"frames": [int(f) for f in frames], "values": [float(v) for v in worst]}
+        out[track] = listed
+    return out
