@@ -194,6 +194,20 @@ class MPCM_PG_settings(PropertyGroup):
     )
     pushes: CollectionProperty(type=MPCM_PG_push, name="Pushes")
     active_push_index: IntProperty(name="Active Push", default=0, options={'HIDDEN'})
+    bone_index: IntProperty(
+        name="Bone", description="Row of the bone list; the bone picked becomes the active bone",
+        default=0, options={'HIDDEN'}, update=lambda self, context: _activate_listed_bone(self, context),
+    )
+    worst_track: EnumProperty(
+        name="Frames Of",
+        description="Whose worst frames the Metrics panel lists",
+        items=(
+            ('result', "Result", "Worst frames of the baked result"),
+            ('baseline', "Baseline", "Worst frames of the baseline (bundles without matchers)"),
+            ('reference', "Input", "Worst frames of the input capture, e.g. its pops"),
+        ),
+        default='result',
+    )
     recovery_threshold: FloatProperty(
         name="Recovery Threshold",
         description=(
@@ -216,6 +230,16 @@ class MPCM_PG_settings(PropertyGroup):
         except ValueError:
             return {}
         return summary if isinstance(summary, dict) else {}
+
+
+def _activate_listed_bone(settings: "MPCM_PG_settings", context: bpy.types.Context) -> None:
+    """Make the bone picked in the bone list the armature's active bone (the Active Bone panel shows it)."""
+    obj = context.active_object
+    if obj is not None and obj.type == 'ARMATURE' and obj.pose is not None \
+            and 0 <= settings.bone_index < len(obj.pose.bones):
+        bone = obj.pose.bones[settings.bone_index].bone
+        if obj.data.bones.active != bone:
+            obj.data.bones.active = bone
 
 
 def bone_weights(obj: Object | None) -> dict[str, float]:

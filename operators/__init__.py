@@ -3,8 +3,11 @@
 import bpy
 
 from .bake import MPCM_OT_bake
+from .frames import MPCM_OT_jump_to_frame
+from .presets import MPCM_OT_apply_preset, MPCM_OT_contacts_clear, MPCM_OT_contacts_mark_selected
 from .pushes import MPCM_OT_push_add, MPCM_OT_push_remove
 
 classes = (MPCM_OT_bake, MPCM_OT_push_add, MPCM_OT_push_remove)
+classes += (MPCM_OT_apply_preset, MPCM_OT_contacts_mark_selected, MPCM_OT_contacts_clear, MPCM_OT_jump_to_frame)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

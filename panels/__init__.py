@@ -2,6 +2,8 @@
 
 import bpy
 
+from .bones import MPCM_UL_bones, VIEW3D_PT_mpcm_bones
+from .metrics import VIEW3D_PT_mpcm_metrics, VIEW3D_PT_mpcm_worst_frames
 from .sidebar import (
     MPCM_UL_pushes,
     VIEW3D_PT_mpcm,
@@ -22,5 +24,7 @@ classes = (
     VIEW3D_PT_mpcm_bone,
     VIEW3D_PT_mpcm_results,
 )
+# Bones (presets, per-bone list), then Metrics with its Worst Frames (parents before children).
+classes += (MPCM_UL_bones, VIEW3D_PT_mpcm_bones, VIEW3D_PT_mpcm_metrics, VIEW3D_PT_mpcm_worst_frames)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -1,0 +1,135 @@
+"""The Metrics sub-panel: every figure of the last bake for input, baseline and result, and the worst frames."""
+
+import math
+
+import bpy
+from bpy.types import Context, Panel, UILayout
+
+from .sidebar import _MPCMPanel
+
+COLUMNS = (("reference", "Input"), ("baseline", "Baseline"), ("result", "Result"))
+# Known scalar metrics in display order: key, label, digits. Other numbers the engine
+# reports are listed after these, by their key.
+METRICS = (
+    ("discontinuity", "Discontinuity", 4),
+    ("delay_frames", "Delay (frames)", 2),
+    ("delay_seconds", "Delay (s)", 3),
+    ("position_discontinuity", "Joint Discontinuity", 4),
+    ("position_delay_frames", "Joint Delay (frames)", 2),
+    ("position_delay_seconds", "Joint Delay (s)", 3),
+    ("position_error", "Joint Error", 4),
+    ("foot_slide", "Foot Slide", 4),
+    ("ground_penetration_max", "Ground Depth Max", 4),
+    ("ground_penetration_mean", "Ground Depth Mean", 4),
+    ("obstacle_penetration_max", "Obstacle Depth Max", 4),
+    ("obstacle_penetration_mean", "Obstacle Depth Mean", 4),
+    ("max_joint_step", "Max Joint Step", 4),
+    ("travel_per_second", "Travel per Second", 3),
+    ("heading_rate", "Heading (\u00b0/s)", 1),
+    ("transition_discontinuity", "Transition Discontinuity", 4),
+    ("transition_position_discontinuity", "Transition Joint Disc.", 4),
+)
+# Per-frame figures the worst frames are ranked by.
+WORST_METRICS = {
+    "discontinuity": "Discontinuity",
+    "position_discontinuity": "Joint Discontinuity",
+    "position_error": "Joint Error",
+    "ground_penetration": "Ground Depth",
+    "obstacle_penetration": "Obstacle Depth",
+}
+
+
+def baked_metadata(context: Context) -> tuple[str, dict]:
+    """The baked action to report on and its ``["mpcm"]`` metadata: the active object's action
+    if it is a bake, else the action of the scene's last bake; ``("", {})`` if there is none."""
+    obj = context.active_object
+    action = obj.animation_data.action if obj is not None and obj.animation_data else None
+    if action is None or "mpcm" not in action:
+        name = context.scene.mpcm.last_summary().get("action", "")
+        action = bpy.data.actions.get(name) if isinstance(name, str) and name else None
+    if action is None or "mpcm" not in action:
+        return "", {}
+    meta = action["mpcm"]
+    return action.name, meta.to_dict() if hasattr(meta, "to_dict") else {}
+
+
+def _number(value) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return float(value)
+
+
+def metric_rows(metrics: dict) -> list[tuple[str, str, int]]:
+    """``(key, label, digits)`` of every scalar any track reports, the known ones first."""
+    tracks = [metrics[k] for k, _ in COLUMNS if isinstance(metrics.get(k), dict)]
+    present = {key for values in tracks for key, value in values.items() if _number(value) is not None}
+    known = [(key, label, digits) for key, label, digits in METRICS if key in present]
+    listed = {key for key, _, _ in known}
+    others = sorted(present - listed)
+    return known + [(key, key.replace("_", " ").title(), 4) for key in others]
+
+
+def value_text(value, digits: int) -> str:
+    number = _number(value)
+    return f"{number:.{digits}f}" if number is not None and math.isfinite(number) else "-"
+
+
+def draw_metric_table(layout: UILayout, metrics: dict) -> None:
+    """A grid: one row per metric, one column each for the input, the baseline and the result."""
+    columns = [(key, label) for key, label in COLUMNS if isinstance(metrics.get(key), dict)]
+    grid = layout.grid_flow(row_major=True, columns=len(columns) + 1, even_columns=False, align=True)
+    grid.label(text="")
+    for _, label in columns:
+        grid.label(text=label)
+    for key, label, digits in metric_rows(metrics):
+        grid.label(text=label)
+        for track, _ in columns:
+            grid.label(text=value_text(metrics[track].get(key), digits))
+
+
+class VIEW3D_PT_mpcm_metrics(_MPCMPanel, Panel):
+    bl_label = "Metrics"
+    bl_parent_id = "VIEW3D_PT_mpcm"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context: Context) -> None:
+        layout = self.layout
+        name, meta = baked_metadata(context)
+        metrics = meta.get("metrics", {}) if isinstance(meta.get("metrics"), dict) else {}
+        if not metrics:
+            layout.label(text="Nothing baked yet", icon='INFO')
+            return
+        layout.label(text=name, icon='ACTION')
+        draw_metric_table(layout, metrics)
+        layout.label(text="Joint figures are in body sizes", icon='INFO')
+
+
+class VIEW3D_PT_mpcm_worst_frames(_MPCMPanel, Panel):
+    bl_label = "Worst Frames"
+    bl_parent_id = "VIEW3D_PT_mpcm_metrics"
+
+    def draw(self, context: Context) -> None:
+        layout = self.layout
+        settings = context.scene.mpcm
+        _, meta = baked_metadata(context)
+        worst = meta.get("worst_frames", {})
+        if not isinstance(worst, dict) or not worst:
+            layout.label(text="No worst frames: bake first", icon='INFO')
+            return
+        layout.row().prop(settings, "worst_track", expand=True)
+        listed = worst.get(settings.worst_track, {})
+        if not isinstance(listed, dict) or not listed:
+            layout.label(text="Nothing stands out", icon='CHECKMARK')
+            return
+        current = context.scene.frame_current
+        keys = [k for k in WORST_METRICS if k in listed] + sorted(set(listed) - set(WORST_METRICS))
+        for key in keys:
+            entry = listed[key]
+            col = layout.column(align=True)
+            col.label(text=WORST_METRICS.get(key, key.replace("_", " ").title()))
+            for frame, value in zip(entry.get("frames", ()), entry.get("values", ())):
+                row = col.row(align=True)
+                op = row.operator("mpcm.jump_to_frame", text=f"Frame {frame}", icon='TIME',
+                                  depress=int(frame) == current)
+                op.frame = int(frame)
+                row.label(text=value_text(value, 4))
