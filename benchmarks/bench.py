@@ -1,4 +1,4 @@
-"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling] [constraints] [motion_graph]``.
+"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling] [constraints] [motion_graph] [worst_frames]``.
 
 Prints tables with the figures the issues ask for; tests check behaviour, this
 checks speed and memory. Real clips are read from ../shared/mocap.
@@ -308,8 +308,34 @@ def mg_transition_frames(fps: float) -> int:
     return max(2, int(round(TRANSITION_SECONDS * fps)))
 
 
+def worst_frames() -> None:
+    print("\n== Worst frames: cost added to a bake (synthetic 60-bone take, 183 DOFs, 3 tracks) ==")
+    print("per-frame figures replace evaluate's own means, so the report's peak picking is what is added")
+    from mpcm_addon import metrics
+
+    print(f"{'frames':>8} | {'figures ms':>10} | {'worst peaks ms':>14} | {'whole bake s':>12} | {'added share':>11}")
+    for frames in (2_500, 10_000):
+        skeleton, motion, rot, loc = synthetic_take(frames)
+        start = time.perf_counter()
+        result = bake(skeleton, motion, rot, loc, BakeSettings())
+        whole = time.perf_counter() - start
+        rng = np.random.default_rng(0)
+        tracks = {name: rng.normal(size=(frames, result.dof_count)) for name in ("result", "baseline", "reference")}
+        points = {name: rng.normal(size=(frames, skeleton.bone_count, 3)) for name in tracks}
+        figures_s = peaks_s = float("inf")
+        for _ in range(3):
+            start = time.perf_counter()
+            figures = metrics.frame_figures(tracks, points)
+            middle = time.perf_counter()
+            metrics.worst_report(figures)
+            figures_s = min(figures_s, middle - start)
+            peaks_s = min(peaks_s, time.perf_counter() - middle)
+        print(f"{frames:8d} | {1000 * figures_s:10.2f} | {1000 * peaks_s:14.2f} | {whole:12.2f} | "
+              f"{100 * peaks_s / whole:10.2f}%")
+
+
 SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
-            "motion_graph": motion_graph}
+            "motion_graph": motion_graph, "worst_frames": worst_frames}
 
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "_scale":

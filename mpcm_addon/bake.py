@@ -184,11 +184,14 @@ def bake_iter(
     }
     poses.setdefault("baseline", poses["result"])
     poses.setdefault("reference", motion)
-    scores, points = evaluate(skeleton, poses, named, reference)
-    per_frame: dict[str, dict[str, np.ndarray]] = {}
+    figures: dict[str, dict] = {}
+    scores, points = evaluate(skeleton, poses, named, reference, figures)
     if env is not None:
+        per_frame: dict[str, dict[str, np.ndarray]] = {}
         for name, values in constraint_metrics(env, poses, stamps, per_frame).items():
             scores[name].update(values)
+        for name, series in per_frame.items():  # ground and obstacle depths, from frame 0
+            figures[name].update({metric: (depths, 0) for metric, depths in series.items()})
         scores["result"]["recovery_frames"] = env.recovery_frames()
         scores["baseline"]["recovery_frames"] = env.recovery_frames(baseline=len(steppers) > 1)
     nearest = np.clip(np.rint(stamps).astype(np.int64), 0, motion.frame_count - 1)
@@ -196,7 +199,7 @@ def bake_iter(
     if graph is not None:
         graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, named, stamps, scores)
         nearest = walk.frames[nearest]
-    worst = metrics.worst_report(metrics.frame_figures(named, points, per_frame))
+    worst = metrics.worst_report(figures)
     t3 = time.perf_counter()
     return BakeResult(
         motion=poses["result"],
@@ -371,11 +374,14 @@ def evaluate(
     poses: dict[str, Motion],
     tracks: dict[str, np.ndarray],
     reference: np.ndarray,
+    figures: dict | None = None,
 ) -> tuple[dict[str, dict[str, float]], dict[str, np.ndarray]]:
     """Discontinuity and delay of each DOF track, on DOFs and on joint positions.
 
     ``poses`` holds each track's decoded motion. Also returns each track's joint
-    positions ``(F, P, 3)`` in body sizes, for the other reports to reuse.
+    positions ``(F, P, 3)`` in body sizes, for the other reports to reuse. The scores
+    are means of the per-frame figures (``metrics.frame_figures``), which are put in
+    ``figures`` if it is given (for the worst-frame report).
     """
     names = list(tracks)
     fps = poses["reference"].fps
@@ -387,22 +393,30 @@ def evaluate(
     moving = [n for n in names if n != "reference"]
     lag_dofs = dict(zip(moving, metrics.delays([tracks[n] for n in moving], reference)))
     lag_points = dict(zip(moving, metrics.delays([points[names.index(n)] for n in moving], ref_points)))
+    joints = {name: pts.reshape(frames, -1, 3) for name, pts in zip(names, points)}
+    per_frame = metrics.frame_figures(tracks, joints)
+    if figures is not None:
+        figures.update(per_frame)
+
+    def mean(values: np.ndarray) -> float:
+        return float(values.mean()) if len(values) else 0.0
+
     out: dict[str, dict[str, float]] = {}
-    for name, pts in zip(names, points):
-        dofs = tracks[name]
+    for name in names:
         lag_dof = lag_dofs.get(name, 0.0)
         lag_pos = lag_points.get(name, 0.0)
-        err = pts.reshape(frames, -1, 3) - ref_points.reshape(frames, -1, 3)
+        figure = per_frame[name]
+        error = figure["position_error"][0] if "position_error" in figure else np.zeros(1)
         out[name] = {
-            "discontinuity": metrics.discontinuity(dofs),
+            "discontinuity": mean(figure["discontinuity"][0]),
             "delay_frames": lag_dof,
             "delay_seconds": lag_dof / fps,
-            "position_discontinuity": metrics.discontinuity(pts),
+            "position_discontinuity": mean(figure["position_discontinuity"][0]),
             "position_delay_frames": lag_pos,
             "position_delay_seconds": lag_pos / fps,
-            "position_error": float(np.sqrt(np.mean(np.sum(err * err, axis=-1)))),
+            "position_error": float(np.sqrt(np.mean(error * error))),  # RMS over frames and joints
         }
-    return out, {name: pts.reshape(frames, -1, 3) for name, pts in zip(names, points)}
+    return out, joints
 
 
 def bake(

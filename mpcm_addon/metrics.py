@@ -27,7 +27,9 @@ def discontinuity_per_frame(signal: np.ndarray) -> np.ndarray:
     x = flat(signal)
     if len(x) < 3:
         return np.zeros(0)
-    return np.linalg.norm(x[2:] - 2.0 * x[1:-1] + x[:-2], axis=1)
+    second = x[2:] - 2.0 * x[1:-1]
+    second += x[:-2]  # in place: one temporary less on long takes
+    return np.sqrt(np.einsum("ij,ij->i", second, second))
 
 
 def discontinuity(signal: np.ndarray) -> float:
@@ -176,8 +178,8 @@ def frame_figures(tracks: dict[str, np.ndarray], points: dict[str, np.ndarray],
             "position_discontinuity": (discontinuity_per_frame(pts), 1),
         }
         if name != "reference":
-            err = pts - ref
-            figures["position_error"] = (np.sqrt(np.mean(np.sum(err * err, axis=-1), axis=1)), 0)
+            err = flat(pts - ref)
+            figures["position_error"] = (np.sqrt(np.einsum("ij,ij->i", err, err) / pts.shape[1]), 0)
         for metric, values in (extra or {}).get(name, {}).items():
             figures[metric] = (np.asarray(values, dtype=np.float64), 0)
         out[name] = figures
