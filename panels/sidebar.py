@@ -6,7 +6,7 @@ from bpy.types import Context, Panel, PropertyGroup, UIList, UILayout
 from bpy_extras import anim_utils
 
 from ..operators.bake import graph_summary, graph_words
-from ..properties import OBSTACLE_COLLECTION, contact_frames_error, obstacle_collection
+from ..properties import OBSTACLE_COLLECTION, contact_frames_error, obstacle_collection, obstacle_objects
 
 TRACKS = (("result", "Result"), ("baseline", "Baseline"), ("reference", "Reference"))
 # Constraint metrics drawn when the bake reported them: key, label.
@@ -183,12 +183,16 @@ class VIEW3D_PT_mpcm_environment(_MPCMPanel, Panel):
         sub.prop(settings, "ground_height")
         layout.prop(settings, "footskate")
         layout.prop(settings, "obstacle_collection")
-        if settings.obstacle_collection is None:
-            row = layout.row()
-            if obstacle_collection(context.scene) is not None:
-                row.label(text=f"Using \"{OBSTACLE_COLLECTION}\"", icon='INFO')
-            else:
-                row.label(text="No obstacles", icon='INFO')
+        collection = obstacle_collection(context.scene)
+        meshes = len(obstacle_objects(collection, context.active_object))
+        row = layout.row()
+        if collection is None:
+            row.label(text="No obstacles", icon='INFO')
+        else:
+            using = f"\"{OBSTACLE_COLLECTION}\": " if settings.obstacle_collection is None else ""
+            row.alert = meshes == 0
+            row.label(text=f"{using}{meshes} mesh{'es' if meshes != 1 else ''}",
+                      icon='MESH_DATA' if meshes else 'ERROR')
 
 
 class MPCM_UL_pushes(UIList):
@@ -199,7 +203,8 @@ class MPCM_UL_pushes(UIList):
         known = obj is not None and obj.type == 'ARMATURE' and item.bone in obj.data.bones
         row = layout.row()
         row.label(text=item.bone or "(no bone)", icon='BONE_DATA' if known else 'ERROR')
-        row.label(text=f"Frame {item.frame}")
+        row.label(text=f"Frames {item.frame}\u2013{item.frame + item.frames - 1}" if item.frames > 1
+                  else f"Frame {item.frame}")
 
 
 class VIEW3D_PT_mpcm_pushes(_MPCMPanel, Panel):

@@ -359,6 +359,14 @@ def test_every_panel_draws_for_each_preset_before_and_after_a_bake(ext, tmp_path
     baked = obj.animation_data.action
     assert baked.name.endswith(".mpcm") and "worst_frames" in baked["mpcm"]
     after = draw_everything(obj)
+    # An obstacle collection (the default name) with one mesh: the Environment panel counts it.
+    from mpcm.properties import OBSTACLE_COLLECTION
+
+    obstacles = bpy.data.collections.new(OBSTACLE_COLLECTION)
+    bpy.context.scene.collection.children.link(obstacles)
+    obstacles.objects.link(bpy.data.objects.new("Wall", bpy.data.meshes.new("Wall")))
+    with_obstacles = draw_everything(obj)
+    assert with_obstacles["VIEW3D_PT_mpcm_environment"] >= after["VIEW3D_PT_mpcm_environment"]
 
     drew = {name for name, calls in {**before, **after}.items() if calls > 0}
     missing = (_classes(bpy.types.Panel) | _classes(bpy.types.UIList)) - drew
@@ -456,6 +464,8 @@ def test_hand_preset_on_leap_motion_hand(ext):
     settings = bpy.context.scene.mpcm
     assert settings.ground == 'off' and not settings.footskate
     assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    drawn = draw_everything(obj)  # a real hand skeleton in every panel
+    assert drawn["VIEW3D_PT_mpcm_bones"] > 0 and drawn["MPCM_UL_bones"] > 0 and drawn["VIEW3D_PT_mpcm_worst_frames"] > 0
 
 
 @pytest.mark.parametrize("legs, contacts", [
