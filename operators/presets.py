@@ -30,7 +30,8 @@ def selected_pose_bones(context: Context) -> list:
     chosen = getattr(context, "selected_pose_bones_from_active_object", None)
     if chosen is not None:
         return list(chosen)
-    return [pb for pb in obj.pose.bones if pb.bone.select]
+    # Outside Pose Mode: the bones' own selection (on the pose bone from Blender 5.0, on the bone before).
+    return [pb for pb in obj.pose.bones if (pb.select if hasattr(pb, "select") else pb.bone.select)]
 
 
 class MPCM_OT_contacts_mark_selected(ActiveArmatureMixin, Operator):

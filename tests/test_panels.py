@@ -534,6 +534,16 @@ def test_mark_selected_and_clear_contacts(ext, tmp_path):
     assert all(pb.mpcm_contact == 'auto' for pb in bones)
     assert not bpy.ops.mpcm.contacts_clear.poll()  # nothing left to clear
 
+    # In Object Mode the bones' own selection flags count (on the pose bone from Blender 5.0).
+    for pb in bones:
+        if hasattr(pb, "select"):
+            pb.select = pb.name == "Head"
+        else:
+            pb.bone.select = pb.name == "Head"
+    assert bpy.context.object.mode == 'OBJECT'
+    assert bpy.ops.mpcm.contacts_mark_selected() == {'FINISHED'}
+    assert _always(obj) == ["Head"]
+
 
 def test_bone_list_filters_and_sorts(ext, tmp_path):
     from mpcm.panels.bones import MPCM_UL_bones
@@ -651,3 +661,33 @@ def test_metrics_table_lists_every_reported_metric(ext, tmp_path):
     assert "foot_slide" in rows and "position_error" in rows
     summary = json.loads(bpy.context.scene.mpcm.last_report)
     assert summary["action"] == obj.animation_data.action.name
+
+
+# -----------------------------------------------------------------------------
+# Registration
+
+
+NEW_TYPES = ("MPCM_OT_apply_preset", "MPCM_OT_contacts_mark_selected", "MPCM_OT_contacts_clear",
+             "MPCM_OT_jump_to_frame", "MPCM_UL_bones", "VIEW3D_PT_mpcm_bones", "VIEW3D_PT_mpcm_metrics",
+             "VIEW3D_PT_mpcm_worst_frames")
+
+
+def test_new_types_register_and_unregister_cleanly():
+    from conftest import load_extension
+
+    module = load_extension()
+    for _ in range(2):
+        module.register()
+        try:
+            assert all(hasattr(bpy.types, name) for name in NEW_TYPES)
+            assert {"bone_index", "worst_track"} <= set(bpy.types.Scene.bl_rna.properties["mpcm"].fixed_type.properties.keys())
+        finally:
+            module.unregister()
+        assert not any(hasattr(bpy.types, name) for name in NEW_TYPES)
+        assert not hasattr(bpy.types.Scene, "mpcm")
+
+
+def test_jump_needs_a_scene(ext):
+    with bpy.context.temp_override(scene=None):
+        assert not bpy.ops.mpcm.jump_to_frame.poll()
+    assert bpy.ops.mpcm.jump_to_frame.poll()
