@@ -7,11 +7,11 @@ imported when a bake actually runs.
 
 import bpy
 
-from . import operators, panels, properties
+from . import live, operators, panels, properties
 
 CLI_COMMAND = "mpcm"  # blender --command mpcm ...
 
-_modules = (properties, operators, panels)
+_modules = (properties, operators, panels, live)  # live last: it stops first
 _cli_handle = None
 
 

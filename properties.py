@@ -28,6 +28,8 @@ from bpy.props import (
 from bpy.types import Collection, Object, PropertyGroup
 from mathutils import Vector
 
+from .live import MPCM_PG_live
+
 if TYPE_CHECKING:
     from .mpcm_addon.bake import BakeSettings
     from .mpcm_addon.constraints import ConstraintSettings
@@ -202,6 +204,7 @@ class MPCM_PG_settings(PropertyGroup):
         ),
         default=0.02, min=1e-4, soft_max=0.2, precision=3, step=0.1,
     )
+    live: PointerProperty(type=MPCM_PG_live, name="Live Preview")
     last_report: StringProperty(
         name="Last Bake",
         description="Summary of the last bake (JSON), shown in the sidebar",
@@ -481,7 +484,7 @@ def to_settings(pg: MPCM_PG_settings, obj: Object | None = None) -> "BakeSetting
 # Registration
 
 POSE_BONE_PROPERTIES = ("mpcm_weight", "mpcm_contact", "mpcm_contact_frames", "mpcm_radius")
-classes = (MPCM_PG_push, MPCM_PG_settings)
+classes = (MPCM_PG_push, MPCM_PG_live, MPCM_PG_settings)
 
 
 def register() -> None:

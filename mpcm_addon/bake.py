@@ -114,6 +114,38 @@ def dof_weights(skeleton: Skeleton, layout: DofLayout, settings: BakeSettings) -
     return by_bone[layout.bone_of_dof]
 
 
+def online_parts(
+    skeleton: Skeleton,
+    motion: Motion,
+    rot_bones,
+    loc_bones,
+    settings: BakeSettings,
+    baseline: bool = True,
+) -> tuple[DofLayout, Provider, DiscreteBundles, list[OnlineStepper]]:
+    """The online loop's pieces for ``motion`` (already validated settings): the DOF
+    layout, the provider of the capture's DOFs, the bundles and the steppers.
+
+    The steppers are the result's first (MPCM or baseline, per ``settings.mode``) and,
+    with ``baseline`` in MPCM mode, the baseline last. The batch bake and the live
+    preview (``live.LiveSession``) build from this one place.
+    """
+    layout = DofLayout.fit(motion, rot_bones, loc_bones)
+    reference_dofs = layout.encode(motion)
+    speed = settings.speed if settings.speed_curve is None else np.asarray(settings.speed_curve, dtype=np.float64)
+    provider = Provider(reference_dofs, motion.fps, speed, frames=int(settings.extend) or None)
+    dt = 1.0 / motion.fps
+    bundles = DiscreteBundles.build(
+        dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping)
+    )
+    steppers = []
+    if settings.mode == "mpcm":
+        matcher = Matcher(bundles, dt, settings.solver, int(settings.iterations), settings.velocity_weight)
+        steppers.append(OnlineStepper(bundles, matcher, "mpcm"))
+    if baseline or settings.mode == "baseline":
+        steppers.append(OnlineStepper(bundles, None, "baseline"))
+    return layout, provider, bundles, steppers
+
+
 def bake_iter(
     skeleton: Skeleton,
     motion: Motion,
@@ -133,18 +165,7 @@ def bake_iter(
         graph, walk = _extend(skeleton, motion, rot_bones, loc_bones, settings)
         motion = walk.motion  # the plain motion graph's walk is what the bake now plays
         constraint_settings = _walk_constraints(settings.constraints, walk.frames)
-    layout = DofLayout.fit(motion, rot_bones, loc_bones)
-    reference_dofs = layout.encode(motion)
-    speed = settings.speed if settings.speed_curve is None else np.asarray(settings.speed_curve, dtype=np.float64)
-    provider = Provider(reference_dofs, motion.fps, speed, frames=int(settings.extend) or None)
-    dt = 1.0 / motion.fps
-    bundles = DiscreteBundles.build(
-        dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping)
-    )
-    steppers = [OnlineStepper(bundles, None, "baseline")]
-    if settings.mode == "mpcm":
-        matcher = Matcher(bundles, dt, settings.solver, int(settings.iterations), settings.velocity_weight)
-        steppers.insert(0, OnlineStepper(bundles, matcher, "mpcm"))
+    layout, provider, bundles, steppers = online_parts(skeleton, motion, rot_bones, loc_bones, settings)
     env = None
     if constraint_settings.active or obstacles:
         try:

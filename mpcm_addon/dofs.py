@@ -84,6 +84,14 @@ class DofLayout:
         out[:, split:] = (motion.locs[:, self.loc_bones] - self.ref_loc).reshape(frames, -1)
         return out
 
+    def decode_pose(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One pose's animated channels from DOF values ``x`` ``(n,)``: rotations ``(R, 4)``
+        of ``rot_bones`` and locations ``(L, 3)`` of ``loc_bones`` (the per-frame path of
+        :meth:`decode`, without a whole-skeleton template)."""
+        split = 3 * len(self.rot_bones)
+        rel = swing_twist_to_quat(x[:split].reshape(-1, 3), self.basis)
+        return quat_multiply(self.ref_quat, rel), x[split:].reshape(-1, 3) + self.ref_loc
+
     def decode(self, dofs: np.ndarray, template: Motion) -> Motion:
         """Motion whose animated channels come from ``dofs`` and the rest from ``template``.
 

@@ -343,8 +343,21 @@ class Environment:
                 f[collide] = k_col * np.maximum(depth, 0.0)[:, None] * g.normals
             if push.any():
                 f[push] = push_force
-            out.append(np.einsum("kin,ki,kn->n", g.jac, f, g.falloff) * self.column_scale)
+            out.append(self.dof_forces(g.jac, f, g.falloff))
         return out
+
+    def dof_forces(self, jac: np.ndarray, forces: np.ndarray, falloff: np.ndarray) -> np.ndarray:
+        """DOF forces ``(n,)`` of Cartesian ``forces`` ``(k, 3)`` at points with Jacobian
+        ``jac`` ``(k, 3, n)``: the weighted Jacobian transpose, ``falloff`` ``(k, n)``."""
+        return np.einsum("kin,ki,kn->n", jac, forces, falloff) * self.column_scale
+
+    def push_forces(self, pos: np.ndarray, bones: np.ndarray, forces: np.ndarray) -> np.ndarray:
+        """DOF forces ``(n,)`` of pushes ``forces`` ``(k, 3)`` on the heads of ``bones`` ``(k,)``
+        in the pose of DOF values ``pos`` ``(n,)``: the batch bake's push path, for callers
+        that push outside its loop (the live preview)."""
+        world, axes, pivots = self.kin.frame(pos)
+        jac = self.kin.jacobian(world[bones, :3, 3], bones, axes, pivots)
+        return self.dof_forces(jac, forces, self.kin.falloff(bones, self.jac_mult))
 
     def rate(self, t: int, perturbation: np.ndarray) -> float:
         """Time-stamp speed factor in [0, 1]: waits while a pushed point is far off the capture."""

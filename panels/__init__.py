@@ -2,6 +2,7 @@
 
 import bpy
 
+from .live import VIEW3D_PT_mpcm_live
 from .sidebar import (
     MPCM_UL_pushes,
     VIEW3D_PT_mpcm,
@@ -21,6 +22,7 @@ classes = (
     VIEW3D_PT_mpcm_pushes,
     VIEW3D_PT_mpcm_bone,
     VIEW3D_PT_mpcm_results,
+    VIEW3D_PT_mpcm_live,
 )
 
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -1,0 +1,126 @@
+"""Live preview: the online stepper drives one pose per frame while the host plays.
+
+A :class:`LiveSession` is built from the same inputs as a bake and from the same
+pieces (``bake.online_parts``): the DOF layout, the provider, the bundles and one
+stepper (MPCM or baseline, as the settings say). It precomputes the observation of
+every output frame once, so a frame costs one stepper step and one pose decode.
+
+``step(frame)`` returns the pose of that frame. Sequential frames step the bundles; a
+few skipped frames (playback drops frames to keep time) are stepped through; any other
+jump (scrubbing back, or far ahead) re-seeds the bundles on the capture at that frame,
+so a scrubbed pose is the capture's own and playing on from there is smooth again.
+
+Pushes are Cartesian forces on bone heads, spread over the chain by the batch bake's
+weighted Jacobian transpose (``Environment.push_forces``). They act on the stepper's
+perturbation state, so a held push deflects the chain (heavier bundles further and
+for longer) and a released one recovers with the bundles' own dynamics.
+
+The live preview plays the capture as it is: a motion graph (extend, turn, path),
+ground, footskate, obstacles and the settings' keyframed pushes are the bake's alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Iterable
+
+import numpy as np
+
+from .bake import BakeSettings, online_parts
+from .constraints import ConstraintSettings
+from .environment import Environment
+from .skeleton import Motion, Skeleton
+
+MAX_CATCH_UP = 4  # frames a forward jump may skip and still be stepped through
+
+
+@dataclass
+class LivePose:
+    """One frame's animated channels, in the bone order of the session."""
+
+    quats: np.ndarray  # (R, 4) scalar-last rotations of ``LiveSession.rot_bones``
+    locs: np.ndarray  # (L, 3) locations of ``LiveSession.loc_bones``
+    source_frame: int  # capture frame nearest the frame's time stamp
+    reseeded: bool  # the bundles were re-seeded on the capture at this frame
+
+
+class LiveSession:
+    """Online MPCM for one armature, one frame at a time (see the module docstring)."""
+
+    def __init__(
+        self,
+        skeleton: Skeleton,
+        motion: Motion,
+        rot_bones,
+        loc_bones,
+        settings: BakeSettings,
+        max_catch_up: int = MAX_CATCH_UP,
+    ) -> None:
+        # Only the Jacobian weights of the constraints shape a live push.
+        jacobian = ConstraintSettings(jacobian_weights=dict(settings.constraints.jacobian_weights))
+        settings = replace(settings, extend=0, turn=0.0, path=None, constraints=jacobian)
+        settings.validate(skeleton.names)
+        layout, provider, bundles, steppers = online_parts(
+            skeleton, motion, rot_bones, loc_bones, settings, baseline=False)
+        self.layout = layout
+        self.stepper = steppers[0]
+        stamps = provider.time_stamps()
+        self.obs = provider.observe(stamps)  # (T, 2, n): value and velocity per output frame
+        self.source_frames = np.clip(np.rint(stamps).astype(np.int64), 0, motion.frame_count - 1)
+        self.env = Environment(skeleton, layout, motion, jacobian, None, bundles.weights)
+        self.max_catch_up = int(max_catch_up)
+        self._index = {name: i for i, name in enumerate(skeleton.names)}
+        self._last: int | None = None
+        self._pose: LivePose | None = None
+
+    @property
+    def rot_bones(self) -> np.ndarray:
+        return self.layout.rot_bones
+
+    @property
+    def loc_bones(self) -> np.ndarray:
+        return self.layout.loc_bones
+
+    @property
+    def frame_count(self) -> int:
+        """Output frames with their own observation; later frames hold the last one."""
+        return len(self.obs)
+
+    def bone_index(self, name: str) -> int | None:
+        """Skeleton index of bone ``name``, or ``None`` if the skeleton has no such bone."""
+        return self._index.get(name)
+
+    def reset(self) -> None:
+        """Forget the running state: the next :meth:`step` re-seeds."""
+        self._last = None
+        self._pose = None
+
+    def step(self, frame: int, pushes: Iterable[tuple[int, np.ndarray]] = ()) -> LivePose:
+        """The pose at output ``frame`` (0-based; outside the clip the ends hold).
+
+        ``pushes`` are ``(bone index, force (3,))`` pairs in the skeleton's space, in
+        bundle weight x length / s^2, held for the frames stepped now.
+        """
+        t = int(frame)
+        gap = None if self._last is None else t - self._last
+        if gap == 0 and self._pose is not None:
+            return self._pose  # the same frame evaluated again: time did not move
+        reseeded = gap is None or gap < 0 or gap > self.max_catch_up
+        if reseeded:
+            self.stepper.reset(self._observation(t))
+        else:
+            pushes = list(pushes)
+            bones = np.array([b for b, _ in pushes], dtype=np.int64)
+            forces = np.array([f for _, f in pushes], dtype=np.float64).reshape(-1, 3)
+            for k in range(self._last + 1, t + 1):
+                now, target = self._observation(k - 1), self._observation(k)
+                force = self.env.push_forces(target[0], bones, forces) if len(bones) else None
+                self.stepper.step(now, target, force)
+        self._last = t
+        quats, locs = self.layout.decode_pose(self.stepper.state[0])
+        source = int(self.source_frames[min(max(t, 0), len(self.obs) - 1)])
+        self._pose = LivePose(quats, locs, source, reseeded)
+        return self._pose
+
+    def _observation(self, t: int) -> np.ndarray:
+        return self.obs[min(max(t, 0), len(self.obs) - 1)]
