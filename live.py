@@ -1,7 +1,8 @@
 """Live Preview: the engine's online stepper drives an armature's pose during playback.
 
 Turning ``scene.mpcm.live.enabled`` on builds an engine ``LiveSession`` for the active
-armature's action (the scene's MPCM settings, as a bake would use them) and adds one
+armature's action (the scene's MPCM settings and obstacles, as a bake would use them;
+see ``mpcm_addon/live.py`` for what only the bake does) and adds one
 ``frame_change_post`` handler. On every frame change the handler steps the session
 and writes the pose in bulk through ``bridge.PoseWriter``; a push object (an Empty,
 say) shoves a bone with ``strength x`` its displacement from its anchor, so dragging it
@@ -101,12 +102,15 @@ def start(scene: Scene, obj: Object | None) -> None:
     from . import bridge
     from .mpcm_addon.bake import SettingsError
     from .mpcm_addon.live import LiveSession
-    from .properties import to_settings
+    from .properties import obstacle_collection, obstacle_objects, to_settings
 
     clip = bridge.read_armature(obj)
     try:
         settings = to_settings(scene.mpcm, obj)
-        session = LiveSession(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, settings)
+        # The obstacles as they stand now (turn live on again after moving them).
+        meshes = obstacle_objects(obstacle_collection(scene), obj)
+        obstacles = bridge.obstacles_from_objects(meshes, obj) if meshes else None
+        session = LiveSession(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, settings, obstacles)
     except SettingsError as ex:
         raise bridge.BridgeError(str(ex)) from None
     live = _Live(obj, clip, session, bridge.PoseWriter(clip))
@@ -279,7 +283,7 @@ class MPCM_PG_live(PropertyGroup):
             "Push force per unit of the push object's displacement from its anchor, "
             "in bundle weight × 1/s²"
         ),
-        default=1000.0, min=0.0, soft_max=10000.0,
+        default=400.0, min=0.0, soft_max=5000.0,
     )
     status: StringProperty(
         name="Status",

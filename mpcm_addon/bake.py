@@ -146,6 +146,26 @@ def online_parts(
     return layout, provider, bundles, steppers
 
 
+def make_environment(
+    skeleton: Skeleton,
+    layout: DofLayout,
+    motion: Motion,
+    constraints: ConstraintSettings,
+    obstacles: list | None,
+    weights: np.ndarray,
+) -> Environment:
+    """The environment of the online loop; constraints that do not fit raise ``SettingsError``."""
+    try:
+        obstacle_set = None
+        if obstacles:
+            from .obstacles import ObstacleSet  # built only when there are obstacles
+
+            obstacle_set = ObstacleSet(obstacles)
+        return Environment(skeleton, layout, motion, constraints, obstacle_set, weights)
+    except (ConstraintError, ContactError) as exc:
+        raise SettingsError(str(exc)) from None
+
+
 def bake_iter(
     skeleton: Skeleton,
     motion: Motion,
@@ -168,15 +188,7 @@ def bake_iter(
     layout, provider, bundles, steppers = online_parts(skeleton, motion, rot_bones, loc_bones, settings)
     env = None
     if constraint_settings.active or obstacles:
-        try:
-            obstacle_set = None
-            if obstacles:
-                from .obstacles import ObstacleSet  # built only when there are obstacles
-
-                obstacle_set = ObstacleSet(obstacles)
-            env = Environment(skeleton, layout, motion, constraint_settings, obstacle_set, bundles.weights)
-        except (ConstraintError, ContactError) as exc:
-            raise SettingsError(str(exc)) from None
+        env = make_environment(skeleton, layout, motion, constraint_settings, obstacles, bundles.weights)
     t1 = time.perf_counter()
     if env is None:
         stamps = provider.time_stamps()

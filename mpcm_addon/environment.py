@@ -168,6 +168,14 @@ class Environment:
         self.geometry: FrameGeometry | None = None
         self.max_frames_waited = int(MAX_WAIT_SECONDS * motion.fps)
 
+    def reset(self) -> None:
+        """Forget the running corrections, as at the first frame (a live preview that
+        re-seeds elsewhere in the clip)."""
+        self.offset[:] = 0.0
+        self.lift = 0.0
+        self.anchors[:] = np.nan
+        self.geometry = None
+
     # --- setup helpers -------------------------------------------------------------
     def _capture_world(self, motion: Motion) -> np.ndarray:
         parts = [self.sk.world_transforms(motion.quats[s:s + FK_CHUNK], motion.locs[s:s + FK_CHUNK])

@@ -10,13 +10,17 @@ few skipped frames (playback drops frames to keep time) are stepped through; any
 jump (scrubbing back, or far ahead) re-seeds the bundles on the capture at that frame,
 so a scrubbed pose is the capture's own and playing on from there is smooth again.
 
-Pushes are Cartesian forces on bone heads, spread over the chain by the batch bake's
-weighted Jacobian transpose (``Environment.push_forces``). They act on the stepper's
-perturbation state, so a held push deflects the chain (heavier bundles further and
-for longer) and a released one recovers with the bundles' own dynamics.
+The environment is the bake's own (``bake.make_environment``): ground, footskate and
+obstacles correct what the matchers track and push back through forces, frame by
+frame as in the batch loop, so without pushes the preview shows what the bake makes.
+Live pushes are Cartesian forces on bone heads, spread over the chain by the batch
+bake's weighted Jacobian transpose (``Environment.push_forces``). They act on the
+stepper's perturbation state, so a held push deflects the chain (heavier bundles
+further and for longer) and a released one recovers with the bundles' own dynamics.
 
-The live preview plays the capture as it is: a motion graph (extend, turn, path),
-ground, footskate, obstacles and the settings' keyframed pushes are the bake's alone.
+What stays the bake's alone: a motion graph (extend, turn, path) and the settings'
+own pushes, whose wait for recovery holds the time stamp, which a preview playing
+by the scene's clock cannot do.
 """
 
 from __future__ import annotations
@@ -26,9 +30,7 @@ from typing import Iterable
 
 import numpy as np
 
-from .bake import BakeSettings, online_parts
-from .constraints import ConstraintSettings
-from .environment import Environment
+from .bake import BakeSettings, make_environment, online_parts
 from .skeleton import Motion, Skeleton
 
 MAX_CATCH_UP = 4  # frames a forward jump may skip and still be stepped through
@@ -54,23 +56,28 @@ class LiveSession:
         rot_bones,
         loc_bones,
         settings: BakeSettings,
+        obstacles: list | None = None,
         max_catch_up: int = MAX_CATCH_UP,
     ) -> None:
-        # Only the Jacobian weights of the constraints shape a live push.
-        jacobian = ConstraintSettings(jacobian_weights=dict(settings.constraints.jacobian_weights))
-        settings = replace(settings, extend=0, turn=0.0, path=None, constraints=jacobian)
+        """``obstacles`` are ``obstacles.MeshObstacle`` in the skeleton's space, as for a bake.
+        Settings that cannot be used raise ``SettingsError``."""
+        constraints = replace(settings.constraints, pushes=[])
+        settings = replace(settings, extend=0, turn=0.0, path=None, constraints=constraints)
         settings.validate(skeleton.names)
         layout, provider, bundles, steppers = online_parts(
             skeleton, motion, rot_bones, loc_bones, settings, baseline=False)
         self.layout = layout
         self.stepper = steppers[0]
-        stamps = provider.time_stamps()
-        self.obs = provider.observe(stamps)  # (T, 2, n): value and velocity per output frame
-        self.source_frames = np.clip(np.rint(stamps).astype(np.int64), 0, motion.frame_count - 1)
-        self.env = Environment(skeleton, layout, motion, jacobian, None, bundles.weights)
+        self.stamps = provider.time_stamps()
+        self.obs = provider.observe(self.stamps)  # (T, 2, n): value and velocity per output frame
+        self.source_frames = np.clip(np.rint(self.stamps).astype(np.int64), 0, motion.frame_count - 1)
+        # The environment serves the push path always and corrects the targets when asked to.
+        self.env = make_environment(skeleton, layout, motion, constraints, obstacles, bundles.weights)
+        self.constrained = constraints.active or bool(obstacles)
         self.max_catch_up = int(max_catch_up)
         self._index = {name: i for i, name in enumerate(skeleton.names)}
         self._last: int | None = None
+        self._now: np.ndarray | None = None  # the (corrected) observation of the last frame
         self._pose: LivePose | None = None
 
     @property
@@ -107,20 +114,34 @@ class LiveSession:
             return self._pose  # the same frame evaluated again: time did not move
         reseeded = gap is None or gap < 0 or gap > self.max_catch_up
         if reseeded:
-            self.stepper.reset(self._observation(t))
+            self.env.reset()
+            self._now = self._target(t)
+            self.stepper.reset(self._now)
         else:
             pushes = list(pushes)
             bones = np.array([b for b, _ in pushes], dtype=np.int64)
             forces = np.array([f for _, f in pushes], dtype=np.float64).reshape(-1, 3)
             for k in range(self._last + 1, t + 1):
-                now, target = self._observation(k - 1), self._observation(k)
-                force = self.env.push_forces(target[0], bones, forces) if len(bones) else None
-                self.stepper.step(now, target, force)
+                self._advance(k, bones, forces)
         self._last = t
         quats, locs = self.layout.decode_pose(self.stepper.state[0])
         source = int(self.source_frames[min(max(t, 0), len(self.obs) - 1)])
         self._pose = LivePose(quats, locs, source, reseeded)
         return self._pose
 
-    def _observation(self, t: int) -> np.ndarray:
-        return self.obs[min(max(t, 0), len(self.obs) - 1)]
+    def _target(self, t: int) -> np.ndarray:
+        """The observation of output frame ``t``, corrected by the environment if it acts."""
+        k = min(max(t, 0), len(self.obs) - 1)
+        if not self.constrained:
+            return self.obs[k]
+        return self.env.target(t, float(self.stamps[k]), self.obs[k])
+
+    def _advance(self, t: int, bones: np.ndarray, forces: np.ndarray) -> None:
+        """One frame of the batch bake's online loop, plus the live pushes."""
+        target = self._target(t)
+        force = self.env.forces(t, [self.stepper.perturbation])[0] if self.constrained else None
+        if len(bones):
+            push = self.env.push_forces(target[0], bones, forces)
+            force = push if force is None else force + push
+        self.stepper.step(self._now, target, force)
+        self._now = target
