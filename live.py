@@ -38,12 +38,12 @@ STATUS_PREFIX = "MPCM live preview"
 class _Live:
     """One scene's running preview: the engine session and what it drives."""
 
-    __slots__ = ("armature", "armature_uid", "action", "frame_start", "session", "writer", "anchor",
-                 "anchor_object", "push_warning")
+    __slots__ = ("armature", "armature_uid", "action", "action_uid", "frame_start", "session", "writer",
+                 "anchor", "anchor_object", "push_warning")
 
     def __init__(self, obj: Object, clip, session, writer) -> None:
         self.armature, self.armature_uid = obj.name, obj.session_uid
-        self.action = clip.action.name
+        self.action, self.action_uid = clip.action.name, clip.action.session_uid
         self.frame_start = clip.frame_start
         self.session, self.writer = session, writer
         self.anchor = None  # world position of the push object when anchored
@@ -79,8 +79,18 @@ def driven_armature(scene: Scene) -> Object | None:
     live = _sessions.get(scene.session_uid) if is_live(scene) else None
     if live is None:
         return None
+    return _find_armature(live)
+
+
+def _find_armature(live: "_Live") -> Object | None:
+    """The driven armature by name, or by ``session_uid`` after a rename (then the name follows)."""
     obj = bpy.data.objects.get(live.armature)
-    return obj if obj is not None and obj.session_uid == live.armature_uid else None
+    if obj is not None and obj.session_uid == live.armature_uid:
+        return obj
+    obj = next((o for o in bpy.data.objects if o.session_uid == live.armature_uid), None)
+    if obj is not None:
+        live.armature = obj.name
+    return obj
 
 
 def _say(scene: Scene, message: str) -> None:
@@ -129,8 +139,8 @@ def stop(scene: Scene, message: str = "") -> None:
     if not _sessions and _handler_installed():
         bpy.app.handlers.frame_change_post.remove(on_frame_change)
     if live is not None:
-        obj = bpy.data.objects.get(live.armature)
-        if obj is not None and obj.session_uid == live.armature_uid:
+        obj = _find_armature(live)
+        if obj is not None:
             obj.update_tag(refresh={'TIME'})  # the action's pose comes back on the next update
     _say(scene, message)
 
@@ -138,9 +148,8 @@ def stop(scene: Scene, message: str = "") -> None:
 def stop_all() -> None:
     """Stop every live preview and remove the handler (add-on unregister)."""
     for uid in list(_sessions):
-        live = _sessions.pop(uid)
-        obj = bpy.data.objects.get(live.armature)
-        if obj is not None and obj.session_uid == live.armature_uid:
+        obj = _find_armature(_sessions.pop(uid))
+        if obj is not None:
             obj.update_tag(refresh={'TIME'})
     while _handler_installed():
         bpy.app.handlers.frame_change_post.remove(on_frame_change)
@@ -169,14 +178,14 @@ class _Gone(Exception):
 
 
 def _armature(live: _Live) -> Object:
-    obj = bpy.data.objects.get(live.armature)
-    if obj is None or obj.session_uid != live.armature_uid or obj.type != 'ARMATURE' or obj.pose is None:
+    obj = _find_armature(live)
+    if obj is None or obj.type != 'ARMATURE' or obj.pose is None:
         raise _Gone(f"armature '{live.armature}' is gone; live preview turned off")
     anim = obj.animation_data
     action = anim.action if anim is not None else None
     if action is None:
         raise _Gone(f"armature '{live.armature}' lost its action '{live.action}'; live preview turned off")
-    if action.name != live.action:
+    if action.session_uid != live.action_uid:
         raise _Gone(f"armature '{live.armature}' now plays '{action.name}', not '{live.action}'; "
                     "turn live preview on again to follow it")
     return obj

@@ -1,4 +1,4 @@
-"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling] [constraints] [motion_graph]``.
+"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling] [constraints] [motion_graph] [live]``.
 
 Prints tables with the figures the issues ask for; tests check behaviour, this
 checks speed and memory. Real clips are read from ../shared/mocap.
@@ -308,8 +308,137 @@ def mg_transition_frames(fps: float) -> int:
     return max(2, int(round(TRANSITION_SECONDS * fps)))
 
 
+LIVE_TARGET_FPS = 120.0
+
+
+def _live_rigs(tmp: Path):
+    """(label, build) of the rigs the live section times; each build returns the armature."""
+    import bpy
+
+    from mpcm.sample_scenes.generated import write_demo_scene
+
+    def demo():
+        # The demo rig for now; swap in the final sample human's scene builder here.
+        write_demo_scene(tmp / "demo.blend")
+        return bpy.data.objects["DemoRig"]
+
+    rigs = [("demo rig, sample_scenes.generated.write_demo_scene", demo)]
+    walk = MOCAP / "cmu" / "12_01_walk.bvh"
+    if walk.exists():
+        def human():
+            import addon_utils
+
+            bpy.ops.wm.read_factory_settings(use_empty=True)
+            addon_utils.enable("io_anim_bvh", default_set=False)
+            bpy.ops.import_anim.bvh(filepath=str(walk), update_scene_fps=True, update_scene_duration=True)
+            return bpy.context.active_object
+
+        rigs.append(("CMU 12_01 walk, a captured human (shared/mocap)", human))
+    else:
+        print(f"CMU 12_01 walk: skipped ({walk} absent)")
+    return rigs
+
+
+def live() -> None:
+    print(f"\n== Live preview: frames per second of the per-frame work (target >= {LIVE_TARGET_FPS:.0f} fps) ==")
+    import tempfile
+
+    from mpcm_cli import load_package
+
+    package = load_package()
+    package.register()
+    try:
+        import bpy
+
+        from mpcm import live as live_mode
+
+        with tempfile.TemporaryDirectory() as tmp:
+            for label, build in _live_rigs(Path(tmp)):
+                rig = build()
+                _live_rows(bpy, live_mode, label, rig)
+    finally:
+        package.unregister()
+
+
+def _live_rows(bpy, live_mode, label: str, rig) -> None:
+    scene = bpy.context.scene
+    bpy.context.view_layer.objects.active = rig
+    first, last = (int(round(f)) for f in rig.animation_data.action.frame_range)
+    frames = range(first + 1, last + 1)
+    settings = scene.mpcm.live
+
+    def best_fps(run, repeats: int = 3) -> float:
+        best = float("inf")
+        for _ in range(repeats):
+            scene.frame_set(first)
+            if settings.enabled:  # re-seed at the first frame, then time sequential playback
+                settings.enabled = False
+                settings.enabled = True
+            start = time.perf_counter()
+            run()
+            best = min(best, time.perf_counter() - start)
+        return len(frames) / best
+
+    def playback() -> None:
+        for frame in frames:
+            scene.frame_set(frame)
+
+    off = best_fps(playback)
+    settings.enabled = True
+    if not settings.enabled:
+        print(f"{label}: live preview did not start: {settings.status}")
+        return
+    on = best_fps(playback)
+    live = live_mode._sessions[scene.session_uid]
+    session, writer = live.session, live.writer
+
+    def handler_only() -> None:
+        for frame in frames:
+            scene.frame_current = frame  # no depsgraph: the handler's own work
+            live_mode.on_frame_change(scene)
+
+    def engine_only() -> None:
+        for frame in frames:
+            session.step(frame - first)
+
+    handler = best_fps(handler_only)
+    engine = best_fps(engine_only)
+    # A push held all along: an Empty dragged 0.2 from its anchor, pushing the first hand bone.
+    empty = bpy.data.objects.new("Pusher", None)
+    scene.collection.objects.link(empty)
+    hand = next((pb.name for pb in rig.pose.bones if "hand" in pb.name.lower() or "forearm" in pb.name.lower()),
+                rig.pose.bones[-1].name)
+    settings.push_object, settings.push_bone = empty, hand
+
+    def pushed_playback() -> None:
+        empty.location.x = 0.0
+        live_mode.reanchor(scene)
+        empty.location.x = 0.2
+        playback()
+
+    pushed = best_fps(pushed_playback)
+    settings.enabled = False
+    dofs = session.layout.size
+    print(f"\n{label}: {len(rig.pose.bones)} bones, {dofs} DOFs, {len(frames)} sequential frames at "
+          f"{scene.render.fps / scene.render.fps_base:.0f} fps; environment "
+          f"{'on' if session.constrained else 'off'} (ground '{scene.mpcm.ground}'), {writer.bone_count} bones written")
+    print(f"  {'per-frame work':<68} | {'fps':>8} | {'ms/frame':>8}")
+    rows = (
+        ("scene.frame_set, live off (Blender's animation system alone)", off),
+        ("scene.frame_set, live on (engine step + bpy pose write + depsgraph)", on),
+        (f"scene.frame_set, live on, push held on '{hand}'", pushed),
+        ("handler alone, no depsgraph (engine step + bpy pose write)", handler),
+        ("engine step alone (LiveSession.step)", engine),
+    )
+    for name, fps in rows:
+        print(f"  {name:<68} | {fps:8.0f} | {1000.0 / fps:8.3f}")
+    worst = min(on, pushed)
+    print(f"  live playback incl. push: {worst:.0f} fps; target >= {LIVE_TARGET_FPS:.0f} fps: "
+          f"{verdict(worst >= LIVE_TARGET_FPS)}; live adds {1000.0 / on - 1000.0 / off:.3f} ms per frame")
+
+
 SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
-            "motion_graph": motion_graph}
+            "motion_graph": motion_graph, "live": live}
 
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "_scale":

@@ -154,6 +154,8 @@ def test_unregister_with_live_on_removes_everything():
         demo_rig()
         scene.mpcm.live.enabled = True
         assert len(package_handlers()) == 1
+        for name in ("VIEW3D_PT_mpcm_live", "MPCM_OT_live_reanchor"):
+            assert hasattr(bpy.types, name), name
     finally:
         module.unregister()
     assert package_handlers() == []
@@ -338,6 +340,20 @@ def test_deleting_the_armature_while_live_turns_it_off(ext):
     assert "gone" in scene.mpcm.live.status
     assert package_handlers() == []
     scene.frame_set(7)  # playback goes on without the preview
+
+
+def test_renaming_the_armature_or_action_keeps_live_on(ext):
+    scene = bpy.context.scene
+    rig = demo_rig()
+    clip, result = batch_bake(ext, rig)
+    scene.mpcm.live.enabled = True
+    play(scene, range(2, 6))
+    rig.name = "Renamed"
+    rig.animation_data.action.name = "RenamedWalk"
+    play(scene, range(6, 12))
+    assert scene.mpcm.live.enabled, scene.mpcm.live.status
+    shown = heads(rig, clip.bone_names)
+    np.testing.assert_allclose(shown, engine_heads(clip, result.motion, 10), atol=2e-4)
 
 
 def test_deleting_the_action_while_live_turns_it_off(ext):
