@@ -74,6 +74,12 @@ def is_live(scene: Scene) -> bool:
     return scene.session_uid in _sessions
 
 
+def session(scene: Scene):
+    """The engine ``LiveSession`` running in ``scene``, or ``None`` (benchmarks and tests)."""
+    live = _sessions.get(scene.session_uid) if is_live(scene) else None
+    return live.session if live is not None else None
+
+
 def driven_armature(scene: Scene) -> Object | None:
     """The armature ``scene``'s live preview drives, if one runs and it still exists."""
     live = _sessions.get(scene.session_uid) if is_live(scene) else None

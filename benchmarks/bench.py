@@ -389,8 +389,6 @@ def _live_rows(bpy, live_mode, label: str, rig) -> None:
         print(f"{label}: live preview did not start: {settings.status}")
         return
     on = best_fps(playback)
-    live = live_mode._sessions[scene.session_uid]
-    session, writer = live.session, live.writer
 
     def handler_only() -> None:
         for frame in frames:
@@ -398,6 +396,7 @@ def _live_rows(bpy, live_mode, label: str, rig) -> None:
             live_mode.on_frame_change(scene)
 
     def engine_only() -> None:
+        session = live_mode.session(scene)
         for frame in frames:
             session.step(frame - first)
 
@@ -417,11 +416,11 @@ def _live_rows(bpy, live_mode, label: str, rig) -> None:
         playback()
 
     pushed = best_fps(pushed_playback)
+    session = live_mode.session(scene)
     settings.enabled = False
-    dofs = session.layout.size
-    print(f"\n{label}: {len(rig.pose.bones)} bones, {dofs} DOFs, {len(frames)} sequential frames at "
-          f"{scene.render.fps / scene.render.fps_base:.0f} fps; environment "
-          f"{'on' if session.constrained else 'off'} (ground '{scene.mpcm.ground}'), {writer.bone_count} bones written")
+    print(f"\n{label}: {len(rig.pose.bones)} bones, {session.layout.size} DOFs, {len(frames)} sequential frames "
+          f"at {scene.render.fps / scene.render.fps_base:.0f} fps; environment "
+          f"{'on' if session.constrained else 'off'} (ground '{scene.mpcm.ground}'), default settings")
     print(f"  {'per-frame work':<68} | {'fps':>8} | {'ms/frame':>8}")
     rows = (
         ("scene.frame_set, live off (Blender's animation system alone)", off),

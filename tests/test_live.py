@@ -44,6 +44,37 @@ def demo_rig(rotate_mode: str = 'NATIVE') -> bpy.types.Object:
     return rig
 
 
+def axis_angle_rig() -> bpy.types.Object:
+    """The demo walk re-keyed in axis-angle (the BVH importer has no such mode)."""
+    from bpy_extras import anim_utils
+
+    from mpcm import bridge
+
+    rig = demo_rig('QUATERNION')
+    clip = bridge.read_armature(rig)
+    action = bpy.data.actions.new("AxisAngleWalk")
+    slot = action.slots.new(id_type='OBJECT', name=rig.name)
+    bag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
+    frames = clip.frame_start + np.arange(clip.frame_count)
+    linear = bridge._linear_enum()
+    rest = np.tile([0.0, 0.0, 1.0, 0.0], (clip.frame_count, 1))
+    channels = [(b, "rotation_axis_angle", bridge.pose_rotation_values("AXIS_ANGLE", clip.motion.quats[:, b], rest))
+                for b in clip.rot_bones]
+    channels += [(b, "location", clip.motion.locs[:, b]) for b in clip.loc_bones]
+    for bone, prop, values in channels:
+        name = clip.bone_names[bone]
+        for index in range(values.shape[1]):
+            bridge._write_keys(bag.fcurves.new(bridge.bone_path(name, prop), index=index), frames, values[:, index],
+                               linear)
+    for b in clip.rot_bones:
+        rig.pose.bones[clip.bone_names[b]].rotation_mode = 'AXIS_ANGLE'
+    rig.animation_data.action = action
+    if rig.animation_data.action_slot != slot:
+        rig.animation_data.action_slot = slot
+    bpy.context.scene.frame_set(1)
+    return rig
+
+
 def package_handlers() -> list[tuple[str, object]]:
     """Every function of the package in any ``bpy.app.handlers`` list."""
     found = []
@@ -196,11 +227,13 @@ def test_a_file_load_drops_the_preview(ext):
 # Playback
 
 
-@pytest.mark.parametrize("rotate_mode", ['NATIVE', 'QUATERNION', 'XYZ'])
+@pytest.mark.parametrize("rotate_mode", ['NATIVE', 'QUATERNION', 'XYZ', 'AXIS_ANGLE'])
 def test_playback_follows_the_stepper(ext, rotate_mode):
-    """Sequential frames show the batch bake's poses, smooth through the pop; the source is untouched."""
+    """Sequential frames show the batch bake's poses, smooth through the pop, in every
+    rotation mode; the source is untouched."""
     scene = bpy.context.scene
-    rig = demo_rig(rotate_mode)
+    rig = axis_angle_rig() if rotate_mode == 'AXIS_ANGLE' else demo_rig(rotate_mode)
+    assert {pb.rotation_mode for pb in rig.pose.bones} == {'ZXY' if rotate_mode == 'NATIVE' else rotate_mode}
     clip, result = batch_bake(ext, rig)
     names = clip.bone_names
     size = clip.skeleton.size()
