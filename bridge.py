@@ -163,6 +163,17 @@ def _to_quats(mode: str, values: np.ndarray) -> np.ndarray:
     return quat_from_euler(values[..., _euler_order(mode)], mode.lower())
 
 
+def _ensure_channelbag(action: Action, slot: ActionSlot) -> ActionChannelbag:
+    """The channelbag of ``slot`` in the action's first keyframe strip, created if missing."""
+    ensure = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)  # Blender 5.0+
+    if ensure is not None:
+        return ensure(action, slot)
+    # Blender 4.5's anim_utils has no public helper: the same layer -> strip -> channelbag steps.
+    layer = action.layers[0] if action.layers else action.layers.new("Layer")
+    strip = layer.strips[0] if layer.strips else layer.strips.new(type='KEYFRAME')
+    return strip.channelbag(slot, ensure=True)
+
+
 def _fcurve_lookup(channelbag: ActionChannelbag) -> dict[tuple[str, int], FCurve]:
     # Muted curves do not animate anything, so they are read as absent.
     return {(fc.data_path, fc.array_index): fc for fc in channelbag.fcurves if not fc.mute}
@@ -449,7 +460,7 @@ def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action
     action = bpy.data.actions.new(source.name + SUFFIX)
     try:
         slot = action.slots.new(id_type='OBJECT', name=clip.obj.name)
-        channelbag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
+        channelbag = _ensure_channelbag(action, slot)
         groups: dict[str, bpy.types.ActionGroup] = {}
         linear = _linear_enum()
 
