@@ -1,4 +1,4 @@
-"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling] [constraints] [motion_graph]``.
+"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling] [constraints] [motion_graph] [extension_build]``.
 
 Prints tables with the figures the issues ask for; tests check behaviour, this
 checks speed and memory. Real clips are read from ../shared/mocap.
@@ -308,8 +308,33 @@ def mg_transition_frames(fps: float) -> int:
     return max(2, int(round(TRANSITION_SECONDS * fps)))
 
 
+def extension_build() -> None:
+    print("\n== Extension build: ./mpcm build, all four platforms (tools/build_extension.py) ==")
+    import tempfile
+
+    sys.path.insert(0, str(ROOT / "tools"))
+    import build_extension as builder
+
+    cache = ROOT / "build" / "wheels"
+    cached = sorted(p.parent.name for p in cache.glob("*/scipy-*.whl"))
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        try:
+            built = builder.build(list(builder.PLATFORM_TAGS), Path(out), cache)
+        except builder.BuildError as error:
+            print(f"skipped ({error})")
+            return
+        seconds = time.perf_counter() - start
+    print(f"{'platform':12s} {'zip MiB':>8s}")
+    for item in built:
+        print(f"{item.platform:12s} {item.size / 2**20:8.1f}")
+    print(f"build + validate + check, 4 zips: {seconds:.1f} s "
+          f"(wheels cached beforehand: {', '.join(cached) or 'none, so this includes the downloads'})")
+
+
 SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
             "motion_graph": motion_graph}
+SECTIONS["extension_build"] = extension_build
 
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "_scale":

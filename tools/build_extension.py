@@ -144,7 +144,7 @@ def check_numpy_compatible(wheel: Path, numpy_version: str) -> str:
         metadata_name = next(n for n in archive.namelist() if n.endswith(".dist-info/METADATA"))
         metadata = archive.read(metadata_name).decode("utf-8")
     requirement = next((m.group(1).strip() for m in re.finditer(
-        r"^Requires-Dist:\s*numpy\s*([^;\n]*)", metadata, re.MULTILINE)), "")
+        r"^Requires-Dist:\s*numpy(?![\w.-])\s*([^;\n]*)", metadata, re.MULTILINE)), "")
     requirement = requirement.strip("()")
     if not _satisfies(numpy_version, requirement):
         raise BuildError(f"{wheel.name} needs numpy {requirement}, but Blender ships numpy {numpy_version}")
