@@ -9,6 +9,7 @@ is not confused with the source tree this test session imported.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -24,8 +25,24 @@ PROBE = Path(__file__).with_name("install_probe.py")
 DOWNLOAD_FAILED = 3  # build_extension.py's exit code when a wheel cannot be fetched
 PACKAGE_SUFFIX = ".mpcm"
 
-sys.path.insert(0, str(BUILD.parent))
-import build_extension  # noqa: E402  (the dev script, imported for its checks)
+
+def _load_build_script():
+    """The dev script as a module, for its checks (it is not part of any package)."""
+    spec = importlib.util.spec_from_file_location("build_extension", BUILD)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+build_extension = _load_build_script()
+
+
+def index_reachable() -> bool:
+    """Whether pip can list SciPy's releases from the configured package index."""
+    run = subprocess.run([sys.executable, "-m", "pip", "index", "versions", "scipy",
+                          "--disable-pip-version-check"], capture_output=True, text=True, timeout=300)
+    return run.returncode == 0 and "scipy" in run.stdout
 
 
 def run_build(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
@@ -37,8 +54,8 @@ def run_build(*args: str, env: dict | None = None) -> subprocess.CompletedProces
 def linux_zip(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("dist")
     run = run_build("--platform", "linux-x64", "--output-dir", str(out))
-    if run.returncode == DOWNLOAD_FAILED:
-        pytest.skip(f"PyPI unreachable, no cached SciPy wheel: {run.stderr.strip()}")
+    if run.returncode == DOWNLOAD_FAILED and not index_reachable():
+        pytest.skip(f"PyPI unreachable and no cached SciPy wheel: {run.stderr.strip()}")
     assert run.returncode == 0, run.stderr
     zips = sorted(out.glob("*.zip"))
     assert [z.name for z in zips] == ["mpcm-0.1.0-linux_x64.zip"], run.stdout
