@@ -86,6 +86,11 @@ def action_fingerprint(action) -> dict:
     return {"sha256": digest.hexdigest(), "fcurves": curves, "keys": keys}
 
 
+def _module_of(function) -> str:
+    """The module a handler comes from (functools.partial keeps it on ``func``)."""
+    return getattr(function, "__module__", None) or getattr(getattr(function, "func", None), "__module__", "") or ""
+
+
 def package_leftovers(package: str) -> dict:
     """What of ``package`` is still registered with Blender."""
     import bpy
@@ -100,7 +105,7 @@ def package_leftovers(package: str) -> dict:
         for kind in dir(bpy.app.handlers) if not kind.startswith("_")
         if isinstance(functions := getattr(bpy.app.handlers, kind), list)
         for fn in functions
-        if getattr(fn, "__module__", "") and fn.__module__.startswith(package)
+        if _module_of(fn).startswith(package)
     )
     pose_bone = sorted(n for n in dir(bpy.types.PoseBone) if n.startswith("mpcm"))
     pose_bone += sorted(p.identifier for p in bpy.types.PoseBone.bl_rna.properties

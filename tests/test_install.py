@@ -148,6 +148,33 @@ def test_numpy_compatibility_is_checked(linux_zip):
         build_extension.check_numpy_compatible(wheel, "1.19.5")
 
 
+def source_copy(tmp_path: Path, edit) -> Path:
+    """A copy of the extension source whose manifest text is passed through ``edit``."""
+    import shutil
+
+    copy = tmp_path / "src"
+    shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns(".git", ".venv*", "build", "dist", "out",
+                                                              "__pycache__", ".pytest_cache"))
+    manifest = copy / "blender_manifest.toml"
+    manifest.write_text(edit(manifest.read_text(encoding="utf-8")), encoding="utf-8")
+    return copy
+
+
+def test_an_archive_failing_the_checks_is_removed(linux_zip, tmp_path):
+    # Without its exclusion the dev script would ship: the build must refuse and keep no zip.
+    source = source_copy(tmp_path, lambda text: text.replace('"/tools/",', ""))
+    out = tmp_path / "dist"
+    with pytest.raises(build_extension.BuildError, match="development files: tools/build_extension.py"):
+        build_extension.build(["linux-x64"], out, ROOT / "build" / "wheels", source=source)
+    assert not list(out.glob("*.zip"))
+
+
+def test_a_manifest_listing_wheels_is_refused(linux_zip, tmp_path):
+    source = source_copy(tmp_path, lambda text: text.replace('type = "add-on"', 'type = "add-on"\nwheels = []'))
+    with pytest.raises(build_extension.BuildError, match="declares wheels; leave them out"):
+        build_extension.build(["linux-x64"], tmp_path / "dist", ROOT / "build" / "wheels", source=source)
+
+
 def test_failed_download_is_one_line_and_exit_3(tmp_path):
     env = dict(os.environ, PIP_CONFIG_FILE=os.devnull, PIP_INDEX_URL="http://127.0.0.1:9/simple",
                PIP_FIND_LINKS="", PIP_NO_CACHE_DIR="1", PIP_RETRIES="0", PIP_DEFAULT_TIMEOUT="3")

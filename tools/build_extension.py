@@ -53,8 +53,8 @@ FORBIDDEN_FOLDERS = (
 FORBIDDEN_FILE = re.compile(r"^(mpcm|pytest\.ini|requirements-dev.*\.txt)$")
 # Folders whose Python files are not part of the runtime (so need not be in the archive).
 DEV_FOLDERS = {"tests", "sample_scenes", "benchmarks", "tools", "build", "dist", "out"}
-# Not copied to the staging folder at all (big, or rebuilt anyway).
-STAGING_SKIP = {".git", "build", "dist", "out", "__pycache__", ".pytest_cache"}
+# Top-level entries not even copied to the staging folder (big, or build output).
+STAGING_SKIP = {".git", "build", "dist", "out", ".pytest_cache"}
 
 
 class BuildError(Exception):
@@ -151,10 +151,24 @@ def check_numpy_compatible(wheel: Path, numpy_version: str) -> str:
     return requirement or "any"
 
 
+def read_manifest(path: Path) -> dict:
+    """The repository's manifest, which must leave ``wheels`` and ``platforms`` to the build."""
+    try:
+        manifest = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as error:
+        raise BuildError(f"{path.name} is not valid TOML: {error}") from None
+    if declared := [key for key in ("wheels", "platforms") if key in manifest]:
+        raise BuildError(f"{path.name} declares {' and '.join(declared)}; leave them out, the build adds them")
+    return manifest
+
+
 def stage(source: Path, staging: Path, wheels: list[Path], platforms: list[str]) -> None:
     """Copy the extension to ``staging`` and declare the wheels and platforms in its manifest."""
-    shutil.copytree(source, staging, ignore=lambda folder, names: [
-        n for n in names if n in STAGING_SKIP or n.startswith(".venv")])
+    def skipped(folder: str, names: list[str]) -> list[str]:
+        top = Path(folder) == source
+        return [n for n in names if n == "__pycache__" or top and (n in STAGING_SKIP or n.startswith(".venv"))]
+
+    shutil.copytree(source, staging, ignore=skipped)
     (staging / WHEELS_DIR).mkdir()
     for wheel in wheels:
         shutil.copy2(wheel, staging / WHEELS_DIR / wheel.name)
@@ -218,29 +232,36 @@ def build(platforms: list[str], output: Path, cache: Path, source: Path = ROOT) 
     tool, tags = blender_tools()
     scipy = pinned_version("scipy")
     wheels = {p: fetch_wheel("scipy", scipy, p, cache) for p in platforms}
-    # Each Blender leg pins the numpy that Blender ships; the bundled SciPy must accept all.
+    # Every Blender leg (requirements-dev*.txt) tests the SciPy that ships, with the numpy
+    # that Blender ships; the bundled wheels must accept each of those numpy versions.
     for requirements in sorted(source.glob("requirements-dev*.txt")):
+        if pinned_version("scipy", requirements) != scipy:
+            raise BuildError(f"{requirements.name} pins another scipy than requirements-dev.txt ({scipy})")
         numpy = pinned_version("numpy", requirements)
         for wheel in wheels.values():
             check_numpy_compatible(wheel, numpy)
-    manifest = tomllib.loads((source / MANIFEST).read_text(encoding="utf-8"))
+    manifest = read_manifest(source / MANIFEST)
+    paths = {p: output / f"{manifest['id']}-{manifest['version']}-{p.replace('-', '_')}.zip" for p in platforms}
     output.mkdir(parents=True, exist_ok=True)
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=cache.parent, prefix="staging-") as scratch:
-        staging = Path(scratch) / "mpcm"
-        stage(source, staging, [wheels[p] for p in platforms], platforms)
-        run_blender_ext(tool, ["build", "--source-dir", str(staging), "--output-dir", str(output),
-                               "--split-platforms", f"--valid-tags={tags}"])
-    required = runtime_files(source)
-    built = []
-    for platform in platforms:
-        path = output / f"{manifest['id']}-{manifest['version']}-{platform.replace('-', '_')}.zip"
-        if not path.is_file():
-            raise BuildError(f"blender_ext build reported success but wrote no {path.name}")
-        run_blender_ext(tool, ["validate", str(path), f"--valid-tags={tags}"])
-        check_archive(path, platform, wheels[platform], required)
-        built.append(Built(platform, path, path.stat().st_size))
-    return built
+    scratch_root = source / "build"
+    scratch_root.mkdir(exist_ok=True)
+    try:
+        with tempfile.TemporaryDirectory(dir=scratch_root, prefix="staging-") as scratch:
+            staging = Path(scratch) / "mpcm"
+            stage(source, staging, [wheels[p] for p in platforms], platforms)
+            run_blender_ext(tool, ["build", "--source-dir", str(staging), "--output-dir", str(output),
+                                   "--split-platforms", f"--valid-tags={tags}"])
+        required = runtime_files(source)
+        for platform, path in paths.items():
+            if not path.is_file():
+                raise BuildError(f"blender_ext build reported success but wrote no {path.name}")
+            run_blender_ext(tool, ["validate", str(path), f"--valid-tags={tags}"])
+            check_archive(path, platform, wheels[platform], required)
+    except BaseException:
+        for path in paths.values():  # dist/ never keeps an archive that did not pass every check
+            path.unlink(missing_ok=True)
+        raise
+    return [Built(p, path, path.stat().st_size) for p, path in paths.items()]
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
