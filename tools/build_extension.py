@@ -35,8 +35,9 @@ MANIFEST = "blender_manifest.toml"
 PYTHON_VERSION = "3.11"  # the CPython embedded by Blender 4.5 LTS and 5.0
 WHEELS_DIR = "wheels"  # inside the archive
 
-# Blender platform -> pip platform tag. The oldest OS each SciPy release supports:
-# pip picks the newest wheel whose tag is not newer than the one given.
+# Blender platform -> pip platform tag. pip picks the newest wheel whose tag is not newer
+# than the one given, so these are the oldest systems the bundled wheel must run on
+# (SciPy 1.15 has no macOS arm64 wheel older than macOS 12; Blender itself needs 11.2).
 PLATFORM_TAGS = {
     "linux-x64": "manylinux2014_x86_64",
     "windows-x64": "win_amd64",
@@ -114,7 +115,10 @@ def fetch_wheel(package: str, version: str, platform: str, cache: Path) -> Path:
         if run.returncode != 0 or not wheels:
             errors = [line.strip() for line in run.stderr.splitlines()
                       if line.strip() and "is ignored" not in line]
-            why = errors[-1] if errors else "pip saved no wheel"
+            network = [line for line in errors if re.search(r"connect|fetch url|timed out|resolve", line, re.I)]
+            why = (network or errors or ["pip saved no wheel"])[-1]
+            if "from versions: none" in run.stderr and not network:
+                why += " (no release listed at all: is the package index reachable?)"
             raise BuildError(
                 f"could not download {package}=={version} for {platform} "
                 f"({PLATFORM_TAGS[platform]}, cp311): {why}", code=3)
