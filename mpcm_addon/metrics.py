@@ -9,6 +9,8 @@
   result lags. Periodic motion (a walk cycle) has a minimum at
   every period; the one nearest zero lag is taken among those whose error is within
   10% (of the gap between the best and the median lag error) of the best.
+* Worst frames: the per-frame figures of every track (``frame_figures``) and their
+  largest peaks (``worst_frames``, ``worst_report``), for the sidebar to jump to.
 """
 
 from __future__ import annotations
