@@ -10,6 +10,7 @@ from ..presets import PRESETS
 from .sidebar import _MPCMPanel
 
 INDENT_LIMIT = 8  # deeper bones are drawn at this indent, so names stay readable
+CONTACTS_SHOWN = 4  # contact names spelled out under the list (a hand has five)
 
 
 def is_overridden(pose_bone) -> bool:
@@ -122,7 +123,9 @@ class VIEW3D_PT_mpcm_bones(_MPCMPanel, Panel):
         weighted = sum(1 for pb in bones if pb.mpcm_weight > 0.0)
         col = layout.column(align=True)
         if contacts:
-            col.label(text=f"Contacts: {', '.join(contacts)}", icon='SNAP_FACE')
+            names = ", ".join(contacts[:CONTACTS_SHOWN])
+            more = f", +{len(contacts) - CONTACTS_SHOWN} more" if len(contacts) > CONTACTS_SHOWN else ""
+            col.label(text=f"Contacts: {names}{more}", icon='SNAP_FACE')
         else:
             col.label(text="Contacts: detected (foot and toe names)", icon='INFO')
         col.label(text=f"{weighted} weight override{'s' if weighted != 1 else ''}, global weight {settings.weight:g}")
