@@ -3,7 +3,8 @@
 ``read_armature`` turns an armature's assigned action (slotted actions, Blender 4.4+)
 into a :class:`~.mpcm_addon.skeleton.Skeleton` and :class:`~.mpcm_addon.skeleton.Motion`;
 ``write_action`` turns a bake result into a *new* action, leaving the source untouched;
-``bake_object`` chains the two around the engine's ``bake_iter``.
+``bake_object_iter`` chains the two around the engine's ``bake_iter`` (``bake_object``
+runs it in one go).
 
 Keys are read and written in bulk (``foreach_get`` / ``foreach_set``), never one
 ``keyframe_insert`` at a time, so a long take costs a few array copies per F-curve.
@@ -12,7 +13,7 @@ Keys are read and written in bulk (``foreach_get`` / ``foreach_set``), never one
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Generator
 
 import bpy
 import numpy as np
@@ -24,7 +25,7 @@ from .mpcm_addon.bake import bake_iter
 from .mpcm_addon.rotations import euler_nearest, quat_continuous, quat_exp, quat_from_euler
 from .mpcm_addon.skeleton import Motion, Skeleton
 
-__all__ = ("BridgeError", "SourceClip", "read_armature", "write_action", "bake_object")
+__all__ = ("BridgeError", "SourceClip", "read_armature", "write_action", "bake_object", "bake_object_iter")
 
 EULER_MODES = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 # The F-curve property animated by each rotation mode, and its channel count.
@@ -510,6 +511,7 @@ def _metadata(clip: SourceClip, result: BakeResult, settings: BakeSettings) -> d
     return {
         "addon_version": __version__,
         "source_action": clip.action.name,
+        "source_slot": clip.slot.identifier,
         "frame_start": clip.frame_start,
         "source_frames": clip.frame_count,
         "frames": len(result.motion.quats),
@@ -572,33 +574,66 @@ def curve_path(curve: Object, armature: Object) -> list[tuple[float, float, floa
     return [tuple(float(v) for v in p) for p in local]
 
 
+def _check_unchanged(clip: SourceClip) -> None:
+    """Raise :class:`BridgeError` unless ``clip``'s armature still shows the action it was read from.
+
+    A modal bake lets the UI run between slices; writing into an armature whose action
+    was swapped, or that was deleted or undone meanwhile, would be wrong or crash.
+    """
+    try:
+        anim_data = clip.obj.animation_data
+        same = anim_data is not None and anim_data.action == clip.action and anim_data.action_slot == clip.slot
+        name = clip.obj.name
+    except ReferenceError:  # the object (or the whole main database, on undo) was replaced
+        raise BridgeError("the armature was removed or undone while baking; nothing was written") from None
+    if not same:
+        raise BridgeError(f"armature '{name}' changed its action while baking; nothing was written")
+
+
+def bake_object_iter(
+    obj: Object,
+    settings: BakeSettings,
+    obstacles: list[Object] | tuple[Object, ...] = (),
+) -> Generator[float, None, tuple[Action, BakeResult]]:
+    """Bake the action assigned to armature ``obj``; yields the fraction done, returns ``(action, result)``.
+
+    A generator in the style of ``bpy_extras.anim_utils``' bakes: nothing runs until the
+    first ``next()``. The new action is written only after the engine has finished
+    (after the last yield, ``1.0``), so closing the generator early, or any exception,
+    leaves the blend-file exactly as it was. ``obstacles`` are mesh objects the body
+    must not pass through. Every user-fixable problem raises :class:`BridgeError`.
+    """
+    clip = read_armature(obj)
+    meshes = obstacles_from_objects(list(obstacles), obj) if obstacles else None
+    try:
+        result = yield from bake_iter(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, settings,
+                                      obstacles=meshes)
+    except SettingsError as ex:
+        raise BridgeError(str(ex)) from ex
+    yield 1.0
+    _check_unchanged(clip)
+    return write_action(clip, result, _metadata(clip, result, settings)), result
+
+
 def bake_object(
     obj: Object,
     settings: BakeSettings,
     progress: Callable[[float], None] | None = None,
     obstacles: list[Object] | tuple[Object, ...] = (),
 ) -> tuple[Action, BakeResult]:
-    """Bake the action assigned to armature ``obj`` into a new assigned action.
+    """Bake the action assigned to armature ``obj`` into a new assigned action, in one go.
 
-    ``progress`` is called with the fraction done (0..1) while the engine runs.
-    ``obstacles`` are mesh objects the body must not pass through.
-    Every user-fixable problem, including invalid settings, raises :class:`BridgeError`.
+    Drives :func:`bake_object_iter` to the end; ``progress`` is called with each
+    fraction done (0..1, the last one 1.0).
     """
-    clip = read_armature(obj)
-    meshes = obstacles_from_objects(list(obstacles), obj) if obstacles else None
-    try:
-        gen = bake_iter(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, settings, obstacles=meshes)
-        while True:
+    gen = bake_object_iter(obj, settings, obstacles)
+    while True:
+        try:
             fraction = next(gen)
-            if progress is not None:
-                progress(fraction)
-    except StopIteration as stop:
-        result = stop.value
-    except SettingsError as ex:
-        raise BridgeError(str(ex)) from ex
-    if progress is not None:
-        progress(1.0)
-    return write_action(clip, result, _metadata(clip, result, settings)), result
+        except StopIteration as stop:
+            return stop.value
+        if progress is not None:
+            progress(fraction)
 
 
 # -----------------------------------------------------------------------------
