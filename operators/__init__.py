@@ -3,8 +3,9 @@
 import bpy
 
 from .bake import MPCM_OT_bake
+from .compare import classes as compare_classes
 from .pushes import MPCM_OT_push_add, MPCM_OT_push_remove
 
-classes = (MPCM_OT_bake, MPCM_OT_push_add, MPCM_OT_push_remove)
+classes = (MPCM_OT_bake, MPCM_OT_push_add, MPCM_OT_push_remove, *compare_classes)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -2,6 +2,7 @@
 
 import bpy
 
+from .compare import VIEW3D_PT_mpcm_compare
 from .sidebar import (
     MPCM_UL_pushes,
     VIEW3D_PT_mpcm,
@@ -21,6 +22,7 @@ classes = (
     VIEW3D_PT_mpcm_pushes,
     VIEW3D_PT_mpcm_bone,
     VIEW3D_PT_mpcm_results,
+    VIEW3D_PT_mpcm_compare,
 )
 
 register, unregister = bpy.utils.register_classes_factory(classes)

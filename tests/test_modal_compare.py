@@ -1,0 +1,415 @@
+"""The modal bake's job (cancel, errors, same result as execute), undo, and the Compare tools.
+
+Real ``bpy``; the armature is the generated demo walk, written as BVH by the engine and
+imported with Blender's own importer (no third-party capture needed). The bpy module has
+no event loop, so the modal operator's timer never fires: tests drive its ``BakeJob``.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+pytestmark = pytest.mark.usefixtures("empty_scene")
+
+POP_FRAME = 61  # the demo's dropped-marker pop (value row 60, first frame 1): the bake smooths it
+BONES = ("LeftFoot", "Head")
+
+
+# -----------------------------------------------------------------------------
+# Helpers
+
+
+@pytest.fixture
+def rig(ext):
+    """The demo walk armature, active, with its action 'DemoWalk'."""
+    from mpcm.mpcm_addon.bvh import write_bvh
+    from mpcm.sample_scenes.generated import demo_bvh
+
+    bvh, values = demo_bvh()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "DemoWalk.bvh"
+        write_bvh(str(path), bvh, values)
+        assert bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True, rotate_mode='NATIVE') == {'FINISHED'}
+    obj = bpy.context.active_object
+    obj.name = "DemoRig"
+    return obj
+
+
+def ids() -> set[tuple[str, str]]:
+    """Every datablock in the file, by type and full name."""
+    return {(type(id_).__name__, id_.name_full) for id_ in bpy.data.user_map()}
+
+
+def state(obj) -> tuple:
+    anim = obj.animation_data
+    return (ids(), anim.action, anim.action_slot, anim.action.use_fake_user, bpy.context.scene.mpcm.last_report)
+
+
+def keys_of(action) -> dict:
+    from bpy_extras import anim_utils
+
+    bag = anim_utils.action_get_channelbag_for_slot(action, action.slots[0])
+    out = {}
+    for fc in bag.fcurves:
+        co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+        fc.keyframe_points.foreach_get("co", co)
+        out[(fc.data_path, fc.array_index)] = co
+    return out
+
+
+def world_poses(obj, frame: int) -> np.ndarray:
+    """World matrices of every pose bone of ``obj`` at ``frame``, as Blender evaluates them."""
+    bpy.context.scene.frame_set(frame)
+    world = np.array(obj.matrix_world)
+    return np.array([world @ np.array(pb.matrix) for pb in obj.pose.bones])
+
+
+def bake(obj) -> bpy.types.Action:
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    return obj.animation_data.action
+
+
+def select_bones(obj, names) -> None:
+    on_pose = "select" in bpy.types.PoseBone.bl_rna.properties  # 5.0; 4.5 selects on bones
+    for pb in obj.pose.bones:
+        if on_pose:
+            pb.select = pb.name in names
+        else:
+            pb.bone.select = pb.name in names
+
+
+def assert_close_tree(a, b, path: str = "") -> None:
+    """Nested dicts/lists equal, floats to 1e-9 relative."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), path
+        for key in a:
+            assert_close_tree(a[key], b[key], f"{path}/{key}")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), path
+        for k, (x, y) in enumerate(zip(a, b)):
+            assert_close_tree(x, y, f"{path}/{k}")
+    elif isinstance(a, float):
+        assert b == pytest.approx(a, rel=1e-9, abs=1e-12, nan_ok=True), path
+    else:
+        assert a == b, path
+
+
+def job_for(obj):
+    from mpcm.operators.bake_job import BakeJob
+
+    bpy.context.view_layer.objects.active = obj
+    return BakeJob.from_context(bpy.context)
+
+
+def poll_message(op) -> str:
+    """The reason ``op`` cannot run, as bpy.ops reports it."""
+    assert not op.poll()
+    with pytest.raises(RuntimeError) as info:
+        op()
+    return str(info.value)
+
+
+# -----------------------------------------------------------------------------
+# The bake job behind the modal operator
+
+
+def test_job_cancelled_partway_leaves_the_scene_as_it_was(rig):
+    before = state(rig)
+    job = job_for(rig)
+    assert job.step(0.0) is False  # one engine slice
+    assert 0.0 < job.fraction < 1.0 and job.running
+    job.cancel()
+    assert not job.running and not job.done and job.step() is False
+    assert state(rig) == before
+    assert not any(name.endswith(".mpcm") for name in bpy.data.actions.keys())
+
+
+def test_job_cancelled_after_the_engine_finished_writes_nothing(rig):
+    before = state(rig)
+    job = job_for(rig)
+    while job.fraction < 1.0:  # the last fraction (1.0) comes before the action is written
+        assert job.step(0.0) is False
+    job.cancel()
+    assert state(rig) == before
+
+
+def test_job_in_slices_gives_the_same_action_as_execute(rig):
+    source, slot = rig.animation_data.action, rig.animation_data.action_slot
+    job = job_for(rig)
+    fractions, steps = [], 0
+    while not job.step(0.0, progress=fractions.append):
+        steps += 1
+    assert steps > 10 and fractions == sorted(fractions) and fractions[-1] == 1.0
+    sliced = job.action
+    assert rig.animation_data.action == sliced and sliced.name == "DemoWalk.mpcm"
+    message = job.finish(bpy.context.scene)
+    assert bpy.context.scene.mpcm.last_summary()["action"] == sliced.name and "DemoWalk.mpcm" in message
+
+    rig.animation_data.action = source
+    rig.animation_data.action_slot = slot
+    executed = bake(rig)
+    assert executed != sliced
+    a, b = keys_of(sliced), keys_of(executed)
+    assert a.keys() == b.keys()
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=str(key))
+    meta_a, meta_b = sliced["mpcm"].to_dict(), executed["mpcm"].to_dict()
+    for meta in (meta_a, meta_b):
+        meta.pop("timings")
+    # Metrics agree to rounding: some reductions are not bit-reproducible between runs.
+    assert_close_tree(meta_a.pop("metrics"), meta_b.pop("metrics"))
+    assert meta_a == meta_b and meta_a["source_slot"] == slot.identifier
+
+
+def test_error_inside_the_job_is_one_message_and_leaves_nothing(rig, monkeypatch):
+    from mpcm import bridge
+    from mpcm.mpcm_addon import SettingsError
+
+    real = bridge.bake_iter
+
+    def failing(*args, **kwargs):
+        gen = real(*args, **kwargs)
+        for _ in range(3):
+            yield next(gen)
+        gen.close()
+        raise SettingsError("simulated engine failure")
+
+    monkeypatch.setattr(bridge, "bake_iter", failing)
+    before = state(rig)
+    job = job_for(rig)
+    with pytest.raises(bridge.BridgeError, match="simulated engine failure"):
+        while not job.step(0.0):
+            pass
+    assert not job.running and state(rig) == before
+
+    with pytest.raises(RuntimeError, match="simulated engine failure"):  # the operator's one report
+        bpy.ops.mpcm.bake()
+    assert state(rig) == before
+
+
+def test_armature_changed_mid_bake_writes_nothing(rig):
+    job = job_for(rig)
+    job.step(0.0)
+    other = bpy.data.actions.new("Other")
+    source = rig.animation_data.action
+    rig.animation_data.action = other  # the UI ran between slices and swapped the action
+    with pytest.raises(Exception, match="changed its action while baking"):
+        job.step()
+    assert set(bpy.data.actions.keys()) == {source.name, "Other"}
+
+
+def test_invoke_without_an_event_loop_bakes_at_once(rig):
+    assert bpy.app.background
+    assert bpy.ops.mpcm.bake('INVOKE_DEFAULT') == {'FINISHED'}
+    assert rig.animation_data.action.name == "DemoWalk.mpcm"
+
+
+# -----------------------------------------------------------------------------
+# Undo
+
+
+def test_undo_after_a_bake_restores_the_previous_state(rig):
+    name, source, slot = rig.name, rig.animation_data.action.name, rig.animation_data.action_slot.identifier
+    bpy.context.scene.mpcm.last_report = ""
+    # Background mode starts without an undo system; the first push initialises it.
+    with pytest.raises(RuntimeError, match="Undo disabled at startup in background-mode"):
+        bpy.ops.ed.undo()
+    assert bpy.ops.ed.undo_push(message="Before bake") == {'FINISHED'}
+    # bpy.ops runs without an undo step unless asked: undo=True is what a click does.
+    assert bpy.ops.mpcm.bake('EXEC_DEFAULT', True) == {'FINISHED'}
+    assert bpy.data.objects[name].animation_data.action.name == f"{source}.mpcm"
+    assert bpy.context.scene.mpcm.last_report
+
+    assert bpy.ops.ed.undo() == {'FINISHED'}
+    obj = bpy.data.objects[name]  # undo reloads the file's data: old references are gone
+    assert obj.animation_data.action.name == source
+    assert obj.animation_data.action_slot.identifier == slot
+    assert list(bpy.data.actions.keys()) == [source]
+    assert not bpy.data.actions[source].use_fake_user  # the bake's fake user is undone too
+    assert bpy.context.scene.mpcm.last_report == ""
+
+    assert bpy.ops.ed.redo() == {'FINISHED'}
+    assert bpy.data.objects[name].animation_data.action.name == f"{source}.mpcm"
+
+
+def test_operator_call_without_undo_flag_adds_no_undo_step(rig):
+    assert bpy.ops.ed.undo_push(message="Before bake") == {'FINISHED'}
+    bake(rig)
+    assert not bpy.ops.ed.undo.poll()  # only the initial step exists: nothing to undo to
+
+
+# -----------------------------------------------------------------------------
+# Compare: ghost
+
+
+def test_ghost_toggle_adds_and_removes_everything(rig):
+    source = rig.animation_data.action
+    source_slot = rig.animation_data.action_slot
+    bake(rig)
+    before = ids()
+    from mpcm.operators.compare import COMPARE_COLLECTION, find_ghost
+
+    assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}
+    ghost = find_ghost(rig)
+    assert ghost is not None and ghost != rig and ghost.type == 'ARMATURE'
+    assert ghost.animation_data.action == source and ghost.animation_data.action_slot == source_slot
+    assert [c.name for c in ghost.users_collection] == [COMPARE_COLLECTION]
+    assert ghost.hide_select and ghost.show_in_front and ghost.display_type == 'WIRE'
+    assert ghost.data != rig.data  # its colours do not touch the user's armature
+    assert all(pb.color.palette == 'CUSTOM' for pb in ghost.pose.bones)
+    assert all(pb.color.palette != 'CUSTOM' for pb in rig.pose.bones)
+    added = ids() - before
+    assert {kind for kind, _ in added} == {"Object", "Armature", "Collection"} and len(added) == 3
+
+    assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}
+    assert find_ghost(rig) is None and ids() == before
+    assert COMPARE_COLLECTION not in bpy.data.collections
+
+
+def test_ghost_shows_the_source_pose(rig):
+    source_pose = world_poses(rig, POP_FRAME)
+    bake(rig)
+    baked_pose = world_poses(rig, POP_FRAME)
+    assert np.abs(baked_pose - source_pose).max() > 1e-3  # the bake changed this frame
+    rig.location = (1.0, 2.0, 0.0)  # the ghost follows the armature
+    bpy.ops.mpcm.compare_ghost()
+    from mpcm.operators.compare import find_ghost
+
+    ghost = find_ghost(rig)
+    moved = np.eye(4)
+    moved[:3, 3] = (1.0, 2.0, 0.0)
+    np.testing.assert_allclose(world_poses(ghost, POP_FRAME), moved @ source_pose, atol=1e-5)
+    np.testing.assert_allclose(world_poses(rig, POP_FRAME), moved @ baked_pose, atol=1e-5)
+
+
+# -----------------------------------------------------------------------------
+# Compare: motion paths
+
+
+def test_motion_paths_for_both_armatures(rig):
+    source_heads = {name: [] for name in BONES}
+    for frame in (1, POP_FRAME):
+        poses = world_poses(rig, frame)
+        for name in BONES:
+            source_heads[name].append(poses[rig.pose.bones.find(name)][:3, 3])
+    bake(rig)
+    bpy.ops.object.mode_set(mode='POSE')
+    select_bones(rig, ["Spine"])
+    assert bpy.ops.pose.paths_calculate() == {'FINISHED'}  # the user's own path, copied into the ghost
+    from mpcm.operators.compare import GHOST_PATH_COLOR, find_ghost
+
+    assert "Show the ghost first" in poll_message(bpy.ops.mpcm.compare_paths)
+    bpy.ops.mpcm.compare_ghost()
+    ghost = find_ghost(rig)
+    select_bones(rig, [])
+    assert "Pose Mode" in poll_message(bpy.ops.mpcm.compare_paths)
+    select_bones(rig, BONES)
+    assert bpy.ops.mpcm.compare_paths() == {'FINISHED'}
+    assert bpy.context.active_object == rig and rig.mode == 'POSE' and ghost.mode == 'POSE'
+    first, last = (int(f) for f in rig.animation_data.action.frame_range)
+    assert {pb.name for pb in rig.pose.bones if pb.motion_path} == {"Spine", *BONES}  # the user's stays
+    assert {pb.name for pb in ghost.pose.bones if pb.motion_path} == set(BONES)  # no stale copy
+    for obj in (rig, ghost):
+        for name in BONES:
+            path = obj.pose.bones[name].motion_path
+            assert (path.frame_start, path.frame_end) == (first, last + 1)  # Blender's end is exclusive
+    for name in BONES:
+        ghost_path, rig_path = ghost.pose.bones[name].motion_path, rig.pose.bones[name].motion_path
+        assert ghost_path.use_custom_color and tuple(ghost_path.color) == pytest.approx(GHOST_PATH_COLOR)
+        for k, frame in enumerate((1, POP_FRAME)):
+            point = np.array(ghost_path.points[frame - first].co)
+            np.testing.assert_allclose(point, source_heads[name][k], atol=1e-4)
+        pop = POP_FRAME - first
+        assert np.linalg.norm(np.array(rig_path.points[pop].co) - np.array(ghost_path.points[pop].co)) > 1e-4
+
+    assert bpy.ops.mpcm.compare_paths_clear() == {'FINISHED'}
+    assert not any(pb.motion_path for obj in (rig, ghost) for pb in obj.pose.bones)
+    assert "no motion paths" in poll_message(bpy.ops.mpcm.compare_paths_clear)
+
+
+# -----------------------------------------------------------------------------
+# Compare: switch and NLA
+
+
+def test_switch_flips_action_and_slot_both_ways(rig):
+    source, source_slot = rig.animation_data.action, rig.animation_data.action_slot
+    result = bake(rig)
+    result_slot = rig.animation_data.action_slot
+    bpy.ops.mpcm.compare_ghost()
+    from mpcm.operators.compare import find_ghost
+
+    ghost = find_ghost(rig)
+    bpy.context.scene.frame_set(37)
+    assert bpy.ops.mpcm.compare_switch() == {'FINISHED'}
+    assert (rig.animation_data.action, rig.animation_data.action_slot) == (source, source_slot)
+    assert (ghost.animation_data.action, ghost.animation_data.action_slot) == (result, result_slot)
+    assert bpy.context.scene.frame_current == 37
+    assert result.use_fake_user  # not lost on save while nothing shows it
+
+    assert bpy.ops.mpcm.compare_switch() == {'FINISHED'}
+    assert (rig.animation_data.action, rig.animation_data.action_slot) == (result, result_slot)
+    assert (ghost.animation_data.action, ghost.animation_data.action_slot) == (source, source_slot)
+    assert bpy.context.scene.frame_current == 37
+
+
+def test_switch_from_the_source_finds_the_newest_result(rig):
+    source, slot = rig.animation_data.action, rig.animation_data.action_slot
+    bake(rig)
+    rig.animation_data.action, rig.animation_data.action_slot = source, slot
+    newest = bake(rig)
+    assert newest.name == "DemoWalk.mpcm.001"
+    bpy.ops.mpcm.compare_switch()
+    bpy.ops.mpcm.compare_switch()
+    assert rig.animation_data.action == newest
+
+
+def test_push_to_nla_plays_the_result_from_a_strip(rig):
+    source = rig.animation_data.action
+    result = bake(rig)
+    result_slot = rig.animation_data.action_slot
+    baked_pose = world_poses(rig, POP_FRAME)
+    assert bpy.ops.mpcm.compare_push_nla() == {'FINISHED'}
+    anim = rig.animation_data
+    assert anim.action is None
+    [track] = anim.nla_tracks
+    [strip] = track.strips
+    assert track.name == "MPCM DemoWalk.mpcm" and strip.action == result and strip.action_slot == result_slot
+    assert strip.frame_start == result.frame_range[0]
+    assert source.use_fake_user and result.users >= 1
+    np.testing.assert_allclose(world_poses(rig, POP_FRAME), baked_pose, atol=1e-5)
+    assert "no action assigned" in poll_message(bpy.ops.mpcm.compare_push_nla)
+
+
+# -----------------------------------------------------------------------------
+# Poll messages
+
+
+COMPARE_OPS = ("compare_ghost", "compare_switch", "compare_push_nla", "compare_paths")
+
+
+def test_poll_messages_when_there_is_nothing_to_compare(rig):
+    mesh = bpy.data.objects.new("Box", bpy.data.meshes.new("Box"))
+    bpy.context.scene.collection.objects.link(mesh)
+    bpy.context.view_layer.objects.active = mesh
+    for name in COMPARE_OPS:
+        assert "'Box' is not an armature" in poll_message(getattr(bpy.ops.mpcm, name)), name
+
+    bpy.context.view_layer.objects.active = rig
+    for name in COMPARE_OPS:
+        assert "Action 'DemoWalk' was never baked with MPCM" in poll_message(getattr(bpy.ops.mpcm, name)), name
+
+    result = bake(rig)
+    result["mpcm"]["source_action"] = "Gone"
+    assert "Source action 'Gone' of 'DemoWalk.mpcm' no longer exists" in poll_message(bpy.ops.mpcm.compare_switch)
+
+
+def test_compare_panel_is_registered(ext):
+    panel = bpy.types.VIEW3D_PT_mpcm_compare
+    assert panel.bl_parent_id == "VIEW3D_PT_mpcm" and panel.bl_category == "MPCM"
