@@ -1,4 +1,4 @@
-"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling] [constraints] [motion_graph]``.
+"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling] [constraints] [motion_graph] [modal]``.
 
 Prints tables with the figures the issues ask for; tests check behaviour, this
 checks speed and memory. Real clips are read from ../shared/mocap.
@@ -302,6 +302,32 @@ def motion_graph() -> None:
               f"{m['result']['delay_frames']:.2f} frames (baseline {m['baseline']['delay_frames']:.2f})")
 
 
+def modal() -> None:
+    print("\n== Modal bake in Blender: one slice per UI tick (target ~25 ms), cancel latency ==")
+    from mpcm_cli import load_package
+
+    load_package()
+    from mpcm.benchmarks.blender_modal import modal_figures
+    from mpcm.mpcm_addon import BakeSettings
+
+    cases = (("cmu/12_01_walk.bvh", "plain", BakeSettings()),
+             ("pfnn/LocomotionFlat09_000.bvh", "plain", BakeSettings()),
+             ("cmu/12_01_walk.bvh", "extend 20000", BakeSettings(extend=20000)))
+    print(f"{'clip':>30} | {'bake':>12} | {'frames':>6} | {'ticks':>5} | {'first ms':>8} | {'median ms':>9} | "
+          f"{'max ms':>7} | {'last ms':>7} | {'sliced/once':>11} | {'cancel ms':>9}")
+    for clip, label, settings in cases:
+        path = MOCAP / clip
+        if not path.exists():
+            print(f"{clip}: skipped ({path} absent)")
+            continue
+        f = modal_figures(str(path), settings)
+        print(f"{clip:>30} | {label:>12} | {f['frames']:6d} | {f['ticks']:5d} | {f['first_ms']:8.1f} | "
+              f"{f['median_ms']:9.1f} | {f['max_middle_ms']:7.1f} | {f['last_ms']:7.1f} | "
+              f"{f['sliced'] / f['at_once']:11.2f} | {f['cancel_ms']:9.3f}")
+    print("  first = reading the action + engine setup (not sliced); max = the longest slice after it (a whole-take "
+          "metric stage); last = writing the action. ESC is seen between slices.")
+
+
 def mg_transition_frames(fps: float) -> int:
     from mpcm_addon.bake import TRANSITION_SECONDS
 
@@ -309,7 +335,7 @@ def mg_transition_frames(fps: float) -> int:
 
 
 SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
-            "motion_graph": motion_graph}
+            "motion_graph": motion_graph, "modal": modal}
 
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "_scale":
