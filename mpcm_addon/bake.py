@@ -25,7 +25,6 @@ from .skeleton import Motion, Skeleton
 from .stepper import MODES, OnlineStepper
 
 PROGRESS_STEPS = 100
-METRICS_PROGRESS = 0.99  # what bake_iter yields between its metric stages
 
 
 class SettingsError(ValueError):
@@ -177,8 +176,9 @@ def bake_iter(
     if not (frames == motion.frame_count and np.array_equal(stamps, np.arange(frames))):
         own["reference"] = reference
     # The metrics are whole-take array work; yielding between their stages lets a
-    # modal caller redraw (and see a cancel) between them. Progress stays at 0.99.
-    yield METRICS_PROGRESS
+    # modal caller redraw (and see a cancel) between them. Progress holds at the loop's last.
+    last_fraction = max(0.99, (frames - 1) / frames)
+    yield last_fraction
     decoded = layout.decode(np.concatenate(list(own.values())), motion)
     poses = {
         name: Motion(decoded.quats[i * frames:(i + 1) * frames], decoded.locs[i * frames:(i + 1) * frames], motion.fps)
@@ -186,10 +186,10 @@ def bake_iter(
     }
     poses.setdefault("baseline", poses["result"])
     poses.setdefault("reference", motion)
-    yield METRICS_PROGRESS
+    yield last_fraction
     scores, points = evaluate(skeleton, poses, named, reference)
     if env is not None:
-        yield METRICS_PROGRESS
+        yield last_fraction
         for name, values in constraint_metrics(env, poses, stamps).items():
             scores[name].update(values)
         scores["result"]["recovery_frames"] = env.recovery_frames()
@@ -197,7 +197,7 @@ def bake_iter(
     nearest = np.clip(np.rint(stamps).astype(np.int64), 0, motion.frame_count - 1)
     graph_info = None
     if graph is not None:
-        yield METRICS_PROGRESS
+        yield last_fraction
         graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, named, stamps, scores)
         nearest = walk.frames[nearest]
     t3 = time.perf_counter()

@@ -161,10 +161,8 @@ class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
             self.cancel(context)
             self.report({'INFO'}, "Bake cancelled")
             return {'CANCELLED'}
-        if event.type == 'TIMER' and event.timer == self._timer:
+        if event.type == 'TIMER':  # Event does not say whose timer; any tick may advance the bake
             return self._advance(context)
-        if event.type == 'TIMER':
-            return {'PASS_THROUGH'}  # another operator's timer
         return {'PASS_THROUGH'} if event.type in PASS_THROUGH_EVENTS else {'RUNNING_MODAL'}
 
     def cancel(self, context: Context) -> None:
