@@ -14,7 +14,7 @@ import numpy as np
 
 from .. import bridge
 from ..mpcm_addon import BakeSettings
-from ..operators.bake import SLICE_SECONDS
+from ..operators.bake_job import SLICE_SECONDS
 from ..operators.bake_job import BakeJob
 
 

@@ -1,7 +1,5 @@
 """The Bake MPCM operator: bake the active armature's action into a new action."""
 
-import traceback
-
 import bpy
 from bpy.types import Context, Operator
 
@@ -86,10 +84,6 @@ def report_line(summary: dict) -> str:
     )
 
 
-# The modal bake: engine work per timer tick, and the tick interval. About 25 ms of work
-# keeps the UI redrawing; the progress and status text are refreshed once per tick.
-SLICE_SECONDS = 0.025
-TICK_SECONDS = 0.01
 # Events the modal bake lets through: looking around the viewport. Everything else
 # (keys, clicks) is held back so nothing edits the armature mid-bake.
 PASS_THROUGH_EVENTS = frozenset({
@@ -104,11 +98,6 @@ def _user_errors() -> tuple[type[Exception], ...]:
     from ..mpcm_addon import SettingsError
 
     return bridge.BridgeError, SettingsError
-
-
-def status_text(fraction: float) -> str:
-    """The status bar text while a modal bake runs."""
-    return f"Baking MPCM: {100.0 * fraction:.0f}%   ESC to cancel"
 
 
 class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
@@ -137,42 +126,35 @@ class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
 
     def invoke(self, context: Context, event) -> set[str]:
         """From the UI: bake modally with a progress bar; ESC or right-click cancels."""
-        # The bpy module reports one window but runs no event loop, so no timer would fire.
+        # The bpy module reports a window but runs no event loop, so no timer would fire.
         if bpy.app.background or not context.window_manager.windows or context.window is None:
             return self.execute(context)
-        self._job = self._start(context)
-        self._timer = None
-        if self._job is None:
+        from .bake_job import ModalBake
+
+        job = self._start(context)
+        if job is None:
             return {'CANCELLED'}
+        self._bake = ModalBake(context, job)
         # The first slice runs now: bad input is reported at once, a short take just finishes.
-        status = self._advance(context)
-        if status != {'RUNNING_MODAL'}:
-            return status
-        self._workspace = context.workspace
-        wm = context.window_manager
-        wm.progress_begin(0.0, 1.0)
-        self._timer = wm.event_timer_add(TICK_SECONDS, window=context.window)
-        wm.modal_handler_add(self)
-        self._show_progress(context)
-        return {'RUNNING_MODAL'}
+        status = self._outcome(*self._bake.tick())
+        if status == {'RUNNING_MODAL'}:
+            self._bake.begin()
+            context.window_manager.modal_handler_add(self)
+        return status
 
     def modal(self, context: Context, event) -> set[str]:
         if event.type in CANCEL_EVENTS and event.value == 'PRESS':
-            self.cancel(context)
-            self.report({'INFO'}, "Bake cancelled")
+            self.report({'INFO'}, self._bake.cancel())
             return {'CANCELLED'}
         if event.type == 'TIMER':  # Event does not say whose timer; any tick may advance the bake
-            return self._advance(context)
+            return self._outcome(*self._bake.tick())
         return {'PASS_THROUGH'} if event.type in PASS_THROUGH_EVENTS else {'RUNNING_MODAL'}
 
     def cancel(self, context: Context) -> None:
-        """Blender calls this when it ends the modal itself (e.g. a file is loaded); ESC as well."""
-        job = getattr(self, "_job", None)
-        if job is not None:
-            job.cancel()
-        self._end_ui(context)
-
-    # -------------------------------------------------------------------------
+        """Blender ends the modal itself (a file is loaded, the window closes): drop the bake."""
+        modal_bake = getattr(self, "_bake", None)
+        if modal_bake is not None:
+            modal_bake.cancel()
 
     def _start(self, context: Context):
         """A new BakeJob for the active armature, or None after reporting why not."""
@@ -185,41 +167,12 @@ class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
             self.report({'ERROR'}, str(ex))
             return None
 
-    def _advance(self, context: Context) -> set[str]:
-        """One slice of the bake: the operator's status after it (finished, cancelled or running)."""
-        try:
-            done = self._job.step(SLICE_SECONDS)
-        except _user_errors() as ex:
-            self._end_ui(context)
-            self.report({'ERROR'}, str(ex))
-            return {'CANCELLED'}
-        except Exception as ex:  # an engine bug: still one report, and the UI released
-            self._end_ui(context)
-            traceback.print_exc()
-            self.report({'ERROR'}, f"Bake failed: {type(ex).__name__}: {ex}")
-            return {'CANCELLED'}
-        if done:
-            self._end_ui(context)
-            self.report({'INFO'}, self._job.finish(context.scene))
+    def _outcome(self, outcome: str, message: str) -> set[str]:
+        """A ModalBake tick's outcome as the operator's return value, reported."""
+        if outcome == 'FINISHED':
+            self.report({'INFO'}, message)
             return {'FINISHED'}
-        if self._timer is not None:
-            self._show_progress(context)
+        if outcome == 'ERROR':
+            self.report({'ERROR'}, message)
+            return {'CANCELLED'}
         return {'RUNNING_MODAL'}
-
-    def _show_progress(self, context: Context) -> None:
-        context.window_manager.progress_update(self._job.fraction)
-        self._workspace.status_text_set(status_text(self._job.fraction))
-
-    def _end_ui(self, context: Context) -> None:
-        """Remove the timer, end the progress bar, clear the status text (once)."""
-        timer = getattr(self, "_timer", None)
-        if timer is None:
-            return
-        self._timer = None
-        wm = context.window_manager
-        wm.event_timer_remove(timer)
-        wm.progress_end()
-        try:
-            self._workspace.status_text_set(None)
-        except ReferenceError:  # the workspace went away with a loaded file
-            pass

@@ -1,8 +1,10 @@
 """One bake of one armature, advanced in time slices: the state both ways of running Bake MPCM share.
 
-``MPCM_OT_bake.execute`` runs a job to the end in one call; the modal operator advances
-it a slice per timer tick and can cancel it. Cancelling closes the bridge's generator
-before anything was written, so the blend-file is left as it was.
+``MPCM_OT_bake.execute`` runs a :class:`BakeJob` to the end in one call; the modal
+operator hands one to a :class:`ModalBake`, which advances it a slice per timer tick and
+shows the progress bar and status text. Cancelling closes the bridge's generator before
+anything was written, so the blend-file is left as it was. Both classes work without
+an event loop, so tests drive them directly.
 
 Imported only when a bake runs: the bridge pulls in numpy and scipy.
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import traceback
 from typing import Callable
 
 from bpy.types import Action, Context, Object, Scene
@@ -93,3 +96,82 @@ class BakeJob:
         summary["message"] = report_line(summary)
         scene.mpcm.last_report = json.dumps(summary)
         return summary["message"]
+
+
+# Engine work per timer tick and the tick interval: about 25 ms of work keeps the UI
+# redrawing; the progress bar and status text are refreshed once per tick.
+SLICE_SECONDS = 0.025
+TICK_SECONDS = 0.01
+
+
+def status_text(fraction: float) -> str:
+    """The status bar text while a modal bake runs."""
+    return f"Baking MPCM: {100.0 * fraction:.0f}%   ESC to cancel"
+
+
+class ModalBake:
+    """A job as the modal operator runs it: its timer, progress bar and status text.
+
+    :meth:`tick` returns ``(outcome, message)``: ``'RUNNING'`` with no message,
+    ``'FINISHED'`` with the bake's one-line report, or ``'ERROR'`` with the one-line
+    reason; after either of the last two the UI is released and nothing is left to end.
+    """
+
+    def __init__(self, context: Context, job: BakeJob) -> None:
+        self.job = job
+        self.scene = context.scene
+        self.window_manager = context.window_manager
+        self.window = context.window
+        self.workspace = context.workspace
+        self.timer = None
+
+    @property
+    def showing(self) -> bool:
+        """Whether the timer, progress bar and status text are up."""
+        return self.timer is not None
+
+    def begin(self) -> None:
+        """Start the timer and show the progress bar and status text."""
+        self.window_manager.progress_begin(0.0, 1.0)
+        self.timer = self.window_manager.event_timer_add(TICK_SECONDS, window=self.window)
+        self._show()
+
+    def tick(self, seconds: float = SLICE_SECONDS) -> tuple[str, str]:
+        """Advance the bake by one slice of about ``seconds``."""
+        try:
+            done = self.job.step(seconds)
+        except USER_ERRORS as ex:
+            self.end()
+            return 'ERROR', str(ex)
+        except Exception as ex:  # an engine bug: still one line for the user, the trace in the console
+            self.end()
+            traceback.print_exc()
+            return 'ERROR', f"Bake failed: {type(ex).__name__}: {ex}"
+        if done:
+            self.end()
+            return 'FINISHED', self.job.finish(self.scene)
+        if self.showing:
+            self._show()
+        return 'RUNNING', ""
+
+    def cancel(self) -> str:
+        """Drop the bake (nothing is written) and release the UI; returns the report."""
+        self.job.cancel()
+        self.end()
+        return "Bake cancelled"
+
+    def end(self) -> None:
+        """Remove the timer, end the progress bar, clear the status text; safe to call twice."""
+        if self.timer is None:
+            return
+        timer, self.timer = self.timer, None
+        self.window_manager.event_timer_remove(timer)
+        self.window_manager.progress_end()
+        try:
+            self.workspace.status_text_set(None)
+        except ReferenceError:  # the workspace went away with a loaded file
+            pass
+
+    def _show(self) -> None:
+        self.window_manager.progress_update(self.job.fraction)
+        self.workspace.status_text_set(status_text(self.job.fraction))

@@ -205,6 +205,51 @@ def test_armature_changed_mid_bake_writes_nothing(rig):
     assert set(bpy.data.actions.keys()) == {source.name, "Other"}
 
 
+def modal_bake_for(obj):
+    """What the modal operator runs, on the bpy module's real window manager, window and workspace."""
+    from mpcm.operators.bake_job import ModalBake
+
+    return ModalBake(bpy.context, job_for(obj))
+
+
+def test_modal_ticks_finish_with_the_bake_report(rig):
+    modal = modal_bake_for(rig)
+    assert modal.tick() == ('RUNNING', "")  # the operator's first slice, before the modal begins
+    assert not modal.showing
+    modal.begin()
+    assert modal.showing
+    ticks = 1
+    while (outcome := modal.tick())[0] == 'RUNNING':
+        ticks += 1
+    kind, message = outcome
+    assert kind == 'FINISHED' and message.startswith("Baked 'DemoWalk'") and ticks >= 1
+    assert not modal.showing  # timer removed, progress ended, status cleared
+    assert rig.animation_data.action.name == "DemoWalk.mpcm"
+    assert bpy.context.scene.mpcm.last_summary()["action"] == "DemoWalk.mpcm"
+    modal.end()  # ending twice is harmless
+
+
+def test_modal_cancel_partway_leaves_the_scene_as_it_was(rig):
+    before = state(rig)
+    modal = modal_bake_for(rig)
+    modal.begin()
+    assert modal.tick(0.0) == ('RUNNING', "")
+    assert modal.cancel() == "Bake cancelled"
+    assert not modal.showing and not modal.job.running
+    assert state(rig) == before
+
+
+def test_modal_error_is_one_message_and_releases_the_ui(rig):
+    before = state(rig)
+    rig.animation_data.action_slot = None  # the armature no longer shows its action through a slot
+    modal = modal_bake_for(rig)
+    modal.begin()
+    kind, message = modal.tick()
+    assert kind == 'ERROR' and "without a slot" in message and "\n" not in message
+    assert not modal.showing and not modal.job.running
+    assert set(bpy.data.actions.keys()) == {a for kind_, a in before[0] if kind_ == "Action"}
+
+
 def test_invoke_without_an_event_loop_bakes_at_once(rig):
     assert bpy.app.background
     assert bpy.ops.mpcm.bake('INVOKE_DEFAULT') == {'FINISHED'}
@@ -237,6 +282,21 @@ def test_undo_after_a_bake_restores_the_previous_state(rig):
 
     assert bpy.ops.ed.redo() == {'FINISHED'}
     assert bpy.data.objects[name].animation_data.action.name == f"{source}.mpcm"
+
+
+def test_undo_removes_a_ghost_and_a_switch(rig):
+    name = rig.name
+    bake(rig)
+    before = ids()
+    bpy.ops.ed.undo_push(message="Baked")
+    assert bpy.ops.mpcm.compare_ghost('EXEC_DEFAULT', True) == {'FINISHED'}
+    assert bpy.ops.mpcm.compare_switch('EXEC_DEFAULT', True) == {'FINISHED'}
+    assert bpy.data.objects[name].animation_data.action.name == "DemoWalk"
+    assert bpy.ops.ed.undo() == {'FINISHED'}
+    assert bpy.data.objects[name].animation_data.action.name == "DemoWalk.mpcm"
+    assert len(ids() - before) == 3  # the ghost is still there, the switch is undone
+    assert bpy.ops.ed.undo() == {'FINISHED'}
+    assert ids() == before
 
 
 def test_operator_call_without_undo_flag_adds_no_undo_step(rig):
