@@ -1,4 +1,8 @@
-"""The Bake MPCM operator: bake the active armature's action into a new action."""
+"""The Bake MPCM operator: bake the active armature's action into a new action.
+
+From the UI it runs modally (progress bar, ESC to cancel, see ``bake_job.ModalBake``);
+``execute`` bakes in one call for scripts, the command line and background runs.
+"""
 
 import bpy
 from bpy.types import Context, Operator
@@ -93,13 +97,6 @@ PASS_THROUGH_EVENTS = frozenset({
 CANCEL_EVENTS = frozenset({'ESC', 'RIGHTMOUSE'})
 
 
-def _user_errors() -> tuple[type[Exception], ...]:
-    from .. import bridge
-    from ..mpcm_addon import SettingsError
-
-    return bridge.BridgeError, SettingsError
-
-
 class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
     """Bake the active armature's action with MPCM into a new action, keeping the original"""
 
@@ -109,6 +106,8 @@ class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
 
     def execute(self, context: Context) -> set[str]:
         """Bake in one call: headless runs, scripts, the command line and ``bpy.ops.mpcm.bake()``."""
+        from .bake_job import USER_ERRORS
+
         job = self._start(context)
         if job is None:
             return {'CANCELLED'}
@@ -116,7 +115,7 @@ class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
         wm.progress_begin(0.0, 1.0)
         try:
             job.step(progress=wm.progress_update)
-        except _user_errors() as ex:
+        except USER_ERRORS as ex:
             self.report({'ERROR'}, str(ex))
             return {'CANCELLED'}
         finally:

@@ -277,6 +277,9 @@ class MPCM_OT_compare_ghost(ActiveArmatureMixin, Operator):
         obj = context.active_object
         if find_ghost(obj) is not None:
             return True  # removing needs no pair
+        if obj.mode == 'EDIT':
+            cls.poll_message_set("Leave Edit Mode first")
+            return False
         _pair, why = compare_pair(obj)
         if why:
             cls.poll_message_set(why)

@@ -445,6 +445,10 @@ def test_push_to_nla_plays_the_result_from_a_strip(rig):
     assert source.use_fake_user and result.users >= 1
     np.testing.assert_allclose(world_poses(rig, POP_FRAME), baked_pose, atol=1e-5)
     assert "no action assigned" in poll_message(bpy.ops.mpcm.compare_push_nla)
+    anim.action = result
+    if anim.action_slot != result_slot:
+        anim.action_slot = result_slot
+    assert "'DemoWalk.mpcm' is already on NLA track 'MPCM DemoWalk.mpcm'" in poll_message(bpy.ops.mpcm.compare_push_nla)
 
 
 # -----------------------------------------------------------------------------
