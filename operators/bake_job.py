@@ -32,7 +32,6 @@ class BakeJob:
     """The bake of ``obj``'s assigned action; :meth:`step` advances it, :meth:`cancel` drops it."""
 
     def __init__(self, obj: Object, settings, obstacles=()) -> None:
-        self.obj_name = obj.name
         self.source_name = obj.animation_data.action.name
         self.fraction = 0.0
         self.action: Action | None = None
