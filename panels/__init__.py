@@ -2,6 +2,7 @@
 
 import bpy
 
+from .compare import VIEW3D_PT_mpcm_compare
 from .live import VIEW3D_PT_mpcm_live
 from .sidebar import (
     MPCM_UL_pushes,
@@ -22,6 +23,7 @@ classes = (
     VIEW3D_PT_mpcm_pushes,
     VIEW3D_PT_mpcm_bone,
     VIEW3D_PT_mpcm_results,
+    VIEW3D_PT_mpcm_compare,
     VIEW3D_PT_mpcm_live,
 )
 
