@@ -4,6 +4,8 @@ From the UI it runs modally (progress bar, ESC to cancel, see ``bake_job.ModalBa
 ``execute`` bakes in one call for scripts, the command line and background runs.
 """
 
+import traceback
+
 import bpy
 from bpy.types import Context, Operator
 
@@ -117,6 +119,10 @@ class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
             job.step(progress=wm.progress_update)
         except USER_ERRORS as ex:
             self.report({'ERROR'}, str(ex))
+            return {'CANCELLED'}
+        except Exception as ex:  # an engine bug: one line for the user, the trace in the console
+            traceback.print_exc()
+            self.report({'ERROR'}, f"Bake failed: {type(ex).__name__}: {ex}")
             return {'CANCELLED'}
         finally:
             wm.progress_end()

@@ -194,6 +194,26 @@ def test_error_inside_the_job_is_one_message_and_leaves_nothing(rig, monkeypatch
     assert state(rig) == before
 
 
+def test_unexpected_engine_error_is_one_report_not_a_traceback(rig, monkeypatch):
+    from mpcm import bridge
+
+    real = bridge.bake_iter
+
+    def buggy(*args, **kwargs):
+        gen = real(*args, **kwargs)
+        yield next(gen)
+        gen.close()
+        raise IndexError("simulated engine bug")
+
+    monkeypatch.setattr(bridge, "bake_iter", buggy)
+    before = state(rig)
+    # bpy.ops turns an operator's ERROR report into a RuntimeError carrying that one line.
+    with pytest.raises(RuntimeError, match=r"Bake failed: IndexError: simulated engine bug") as caught:
+        bpy.ops.mpcm.bake()
+    assert "Traceback" not in str(caught.value)
+    assert state(rig) == before
+
+
 def test_armature_changed_mid_bake_writes_nothing(rig):
     job = job_for(rig)
     job.step(0.0)
