@@ -210,6 +210,10 @@ def bake_iter(
         own["baseline"] = tracks[-1]
     if not (frames == motion.frame_count and np.array_equal(stamps, np.arange(frames))):
         own["reference"] = reference
+    # The metrics are whole-take array work; yielding between their stages lets a
+    # modal caller redraw (and see a cancel) between them. Progress holds at the loop's last.
+    last_fraction = max(0.99, (frames - 1) / frames)
+    yield last_fraction
     decoded = layout.decode(np.concatenate(list(own.values())), motion)
     poses = {
         name: Motion(decoded.quats[i * frames:(i + 1) * frames], decoded.locs[i * frames:(i + 1) * frames], motion.fps)
@@ -217,9 +221,11 @@ def bake_iter(
     }
     poses.setdefault("baseline", poses["result"])
     poses.setdefault("reference", motion)
+    yield last_fraction
     figures: dict[str, dict] = {}
     scores, points = evaluate(skeleton, poses, named, reference, figures)
     if env is not None:
+        yield last_fraction
         per_frame: dict[str, dict[str, np.ndarray]] = {}
         for name, values in constraint_metrics(env, poses, stamps, per_frame).items():
             scores[name].update(values)
@@ -230,6 +236,7 @@ def bake_iter(
     nearest = np.clip(np.rint(stamps).astype(np.int64), 0, motion.frame_count - 1)
     graph_info = None
     if graph is not None:
+        yield last_fraction
         graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, named, stamps, scores)
         nearest = walk.frames[nearest]
     worst = metrics.worst_report(figures)

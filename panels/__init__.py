@@ -3,6 +3,7 @@
 import bpy
 
 from .bones import MPCM_UL_bones, VIEW3D_PT_mpcm_bones
+from .compare import VIEW3D_PT_mpcm_compare
 from .live import VIEW3D_PT_mpcm_live
 from .metrics import VIEW3D_PT_mpcm_metrics, VIEW3D_PT_mpcm_worst_frames
 from .sidebar import (
@@ -24,6 +25,7 @@ classes = (
     VIEW3D_PT_mpcm_pushes,
     VIEW3D_PT_mpcm_bone,
     VIEW3D_PT_mpcm_results,
+    VIEW3D_PT_mpcm_compare,
     VIEW3D_PT_mpcm_live,
 )
 # Bones (presets, per-bone list), then Metrics with its Worst Frames (parents before children).
