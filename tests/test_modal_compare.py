@@ -165,6 +165,7 @@ def test_job_in_slices_gives_the_same_action_as_execute(rig):
         meta.pop("timings")
     # Metrics agree to rounding: some reductions are not bit-reproducible between runs.
     assert_close_tree(meta_a.pop("metrics"), meta_b.pop("metrics"))
+    assert_close_tree(meta_a.pop("worst_frames"), meta_b.pop("worst_frames"))  # the same frames, values to rounding
     assert meta_a == meta_b and meta_a["source_slot"] == slot.identifier
 
 
