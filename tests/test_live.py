@@ -46,15 +46,13 @@ def demo_rig(rotate_mode: str = 'NATIVE') -> bpy.types.Object:
 
 def axis_angle_rig() -> bpy.types.Object:
     """The demo walk re-keyed in axis-angle (the BVH importer has no such mode)."""
-    from bpy_extras import anim_utils
-
     from mpcm import bridge
 
     rig = demo_rig('QUATERNION')
     clip = bridge.read_armature(rig)
     action = bpy.data.actions.new("AxisAngleWalk")
     slot = action.slots.new(id_type='OBJECT', name=rig.name)
-    bag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
+    bag = bridge._ensure_channelbag(action, slot)  # Blender 4.5 has no anim_utils helper for this
     frames = clip.frame_start + np.arange(clip.frame_count)
     linear = bridge._linear_enum()
     rest = np.tile([0.0, 0.0, 1.0, 0.0], (clip.frame_count, 1))
