@@ -42,3 +42,23 @@ def icosphere(subdivisions: int, radius: float = 1.0) -> tuple[np.ndarray, np.nd
             faces += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
         f = faces
     return np.array(verts) * radius, np.array(f, dtype=np.int64)
+
+
+def cylinder_mesh(centre=(0.0, 0.0, 0.0), axis: int = 0, radius: float = 0.1, length: float = 1.0,
+                  sides: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """Closed cylinder along coordinate ``axis`` (0, 1, 2): ``2 * sides + 2`` vertices, outward triangles."""
+    a = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)
+    ring = np.stack((np.cos(a), np.sin(a)), axis=1) * radius
+    # (u, v, w) with w along the axis, then rotated so w lands on ``axis`` (right-handed).
+    lo = np.column_stack((ring, np.full(sides, -length / 2)))
+    hi = np.column_stack((ring, np.full(sides, length / 2)))
+    v = np.vstack((lo, hi, [[0.0, 0.0, -length / 2], [0.0, 0.0, length / 2]]))
+    v = np.roll(v, axis + 1, axis=1) + np.asarray(centre, dtype=np.float64)
+    i = np.arange(sides)
+    j = (i + 1) % sides
+    bottom, top = 2 * sides, 2 * sides + 1
+    f = np.concatenate((
+        np.column_stack((i, j, sides + j)), np.column_stack((i, sides + j, sides + i)),  # side
+        np.column_stack((np.full(sides, bottom), j, i)), np.column_stack((np.full(sides, top), sides + i, sides + j)),
+    ))
+    return v, f.astype(np.int64)

@@ -1,0 +1,93 @@
+"""Sample scene: a human walk stepping over a log, with a shove on the chest afterwards.
+
+The capture's defects: jitter, one pop, feet that skate a little while planted, and a
+step-over that is too low, so both feet clip the log. The bake keeps the feet planted,
+lifts them out of the log and takes the shove.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import biped, blend
+from .authoring import step_track, to_blender
+from .shapes import cylinder_mesh
+
+NAME = "human_walk"
+TITLE = "Human walk stepping over a log"
+FPS, FRAMES = 30, 150
+SPEED = 1.0  # m/s
+CYCLE = 1.1  # s, two steps
+STANCE = 0.68  # s a foot is planted per step
+STEP = SPEED * CYCLE / 2.0
+LOG_RADIUS = 0.1
+LOG_Z = 1.9  # forward position (BVH Z) of the log's axis
+LIFT, CROSSING_LIFT = 0.06, 0.16  # ankle arc heights: a normal step, and the too-low step-over
+POP_FRAME = 100
+
+# The scene's MPCM settings in one place (a preset call can replace this dict).
+SETTINGS = {
+    "scene": {"mode": 'mpcm', "solver": 'exact', "weight": 4.0, "spring": 1.0, "damping": 0.3,
+              "ground": 'height', "ground_height": 0.0, "footskate": True},
+    "bones": biped.contact_settings(),
+    # A sideways shove on the chest after the log (frame numbers are scene frames).
+    "pushes": [{"bone": "Chest", "frame": 115, "frames": 6, "force": (60.0, 0.0, 0.0)}],
+}
+
+
+def _footfalls() -> dict[str, list[float]]:
+    """Forward positions of each foot's plants: even steps, longer ones around the log."""
+    left = [LOG_Z - 0.34 - 2 * STEP * k for k in range(3, 0, -1)] + [LOG_Z - 0.34]
+    right = [LOG_Z - 0.34 - STEP - 2 * STEP * k for k in range(2, -1, -1)] + [LOG_Z + 0.3]
+    left += [LOG_Z + 0.3 + STEP + 2 * STEP * k for k in range(3)]
+    right += [LOG_Z + 0.3 + 2 * STEP * (k + 1) for k in range(3)]
+    return {"Left": left, "Right": right}
+
+
+def author(seed: int = 11):
+    """The walk as a :class:`~.authoring.Rig`, and the frames where each foot crosses the log."""
+    rig = biped.new_rig(FRAMES, FPS)
+    t = rig.t
+    start = LOG_Z - 1.6  # pelvis forward position at t = 0
+    pelvis = np.stack((0.02 * np.sin(2 * np.pi * t / CYCLE),
+                       0.86 + 0.015 * np.cos(4 * np.pi * t / CYCLE),
+                       start + SPEED * t), axis=1)
+    rig.root_position(pelvis)
+    crossings = {}
+    for side, sign in biped.SIDES:
+        falls = _footfalls()[side]
+        # A foot is planted while the pelvis passes over it.
+        plants = [((z - start) / SPEED - STANCE / 2, (z - start) / SPEED + STANCE / 2, z) for z in falls]
+        over = next(k for k, z in enumerate(falls) if z > LOG_Z) - 1  # the swing after plant k crosses
+        ahead, lift = step_track(t, plants, LIFT, {over: CROSSING_LIFT}, slide=0.04)
+        ankle = np.stack((np.full_like(t, 0.1 * sign), biped.ANKLE_HEIGHT + lift, ahead), axis=1)
+        pitch = -25.0 * lift / CROSSING_LIFT  # toe up while swinging
+        biped.place_leg(rig, side, pelvis, ankle, pitch)
+        crossings[side] = int(np.argmin(np.abs(ahead - LOG_Z)))
+    phase = 2 * np.pi * t / CYCLE
+    rig.rot("Spine", "Y", -5 * np.sin(phase))
+    rig.rot("Chest", "X", 5 + 2 * np.cos(2 * phase))
+    biped.relaxed_arms(rig, 20 * np.sin(phase))
+    rig.add_capture_defects(seed, pop_frame=POP_FRAME)
+    return rig, crossings
+
+
+def build(path: Path) -> Path:
+    """Write the ready-to-bake walk scene to ``path``."""
+    undo = blend.ensure_registered()
+    try:
+        blend.new_scene()
+        rig, crossings = author()
+        obj = blend.import_rig(rig, "Walker", "Walk")
+        blend.add_body(obj, biped.RADII)
+        centre = to_blender((0.0, LOG_RADIUS, LOG_Z))
+        blend.add_obstacle("Log", *cylinder_mesh(centre, axis=0, radius=LOG_RADIUS, length=1.2))
+        blend.add_ground(centre=(0.0, float(centre[1])))
+        blend.add_camera((5.0, float(centre[1]) + 1.0, 1.7), (0.0, float(centre[1]), 0.95), ortho_scale=3.0)
+        blend.apply_settings(obj, SETTINGS)
+        key_frames = sorted(crossings.values())
+        return blend.finish(obj, path, {"title": TITLE, "key_frames": key_frames + [key_frames[-1] + 10]})
+    finally:
+        undo()
