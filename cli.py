@@ -220,8 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     env.add_argument("--recovery-threshold", type=_positive_float, default=constraint_defaults.recovery_threshold,
                      help="a pushed chain has recovered once this close to the capture, in body sizes "
                           f"(default {constraint_defaults.recovery_threshold})")
-    demo = sub.add_parser("demo", help="bake a generated sample and say where the result is")
-    demo.add_argument("--out", default=None, help="output folder (default ./out/demo)")
+    demo = sub.add_parser("demo", help="build, bake and picture the sample scenes; say where they are")
+    demo.add_argument("--output", "--out", dest="out", default=None, metavar="DIR",
+                      help="output folder (default ./out/demo)")
     return parser
 
 
@@ -480,20 +481,21 @@ def run_bake(args) -> int:
 
 def run_demo(args) -> int:
     try:
-        from .sample_scenes import generated
+        from .sample_scenes import demo
     except ImportError:
         raise CliError("the demo needs the repository's sample_scenes folder, which the built "
                        "extension leaves out; run './mpcm demo' from a clone") from None
 
     out = Path(args.out or Path.cwd() / "out" / "demo")
-    out.mkdir(parents=True, exist_ok=True)
-    source = generated.write_demo_scene(out / "demo_source.blend")
-    result = out / "demo_baked.blend"
-    report = out / "demo_report.json"
-    ns = build_parser().parse_args(["bake", str(source), "-o", str(result), "--report", str(report)])
-    run_bake(ns)
-    print(f"mpcm demo: source scene {source}\nmpcm demo: baked scene  {result} "
-          f"(armature 'DemoRig', actions 'DemoWalk' and 'DemoWalk.mpcm')\nmpcm demo: metrics      {report}")
+    if out.exists() and not out.is_dir():
+        raise CliError(f"output is not a folder: {out}")
+    t0 = time.perf_counter()
+    try:
+        done = demo.run(out)
+    except demo.DemoError as exc:
+        raise CliError(str(exc)) from None
+    print(f"mpcm demo: {len(done)} scenes built, baked and pictured in {time.perf_counter() - t0:.1f} s; "
+          f"open the *_baked.blend files in Blender to play them")
     return EXIT_OK
 
 
