@@ -186,3 +186,12 @@ def keyed(t: np.ndarray, keys: list[tuple[float, object]]) -> np.ndarray:
     u = smoothstep((t - times[index]) / np.where(span > 0, span, 1.0))
     u = u.reshape(u.shape + (1,) * (values.ndim - 1))
     return values[index] + (values[index + 1] - values[index]) * u
+
+
+def frame_ranges(t: np.ndarray, plants: list[tuple[float, float, float]], first_frame: int = 1) -> str:
+    """The frames (scene numbers from ``first_frame``) inside the planted spans, as "a-b, c-d"."""
+    down = np.zeros(len(t), dtype=bool)
+    for start, end, _ in plants:
+        down |= (t >= start) & (t <= end)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], down.astype(np.int8), [0]))))
+    return ", ".join(f"{a + first_frame}-{b - 1 + first_frame}" for a, b in zip(edges[::2], edges[1::2]))

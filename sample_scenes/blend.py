@@ -19,6 +19,7 @@ from ..mpcm_addon.bvh import write_bvh
 from .authoring import Rig
 
 BODY_COLLECTION = "Body"
+FIRST_FRAME = 1  # scene frame of the authored take's frame 0 (Blender's BVH importer's default)
 BODY_MATERIAL = "Body"
 BODY_COLOR = (0.95, 0.45, 0.12, 1.0)
 OBSTACLE_COLOR = (0.5, 0.36, 0.24, 0.7)  # a little see-through
@@ -116,7 +117,10 @@ def import_rig(rig: Rig, rig_name: str, action_name: str):
     obj = bpy.context.active_object
     obj.name = rig_name
     obj.data.name = rig_name
-    obj.animation_data.action.name = action_name
+    action = obj.animation_data.action
+    action.name = action_name
+    if int(round(action.frame_range[0])) != FIRST_FRAME:
+        raise RuntimeError(f"the BVH importer started '{action_name}' at frame {action.frame_range[0]}")
     return obj
 
 
@@ -166,7 +170,7 @@ def add_obstacle(name: str, verts: np.ndarray, faces, color=OBSTACLE_COLOR):
     return mesh_object(name, verts, faces, collection, material("Obstacle", color))
 
 
-def add_ground(size: float = 12.0, centre=(0.0, 0.0)):
+def add_ground(size: float = 40.0, centre=(0.0, 0.0)):
     """A visible ground plane at z = 0 (not an obstacle: the ground setting handles it)."""
     h = size / 2.0
     cx, cy = centre
@@ -174,7 +178,7 @@ def add_ground(size: float = 12.0, centre=(0.0, 0.0)):
     import bpy
 
     return mesh_object("Ground", verts, [(0, 1, 2, 3)], bpy.context.scene.collection,
-                       material("Ground", (0.8, 0.8, 0.76, 1.0)))
+                       material("Ground", (1.0, 1.0, 0.97, 1.0)))
 
 
 def add_camera(location, target, ortho_scale: float, aspect: tuple[int, int] = (4, 3)):
@@ -221,7 +225,11 @@ def apply_settings(rig_obj, settings: dict) -> None:
 
 
 def finish(rig_obj, path: Path, info: dict) -> Path:
-    """Make ``rig_obj`` active and selected, record ``info`` for the demo and save to ``path``."""
+    """Make ``rig_obj`` active and selected, record ``info`` for the demo and save to ``path``.
+
+    ``info["key_frames"]`` are frames of the authored take (0-based); they are stored as
+    scene frames, the frames the demo pictures.
+    """
     import bpy
 
     scene = bpy.context.scene
@@ -231,7 +239,8 @@ def finish(rig_obj, path: Path, info: dict) -> Path:
     for obj in scene.objects:
         obj.select_set(obj == rig_obj)
     bpy.context.view_layer.objects.active = rig_obj
-    scene[INFO_KEY] = dict(info, rig=rig_obj.name)
+    key_frames = [FIRST_FRAME + int(f) for f in info.get("key_frames", [])]
+    scene[INFO_KEY] = dict(info, rig=rig_obj.name, key_frames=key_frames)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.unlink(missing_ok=True)  # a fresh file, not a .blend1 backup of the last one

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from . import biped, blend
-from .authoring import step_track, to_blender
+from .authoring import frame_ranges, step_track, to_blender
 from .shapes import cylinder_mesh
 
 NAME = "human_walk"
@@ -32,8 +32,9 @@ SETTINGS = {
     "scene": {"mode": 'mpcm', "solver": 'exact', "weight": 4.0, "spring": 1.0, "damping": 0.3,
               "ground": 'height', "ground_height": 0.0, "footskate": True},
     "bones": biped.contact_settings(),
-    # A sideways shove on the chest after the log (frame numbers are scene frames).
-    "pushes": [{"bone": "Chest", "frame": 115, "frames": 6, "force": (60.0, 0.0, 0.0)}],
+    # A shove on the chest from the front after the log (scene frames; world axes: the
+    # walker walks along -Y, so +Y pushes it back).
+    "pushes": [{"bone": "Chest", "frame": 68, "frames": 6, "force": (0.0, 70.0, 0.0)}],
 }
 
 
@@ -47,7 +48,8 @@ def _footfalls() -> dict[str, list[float]]:
 
 
 def author(seed: int = 11):
-    """The walk as a :class:`~.authoring.Rig`, and the frames where each foot crosses the log."""
+    """The walk as a :class:`~.authoring.Rig`, each foot's planted spans ``{side: [(start, end, z)]}``,
+    and the frame where each foot is deepest in the log."""
     rig = biped.new_rig(FRAMES, FPS)
     t = rig.t
     start = LOG_Z - 1.6  # pelvis forward position at t = 0
@@ -55,7 +57,7 @@ def author(seed: int = 11):
                        0.86 + 0.015 * np.cos(4 * np.pi * t / CYCLE),
                        start + SPEED * t), axis=1)
     rig.root_position(pelvis)
-    crossings = {}
+    plants_by_side, deepest = {}, {}
     for side, sign in biped.SIDES:
         falls = _footfalls()[side]
         # A foot is planted while the pelvis passes over it.
@@ -65,13 +67,34 @@ def author(seed: int = 11):
         ankle = np.stack((np.full_like(t, 0.1 * sign), biped.ANKLE_HEIGHT + lift, ahead), axis=1)
         pitch = -25.0 * lift / CROSSING_LIFT  # toe up while swinging
         biped.place_leg(rig, side, pelvis, ankle, pitch)
-        crossings[side] = int(np.argmin(np.abs(ahead - LOG_Z)))
+        plants_by_side[side] = plants
     phase = 2 * np.pi * t / CYCLE
     rig.rot("Spine", "Y", -5 * np.sin(phase))
     rig.rot("Chest", "X", 5 + 2 * np.cos(2 * phase))
     biped.relaxed_arms(rig, 20 * np.sin(phase))
     rig.add_capture_defects(seed, pop_frame=POP_FRAME)
-    return rig, crossings
+    for side, _ in biped.SIDES:
+        deepest[side] = int(np.argmax(_log_depth(rig, side)))
+    return rig, plants_by_side, deepest
+
+
+def _log_depth(rig, side: str) -> np.ndarray:
+    """How deep ``side``'s foot capsule is in the log, per frame (metres; < 0: clear of it)."""
+    ankle = rig.joint_positions()[:, rig.names.index(f"{side}Foot")]
+    toe = rig.tip_positions(f"{side}Foot")
+    u = np.linspace(0.0, 1.0, 11)[None, :, None]
+    points = ankle[:, None] + (toe - ankle)[:, None] * u  # along the foot's axis
+    distance = np.hypot(points[..., 1] - LOG_RADIUS, points[..., 2] - LOG_Z).min(axis=1)
+    return LOG_RADIUS + biped.RADII[f"{side}Foot"] - distance
+
+
+def settings(plants_by_side: dict) -> dict:
+    """``SETTINGS`` with each foot's planted frames, which the authoring knows."""
+    out = {**SETTINGS, "bones": {k: dict(v) for k, v in SETTINGS["bones"].items()}}
+    t = np.arange(FRAMES) / FPS
+    for side, plants in plants_by_side.items():
+        out["bones"][f"{side}Foot"]["mpcm_contact_frames"] = frame_ranges(t, plants, blend.FIRST_FRAME)
+    return out
 
 
 def build(path: Path) -> Path:
@@ -79,15 +102,15 @@ def build(path: Path) -> Path:
     undo = blend.ensure_registered()
     try:
         blend.new_scene()
-        rig, crossings = author()
+        rig, plants, deepest = author()
         obj = blend.import_rig(rig, "Walker", "Walk")
         blend.add_body(obj, biped.RADII)
         centre = to_blender((0.0, LOG_RADIUS, LOG_Z))
         blend.add_obstacle("Log", *cylinder_mesh(centre, axis=0, radius=LOG_RADIUS, length=1.2))
         blend.add_ground(centre=(0.0, float(centre[1])))
         blend.add_camera((5.0, float(centre[1]) + 1.0, 1.7), (0.0, float(centre[1]), 0.95), ortho_scale=3.0)
-        blend.apply_settings(obj, SETTINGS)
-        key_frames = sorted(crossings.values())
-        return blend.finish(obj, path, {"title": TITLE, "key_frames": key_frames + [key_frames[-1] + 10]})
+        blend.apply_settings(obj, settings(plants))
+        shove = SETTINGS["pushes"][0]["frame"] - blend.FIRST_FRAME + 8
+        return blend.finish(obj, path, {"title": TITLE, "key_frames": sorted(deepest.values()) + [shove]})
     finally:
         undo()

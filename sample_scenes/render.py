@@ -38,7 +38,7 @@ def _label(scene, camera, text: str, color):
 
     curve = bpy.data.curves.new(f"label.{text}", 'FONT')
     curve.body = text
-    curve.size = camera.data.ortho_scale * 0.06
+    curve.size = camera.data.ortho_scale * 0.07
     curve.materials.append(material(f"Label {text}", color))
     obj = bpy.data.objects.new(curve.name, curve)
     scene.collection.objects.link(obj)
@@ -103,9 +103,11 @@ def _setup_workbench(scene) -> None:
     scene.render.resolution_percentage = 100
     scene.render.image_settings.file_format = 'PNG'
     scene.render.film_transparent = False
+    scene.view_settings.view_transform = 'Standard'  # plain colours, no filmic grey-down
     scene.display.render_aa = '8'
     shading = scene.display.shading
     shading.light = 'STUDIO'
+    shading.studio_light = 'paint.sl'  # lights the ground from above, so it reads as a floor
     shading.color_type = 'MATERIAL'
     shading.show_shadows = False
     shading.show_cavity = False
@@ -132,11 +134,12 @@ def render_comparison(scene, png_path: Path) -> Path:
     body = bpy.data.materials[BODY_MATERIAL]
     body_color = tuple(body.diffuse_color)
     frames = [int(f) for f in info["key_frames"]]
-    saved = (scene.render.engine, scene.render.resolution_x, scene.render.resolution_y, scene.frame_current)
+    saved = (scene.render.engine, scene.render.resolution_x, scene.render.resolution_y, scene.frame_current,
+             scene.view_settings.view_transform)
     _setup_workbench(scene)
     camera = scene.camera
-    labels = {"reference": _label(scene, camera, "capture", (0.1, 0.25, 0.75, 1.0)),
-              "result": _label(scene, camera, "MPCM bake", (0.75, 0.3, 0.05, 1.0))}
+    labels = {"reference": _label(scene, camera, "capture", (0.05, 0.15, 0.5, 1.0)),
+              "result": _label(scene, camera, "MPCM bake", (0.4, 0.15, 0.0, 1.0))}
     columns = {}
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -163,6 +166,7 @@ def render_comparison(scene, png_path: Path) -> Path:
         body.diffuse_color = body_color
         body.surface_render_method = 'DITHERED'
         scene.render.engine, scene.render.resolution_x, scene.render.resolution_y = saved[:3]
+        scene.view_settings.view_transform = saved[4]
         scene.frame_set(saved[3])
     width, height = PANE
     sheet = np.full((len(frames) * (height + GAP) - GAP, 2 * width + GAP, 3), 0.25, dtype=np.float32)
