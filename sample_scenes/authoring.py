@@ -56,12 +56,21 @@ class Rig:
         self.bones = bones
         self.names = [b.name for b in bones]
         self.parent_index = [-1 if b.parent is None else self.names.index(b.parent) for b in bones]
-        if any(p >= i for i, p in enumerate(self.parent_index)):
-            raise ValueError("bones must be listed parents first")
+        if self._depth_first() != list(range(len(bones))):
+            # A BVH file's motion columns follow its hierarchy depth first.
+            raise ValueError("bones must be listed depth first, as a BVH hierarchy lists them")
         self.frames, self.fps = frames, fps
         self.t = np.arange(frames) / fps
         self.values = np.zeros((frames, 3 + 3 * len(bones)))
         self.values[:, :3] = bones[0].offset
+
+    def _depth_first(self) -> list[int]:
+        order, stack = [], [i for i, p in enumerate(self.parent_index) if p < 0][::-1]
+        while stack:
+            i = stack.pop()
+            order.append(i)
+            stack.extend([c for c, p in enumerate(self.parent_index) if p == i][::-1])
+        return order
 
     def offset(self, name: str) -> np.ndarray:
         return np.array(self.bones[self.names.index(name)].offset, dtype=np.float64)
@@ -168,9 +177,8 @@ def step_track(t: np.ndarray, plants: list[tuple[float, float, float]], lift: fl
             z0, z1 = pos + 0.5 * slide, nxt_pos - 0.5 * slide
             z[swing] = z0 + (z1 - z0) * smoothstep(u)
             h[swing] = lifts.get(k, lift) * np.sin(np.pi * u)
-    first, last = plants[0], plants[-1]
-    z[t < first[0]] = first[2] - 0.5 * slide
-    z[t > last[1]] = last[2] + 0.5 * slide
+    z[t < plants[0][0]] = plants[0][2] - 0.5 * slide
+    z[t > plants[-1][1]] = plants[-1][2] + 0.5 * slide
     return z, h
 
 
