@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -34,29 +36,63 @@ def bake_scene(source: Path, baked: Path, png: Path) -> dict:
     return action["mpcm"]["metrics"].to_dict()
 
 
+@contextlib.contextmanager
+def blender_output_to(log: Path):
+    """Send what Blender itself prints (importer, save and render lines, GPU warnings) to ``log``.
+
+    Blender writes from C, so the process's own stdout and stderr are redirected, not
+    just ``sys.stdout``; the demo's own lines are printed outside this block.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    with open(log, "ab") as handle:
+        os.dup2(handle.fileno(), 1)
+        os.dup2(handle.fileno(), 2)
+        try:
+            yield
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+
+
 def run(out: Path, names=None, say=print) -> list[dict]:
-    """Build, bake and render the scenes ``names`` (default: all) into ``out``; one dict per scene."""
+    """Build, bake and render the scenes ``names`` (default: all) into ``out``; one dict per scene.
+
+    Blender's own messages go to ``out/demo.log``.
+    """
     import bpy
 
     from .blend import ensure_registered
 
     out.mkdir(parents=True, exist_ok=True)
+    log = out / "demo.log"
+    log.unlink(missing_ok=True)
     undo = ensure_registered()
     done = []
     try:
         for name in names or SCENES:
             module = SCENES[name]
             t0 = time.perf_counter()
-            source = module.build(out / f"{name}.blend")
             baked, png = out / f"{name}_baked.blend", out / f"{name}.png"
-            metrics = bake_scene(source, baked, png)
+            with blender_output_to(log):
+                source = module.build(out / f"{name}.blend")
+                metrics = bake_scene(source, baked, png)
             ref, res = metrics["reference"], metrics["result"]
-            say(f"mpcm demo: {module.TITLE}: obstacle penetration {ref['obstacle_penetration_max']:.4f} -> "
-                f"{res['obstacle_penetration_max']:.4f}, foot slide {ref['foot_slide']:.3f} -> "
-                f"{res['foot_slide']:.3f} (body sizes; capture -> bake) in {time.perf_counter() - t0:.1f} s")
+            slide = (f", foot slide {ref['foot_slide']:.2f} -> {res['foot_slide']:.2f} body sizes"
+                     if ref["foot_slide"] > 0.0 else "")
+            say(f"mpcm demo: {module.TITLE}: deepest obstacle penetration {ref['obstacle_penetration_max']:.1%} "
+                f"-> {res['obstacle_penetration_max']:.1%} of body size{slide} (capture -> bake; "
+                f"{time.perf_counter() - t0:.1f} s)")
             say(f"mpcm demo:   source {source}\nmpcm demo:   baked  {baked}\nmpcm demo:   picture {png}")
             done.append({"name": name, "source": source, "baked": baked, "png": png, "metrics": metrics})
     finally:
         undo()
-        bpy.ops.wm.read_factory_settings(use_empty=True)
+        with blender_output_to(log):
+            bpy.ops.wm.read_factory_settings(use_empty=True)
+    say(f"mpcm demo: Blender's own messages are in {log}")
     return done

@@ -108,7 +108,7 @@ def build(path: Path) -> Path:
         centre = to_blender((0.0, LOG_RADIUS, LOG_Z))
         blend.add_obstacle("Log", *cylinder_mesh(centre, axis=0, radius=LOG_RADIUS, length=1.2))
         blend.add_ground(centre=(0.0, float(centre[1])))
-        blend.add_camera((5.0, float(centre[1]) + 1.0, 1.7), (0.0, float(centre[1]), 0.95), ortho_scale=3.0)
+        blend.add_camera((5.0, float(centre[1]) + 1.0, 1.7), (0.0, float(centre[1]), 1.0), ortho_scale=3.3)
         blend.apply_settings(obj, settings(plants))
         shove = SETTINGS["pushes"][0]["frame"] - blend.FIRST_FRAME + 8
         return blend.finish(obj, path, {"title": TITLE, "key_frames": sorted(deepest.values()) + [shove]})

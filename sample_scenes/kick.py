@@ -71,7 +71,7 @@ def build(path: Path) -> Path:
         hi = to_blender((-0.1 + width / 2, height, BOX_FRONT))
         blend.add_obstacle("Box", *box_mesh(np.minimum(lo, hi), np.maximum(lo, hi)))
         blend.add_ground()
-        blend.add_camera((5.0, 1.5, 1.8), (0.0, -0.3, 0.95), ortho_scale=3.0)
+        blend.add_camera((5.0, 1.5, 1.8), (0.0, -0.3, 1.0), ortho_scale=3.2)
         blend.apply_settings(obj, SETTINGS)
         return blend.finish(obj, path, {"title": TITLE, "key_frames": [deepest - 8, deepest, deepest + 10]})
     finally:

@@ -17,7 +17,7 @@ from .blend import BODY_COLOR, BODY_MATERIAL, INFO_KEY, material
 
 GHOST = (0.5, 0.68, 1.0, 0.4)  # the reference: pale see-through blue
 RESULT = BODY_COLOR  # the bake: solid orange
-PANE = (320, 240)  # pixels of one pane
+PANE = (400, 300)  # pixels of one pane
 GAP = 4  # pixels between panes
 BACKGROUND = (0.93, 0.93, 0.93)
 
@@ -138,8 +138,9 @@ def render_comparison(scene, png_path: Path) -> Path:
              scene.view_settings.view_transform)
     _setup_workbench(scene)
     camera = scene.camera
-    labels = {"reference": _label(scene, camera, "capture", (0.05, 0.15, 0.5, 1.0)),
-              "result": _label(scene, camera, "MPCM bake", (0.4, 0.15, 0.0, 1.0))}
+    titles = {"reference": "capture", "result": "MPCM bake"}
+    labels = {"reference": _label(scene, camera, titles["reference"], (0.05, 0.15, 0.5, 1.0)),
+              "result": _label(scene, camera, titles["result"], (0.4, 0.15, 0.0, 1.0))}
     columns = {}
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -151,6 +152,7 @@ def render_comparison(scene, png_path: Path) -> Path:
                     label.hide_render = key != name
                 panes = []
                 for frame in frames:
+                    labels[name].data.body = f"{titles[name]}, frame {frame}"
                     scene.frame_set(frame)
                     panes.append(_render_pixels(scene, Path(tmp) / f"{name}_{frame}.png"))
                 columns[name] = panes
