@@ -1,4 +1,4 @@
-"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling] [constraints] [motion_graph]``.
+"""MPCM Bake benchmarks: ``./mpcm bench [table3] [table1] [e2e] [scaling] [constraints] [motion_graph] [samples]``.
 
 Prints tables with the figures the issues ask for; tests check behaviour, this
 checks speed and memory. Real clips are read from ../shared/mocap.
@@ -302,6 +302,28 @@ def motion_graph() -> None:
               f"{m['result']['delay_frames']:.2f} frames (baseline {m['baseline']['delay_frames']:.2f})")
 
 
+def samples() -> None:
+    print("\n== Sample scenes (./mpcm demo): build, bake with bpy.ops.mpcm.bake(), Workbench render ==")
+    import tempfile
+
+    from mpcm_cli import load_package
+
+    load_package()
+    from mpcm.sample_scenes import demo
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        done = demo.run(Path(tmp), say=lambda line: None)
+        total = time.perf_counter() - t0
+    print(f"{'scene':<12} {'build s':>8} {'bake s':>7} {'render s':>9} "
+          f"{'penetration capture -> bake (body sizes)':>42}")
+    for row in done:
+        sec, m = row["seconds"], row["metrics"]
+        print(f"{row['name']:<12} {sec['build']:8.2f} {sec['bake']:7.2f} {sec['render']:9.2f} "
+              f"{m['reference']['obstacle_penetration_max']:>30.4f} -> {m['result']['obstacle_penetration_max']:.4f}")
+    print(f"whole demo (4 scenes, 6 renders each): {total:.1f} s; target < 60 s: {verdict(total < 60)}")
+
+
 def mg_transition_frames(fps: float) -> int:
     from mpcm_addon.bake import TRANSITION_SECONDS
 
@@ -309,7 +331,7 @@ def mg_transition_frames(fps: float) -> int:
 
 
 SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
-            "motion_graph": motion_graph}
+            "motion_graph": motion_graph, "samples": samples}
 
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "_scale":

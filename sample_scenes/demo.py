@@ -16,15 +16,18 @@ class DemoError(RuntimeError):
     """A sample scene that did not bake; the message is one line."""
 
 
-def bake_scene(source: Path, baked: Path, png: Path) -> dict:
+def bake_scene(source: Path, baked: Path, png: Path) -> tuple[dict, dict]:
     """Open ``source``, run ``bpy.ops.mpcm.bake()`` on it, save ``baked`` and render ``png``.
 
-    The extension must be registered. Returns the bake's metrics (``action["mpcm"]``).
+    The extension must be registered. Returns the bake's metrics (``action["mpcm"]``)
+    and the seconds spent baking (the operator) and rendering.
     """
     import bpy
 
     bpy.ops.wm.open_mainfile(filepath=str(source), load_ui=False)
+    t0 = time.perf_counter()
     result = bpy.ops.mpcm.bake()
+    t1 = time.perf_counter()
     obj = bpy.context.active_object
     action = obj.animation_data.action
     if result != {'FINISHED'} or "mpcm" not in action:
@@ -32,8 +35,10 @@ def bake_scene(source: Path, baked: Path, png: Path) -> dict:
     tmp = baked.with_name(f".{baked.stem}.tmp{os.getpid()}.blend")
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=False)
     os.replace(tmp, baked)
+    t2 = time.perf_counter()
     render.render_comparison(bpy.context.scene, png)
-    return action["mpcm"]["metrics"].to_dict()
+    seconds = {"bake": t1 - t0, "render": time.perf_counter() - t2}
+    return action["mpcm"]["metrics"].to_dict(), seconds
 
 
 @contextlib.contextmanager
@@ -81,15 +86,18 @@ def run(out: Path, names=None, say=print) -> list[dict]:
             baked, png = out / f"{name}_baked.blend", out / f"{name}.png"
             with blender_output_to(log):
                 source = module.build(out / f"{name}.blend")
-                metrics = bake_scene(source, baked, png)
+                t1 = time.perf_counter()
+                metrics, seconds = bake_scene(source, baked, png)
+            seconds = dict(seconds, build=t1 - t0, total=time.perf_counter() - t0)
             ref, res = metrics["reference"], metrics["result"]
             slide = (f", foot slide {ref['foot_slide']:.2f} -> {res['foot_slide']:.2f} body sizes"
                      if ref["foot_slide"] > 0.0 else "")
             say(f"mpcm demo: {module.TITLE}: deepest obstacle penetration {ref['obstacle_penetration_max']:.1%} "
                 f"-> {res['obstacle_penetration_max']:.1%} of body size{slide} (capture -> bake; "
-                f"{time.perf_counter() - t0:.1f} s)")
+                f"{seconds['total']:.1f} s)")
             say(f"mpcm demo:   source {source}\nmpcm demo:   baked  {baked}\nmpcm demo:   picture {png}")
-            done.append({"name": name, "source": source, "baked": baked, "png": png, "metrics": metrics})
+            done.append({"name": name, "source": source, "baked": baked, "png": png, "metrics": metrics,
+                         "seconds": seconds})
     finally:
         undo()
         with blender_output_to(log):
