@@ -107,7 +107,10 @@ def _setup_workbench(scene) -> None:
     scene.display.render_aa = '8'
     shading = scene.display.shading
     shading.light = 'STUDIO'
-    shading.studio_light = 'paint.sl'  # lights the ground from above, so it reads as a floor
+    try:
+        shading.studio_light = 'paint.sl'  # lights the ground from above, so it reads as a floor
+    except TypeError:  # not shipped with this Blender: keep its default studio light
+        pass
     shading.color_type = 'MATERIAL'
     shading.show_shadows = False
     shading.show_cavity = False
