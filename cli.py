@@ -489,6 +489,12 @@ def run_demo(args) -> int:
     out = Path(args.out or Path.cwd() / "out" / "demo")
     if out.exists() and not out.is_dir():
         raise CliError(f"output is not a folder: {out}")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"cannot create the output folder {out}: {exc.strerror or exc}") from None
+    if not os.access(out, os.W_OK):
+        raise CliError(f"output folder is not writable: {out}")
     t0 = time.perf_counter()
     try:
         done = demo.run(out)

@@ -12,7 +12,7 @@ from . import render
 from .catalog import SCENES
 
 
-class DemoError(RuntimeError):
+class DemoError(Exception):
     """A sample scene that did not bake; the message is one line."""
 
 
@@ -84,10 +84,14 @@ def run(out: Path, names=None, say=print) -> list[dict]:
             module = SCENES[name]
             t0 = time.perf_counter()
             baked, png = out / f"{name}_baked.blend", out / f"{name}.png"
-            with blender_output_to(log):
-                source = module.build(out / f"{name}.blend")
-                t1 = time.perf_counter()
-                metrics, seconds = bake_scene(source, baked, png)
+            try:
+                with blender_output_to(log):
+                    source = module.build(out / f"{name}.blend")
+                    t1 = time.perf_counter()
+                    metrics, seconds = bake_scene(source, baked, png)
+            except (RuntimeError, OSError) as exc:  # Blender's operators raise RuntimeError
+                lines = [line for line in str(exc).splitlines() if line.strip()] or [type(exc).__name__]
+                raise DemoError(f"{name}: {lines[-1].strip()} (Blender's messages: {log})") from None
             seconds = dict(seconds, build=t1 - t0, total=time.perf_counter() - t0)
             ref, res = metrics["reference"], metrics["result"]
             slide = (f", foot slide {ref['foot_slide']:.2f} -> {res['foot_slide']:.2f} body sizes"
