@@ -64,8 +64,9 @@ def relaxed_arms(rig: Rig, swing) -> None:
 
 
 def contact_settings(radius_scale: float = 1.0) -> dict:
-    """Per-bone settings: feet are the contacts, and every body piece's radius is its capsule's."""
+    """Per-bone settings: feet are the contacts, every body piece's radius is its capsule's, a heavy head."""
     bones = {name: {"mpcm_radius": r * radius_scale} for name, r in RADII.items()}
+    bones["Head"]["mpcm_weight"] = 6.0  # a heavier head bundle: a steadier head through pops
     for side, _ in SIDES:
         bones[f"{side}Foot"]["mpcm_contact"] = 'always'
     return bones

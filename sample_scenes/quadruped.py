@@ -69,7 +69,11 @@ SETTINGS = {
               # instead of its rail (see the report); the paws are contacts for whoever turns it on.
               "ground": 'height', "ground_height": 0.0, "footskate": False},
     "bones": {**{name: {"mpcm_radius": r} for name, r in RADII.items()},
-              **{paw: {"mpcm_radius": RADII[paw], "mpcm_contact": 'always'} for paw in PAWS}},
+              **{paw: {"mpcm_radius": RADII[paw], "mpcm_contact": 'always'} for paw in PAWS},
+              # A light tail follows its wag closely (the rest: the scene weight). A heavy
+              # root would damp the lunge after the hind paws touch the rail, at the cost
+              # of clearing it less (see the report), so the root keeps the scene weight.
+              "Tail": {"mpcm_radius": RADII["Tail"], "mpcm_weight": 1.5}},
     "pushes": [{"bone": "Chest", "frame": 95, "frames": 5, "force": (40.0, 0.0, 0.0)}],
 }
 

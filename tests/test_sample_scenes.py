@@ -90,8 +90,9 @@ def test_scene_is_ready_to_bake(name, tmp_path, ext):
             getattr(scene.mpcm, prop) == value, prop
     assert [p.bone for p in scene.mpcm.pushes] == [p["bone"] for p in module.SETTINGS["pushes"]]
     for bone, values in module.SETTINGS["bones"].items():
-        if "mpcm_radius" in values:
-            assert rig.pose.bones[bone].mpcm_radius == pytest.approx(values["mpcm_radius"])
+        for prop in ("mpcm_radius", "mpcm_weight"):
+            if prop in values:
+                assert getattr(rig.pose.bones[bone], prop) == pytest.approx(values[prop]), (bone, prop)
     contacts = [pb.name for pb in rig.pose.bones if pb.mpcm_contact == 'always']
     if name in CONTACT_SCENES:
         assert len(contacts) >= 2
