@@ -55,14 +55,7 @@ def _render_pixels(scene, path: Path) -> np.ndarray:
 
     scene.render.filepath = str(path)
     bpy.ops.render.render(write_still=True)
-    image = bpy.data.images.load(str(path))
-    try:
-        width, height = image.size
-        pixels = np.empty(width * height * 4, dtype=np.float32)
-        image.pixels.foreach_get(pixels)
-    finally:
-        bpy.data.images.remove(image)
-    return pixels.reshape(height, width, 4)[::-1, :, :3]
+    return load_png(path)
 
 
 def save_png(pixels: np.ndarray, path: Path) -> Path:
@@ -125,8 +118,9 @@ def render_comparison(scene, png_path: Path) -> Path:
     """Render ``scene`` (a baked sample scene) to ``png_path``: reference | result, one row per key frame.
 
     The scene's armature must have its baked action assigned (``action["mpcm"]`` names
-    the source action). The baked action is assigned again afterwards; the temporary
-    labels are removed.
+    the source action). The baked action, the frame, the render size and the body's
+    colour are put back afterwards and the temporary labels removed; the scene keeps
+    the Workbench display settings.
     """
     import bpy
 
@@ -135,7 +129,7 @@ def render_comparison(scene, png_path: Path) -> Path:
     baked = rig.animation_data.action
     source = bpy.data.actions[baked["mpcm"]["source_action"]]
     body = bpy.data.materials[BODY_MATERIAL]
-    body_color = tuple(body.diffuse_color)
+    body_color, body_method = tuple(body.diffuse_color), body.surface_render_method
     frames = [int(f) for f in info["key_frames"]]
     saved = (scene.render.engine, scene.render.resolution_x, scene.render.resolution_y, scene.frame_current,
              scene.view_settings.view_transform)
@@ -168,8 +162,7 @@ def render_comparison(scene, png_path: Path) -> Path:
             bpy.data.curves.remove(curve)
             for mat in mats:
                 bpy.data.materials.remove(mat)
-        body.diffuse_color = body_color
-        body.surface_render_method = 'DITHERED'
+        body.diffuse_color, body.surface_render_method = body_color, body_method
         scene.render.engine, scene.render.resolution_x, scene.render.resolution_y = saved[:3]
         scene.view_settings.view_transform = saved[4]
         scene.frame_set(saved[3])
