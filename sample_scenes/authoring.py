@@ -16,7 +16,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..mpcm_addon.bvh import BvhFile, BvhJoint
-from ..mpcm_addon.skeleton import Skeleton
 
 ROT_CHANNELS = ["Zrotation", "Xrotation", "Yrotation"]
 POS_CHANNELS = ["Xposition", "Yposition", "Zposition"]
@@ -42,11 +41,6 @@ def smoothstep(u) -> np.ndarray:
     """0 -> 1 with zero slope at both ends, for ``u`` clipped to [0, 1]."""
     u = np.clip(u, 0.0, 1.0)
     return u * u * (3.0 - 2.0 * u)
-
-
-def ramp(t, start: float, end: float) -> np.ndarray:
-    """Smooth 0 -> 1 as ``t`` goes from ``start`` to ``end``."""
-    return smoothstep((np.asarray(t, dtype=np.float64) - start) / (end - start))
 
 
 class Rig:
@@ -82,9 +76,6 @@ class Rig:
         """Set ``bone``'s rotation about its ``axis`` (X, Y or Z) to ``degrees`` (per frame)."""
         self.values[:, self._column(bone, axis)] = degrees
 
-    def add_rot(self, bone: str, axis: str, degrees) -> None:
-        self.values[:, self._column(bone, axis)] += degrees
-
     def root_position(self, position) -> None:
         """The root joint's position ``(frames, 3)`` in BVH axes."""
         self.values[:, :3] = position
@@ -106,9 +97,6 @@ class Rig:
             joints.append(BvhJoint(bone.name, self.parent_index[i], [f"{v:.4f}" for v in bone.offset],
                                    channels, end))
         return BvhFile(joints, f"{1.0 / self.fps:.6f}", self.values.copy(), self.frames)
-
-    def skeleton(self) -> Skeleton:
-        return self.bvh().skeleton()
 
     def joint_positions(self) -> np.ndarray:
         """World positions ``(frames, bones, 3)`` of every joint, BVH axes."""
@@ -145,14 +133,6 @@ def leg_ik(hip: np.ndarray, ankle: np.ndarray, upper: float, lower: float,
     if knee_forward:
         return np.degrees(direction - inner), np.degrees(bend)
     return np.degrees(direction + inner), -np.degrees(bend)
-
-
-def rotate_x(vectors: np.ndarray, degrees) -> np.ndarray:
-    """Rotate ``(frames, 3)`` vectors about X by per-frame ``degrees`` (BVH's X rotation)."""
-    a = np.radians(np.asarray(degrees, dtype=np.float64))
-    c, s = np.cos(a), np.sin(a)
-    v = np.asarray(vectors, dtype=np.float64)
-    return np.stack((v[..., 0], c * v[..., 1] - s * v[..., 2], s * v[..., 1] + c * v[..., 2]), axis=-1)
 
 
 def step_track(t: np.ndarray, plants: list[tuple[float, float, float]], lift: float,

@@ -179,3 +179,21 @@ def test_demo_output_that_is_a_file_is_one_line_error(tmp_path, capsys):
     assert cli.main(["demo", "--output", str(target)]) == cli.EXIT_USAGE
     err = capsys.readouterr().err.strip()
     assert err.startswith("mpcm: error:") and "\n" not in err
+
+
+def test_leg_ik_puts_the_ankle_on_its_target():
+    """The authoring's two-bone IK, checked by forward kinematics of the angles it returns."""
+    from mpcm.sample_scenes.authoring import leg_ik
+
+    rng = np.random.default_rng(0)
+    hip = np.zeros((50, 3))
+    target = np.stack((np.zeros(50), -rng.uniform(0.3, 0.8, 50), rng.uniform(-0.3, 0.3, 50)), axis=1)
+    for knee_forward in (True, False):
+        top, bend = np.radians(leg_ik(hip, target, 0.43, 0.42, knee_forward))
+        # X rotation a turns the hanging bone (0, -L, 0) to L * (-sin a, -cos a) in (z, y).
+        knee = 0.43 * np.stack((-np.cos(top), -np.sin(top)), axis=1)
+        ankle = knee + 0.42 * np.stack((-np.cos(top + bend), -np.sin(top + bend)), axis=1)
+        assert np.allclose(ankle, target[:, 1:], atol=1e-9)
+        # Which side of the hip-ankle line the knee is on: in front (human knee) or behind.
+        side = target[:, 1] * knee[:, 1] - target[:, 2] * knee[:, 0]
+        assert np.all(side < 0.0) if knee_forward else np.all(side > 0.0)
