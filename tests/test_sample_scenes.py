@@ -197,3 +197,13 @@ def test_leg_ik_puts_the_ankle_on_its_target():
         # Which side of the hip-ankle line the knee is on: in front (human knee) or behind.
         side = target[:, 1] * knee[:, 1] - target[:, 2] * knee[:, 0]
         assert np.all(side < 0.0) if knee_forward else np.all(side > 0.0)
+
+
+def test_generated_demo_walk_still_writes_its_scene(tmp_path):
+    """The older single-walk builder (no longer the demo's) keeps working for its users."""
+    from mpcm.sample_scenes import generated
+
+    path = generated.write_demo_scene(tmp_path / "walk.blend")
+    bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
+    rig = bpy.data.objects["DemoRig"]
+    assert rig.animation_data.action.name == "DemoWalk"
