@@ -538,9 +538,6 @@ SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, 
             "motion_graph": motion_graph, "live": live, "extension_build": extension_build,
             "modal": modal, "worst_frames": worst_frames, "samples": samples}
 
-
-            "motion_graph": motion_graph, "samples": samples}
-
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "_scale":
         scaling_child(int(sys.argv[2]))
