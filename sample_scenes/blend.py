@@ -203,14 +203,19 @@ def add_camera(location, target, ortho_scale: float, aspect: tuple[int, int] = (
 def apply_settings(rig_obj, settings: dict) -> None:
     """The scene's MPCM settings, per-bone settings and pushes from a scene's settings dict.
 
-    ``settings`` = ``{"scene": {prop: value}, "bones": {bone: {prop: value}},
-    "pushes": [{"bone", "frame", "frames", "force"}]}`` with the names of
-    ``properties.MPCM_PG_settings``, the ``mpcm_*`` pose bone properties and
-    ``MPCM_PG_push``.
+    ``settings`` = ``{"preset": key, "scene": {prop: value}, "bones": {bone: {prop: value}},
+    "pushes": [{"bone", "frame", "frames", "force"}]}`` with a key of ``presets.PRESETS``
+    and the names of ``properties.MPCM_PG_settings``, the ``mpcm_*`` pose bone properties
+    and ``MPCM_PG_push``. The preset is applied first, as an animator would click it; the
+    rest are the scene's own choices on top of it.
     """
     import bpy
 
+    from ..presets import apply_preset
+
     pg = bpy.context.scene.mpcm
+    if settings.get("preset"):
+        apply_preset(bpy.context.scene, rig_obj, settings["preset"])
     for name, value in settings.get("scene", {}).items():
         setattr(pg, name, value)
     for bone, values in settings.get("bones", {}).items():

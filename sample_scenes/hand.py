@@ -47,6 +47,7 @@ RADII = {"Hand": 0.014, **{b.name: 0.009 for b in BONES[1:]}}
 RADII.update({"Thumb1": 0.011, "Thumb2": 0.01})
 
 SETTINGS = {
+    "preset": 'HAND',
     "scene": {"mode": 'mpcm', "solver": 'exact', "weight": 2.0, "spring": 1.0, "damping": 0.3,
               "ground": 'off', "footskate": False},
     "bones": {name: {"mpcm_radius": r, "mpcm_contact": 'never'} for name, r in RADII.items()},

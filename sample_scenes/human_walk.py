@@ -29,6 +29,7 @@ POP_FRAME = 100
 
 # The scene's MPCM settings in one place (a preset call can replace this dict).
 SETTINGS = {
+    "preset": 'HUMAN',
     "scene": {"mode": 'mpcm', "solver": 'exact', "weight": 4.0, "spring": 1.0, "damping": 0.3,
               "ground": 'height', "ground_height": 0.0, "footskate": True},
     "bones": biped.contact_settings(),

@@ -23,6 +23,7 @@ BOX_SIZE = (0.5, 0.7, 0.4)  # width, height, depth (metres)
 POP_FRAME = 70
 
 SETTINGS = {
+    "preset": 'HUMAN',
     "scene": {"mode": 'mpcm', "solver": 'exact', "weight": 4.0, "spring": 1.0, "damping": 0.3,
               "ground": 'height', "ground_height": 0.0, "footskate": True},
     "bones": biped.contact_settings(),

@@ -63,17 +63,18 @@ for _side in ("Left", "Right"):
 PAWS = [f"{side}{end}Foot" for side in ("Left", "Right") for end in ("Hind", "Front")]
 
 SETTINGS = {
+    "preset": 'QUADRUPED',
     "scene": {"mode": 'mpcm', "solver": 'exact', "weight": 3.0, "spring": 1.0, "damping": 0.3,
               # Footskate stays off: with it, the paws' planted spans pull the body off the
               # capture's travel around the jump and the hind paws meet the hurdle's wall
-              # instead of its rail (see the report); the paws are contacts for whoever turns it on.
+              # instead of its rail; the paws stay contacts for whoever turns it on.
               "ground": 'height', "ground_height": 0.0, "footskate": False},
     "bones": {**{name: {"mpcm_radius": r} for name, r in RADII.items()},
               **{paw: {"mpcm_radius": RADII[paw], "mpcm_contact": 'always'} for paw in PAWS},
-              # A light tail follows its wag closely (the rest: the scene weight). A heavy
-              # root would damp the lunge after the hind paws touch the rail, at the cost
-              # of clearing it less (see the report), so the root keeps the scene weight.
-              "Tail": {"mpcm_radius": RADII["Tail"], "mpcm_weight": 1.5}},
+              # Over the preset's heavy trunk: the root keeps the scene weight. A heavy root
+              # damps the lunge after the hind paws touch the rail, but the legs then clear
+              # the rail only half as well. The light tail (1.5) is the preset's.
+              "Hips": {"mpcm_radius": RADII["Hips"], "mpcm_weight": 0.0}},
     "pushes": [{"bone": "Chest", "frame": 95, "frames": 5, "force": (40.0, 0.0, 0.0)}],
 }
 
