@@ -389,14 +389,14 @@ def _live_rigs(tmp: Path):
     """(label, build) of the rigs the live section times; each build returns the armature."""
     import bpy
 
-    from mpcm.sample_scenes.generated import write_demo_scene
+    from mpcm.sample_scenes.catalog import build_human_walk
 
-    def demo():
-        # The demo rig for now; swap in the final sample human's scene builder here.
-        write_demo_scene(tmp / "demo.blend")
-        return bpy.data.objects["DemoRig"]
+    def sample_human():
+        # The sample human with its whole environment: ground, footskate, the log, a shove.
+        build_human_walk(tmp / "human_walk.blend")
+        return bpy.data.objects["Walker"]
 
-    rigs = [("demo rig, sample_scenes.generated.write_demo_scene", demo)]
+    rigs = [("sample human (walk over a log), sample_scenes.human_walk", sample_human)]
     walk = MOCAP / "cmu" / "12_01_walk.bvh"
     if walk.exists():
         def human():
