@@ -28,7 +28,6 @@ from pathlib import Path
 
 MARKER = "MPCM_PROBE "
 PKG_ID = "mpcm"
-RIG, SOURCE_ACTION = "DemoRig", "DemoWalk"
 
 
 class BundledScipyOnly(importlib.abc.MetaPathFinder):
@@ -162,7 +161,7 @@ def user_repo():
     return repo
 
 
-def probe(zip_path: str, blend_path: str) -> dict:
+def probe(zip_path: str, blend_path: str, rig_name: str, action_name: str) -> dict:
     import bpy
     import addon_utils  # importable only once bpy is
 
@@ -175,7 +174,7 @@ def probe(zip_path: str, blend_path: str) -> dict:
     out["hidden_scipy"] = hide_own_scipy()
 
     bpy.ops.wm.open_mainfile(filepath=blend_path)
-    source = bpy.data.actions[SOURCE_ACTION]
+    source = bpy.data.actions[action_name]
     before = action_fingerprint(source)
 
     repo = user_repo()
@@ -190,13 +189,16 @@ def probe(zip_path: str, blend_path: str) -> dict:
     out["while_enabled"] = package_leftovers(package)
     out["handler_scan_works"] = handler_scan_self_check(package)
 
-    rig = bpy.data.objects[RIG]
+    rig = bpy.data.objects[rig_name]
     bpy.context.view_layer.objects.active = rig
     rig.select_set(True)
     out["bake"] = sorted(bpy.ops.mpcm.bake())
     out["rig_action"] = rig.animation_data.action.name
     out["actions"] = sorted(a.name for a in bpy.data.actions)
-    out["baked"] = action_fingerprint(bpy.data.actions[f"{SOURCE_ACTION}.mpcm"])
+    baked = bpy.data.actions[f"{action_name}.mpcm"]
+    out["baked"] = action_fingerprint(baked)
+    # The sample scene's obstacle collection reached the engine: it reported on it.
+    out["baked_result_metrics"] = sorted(baked["mpcm"]["metrics"]["result"].keys())
     out["source_unchanged"] = action_fingerprint(source) == before
     out["source"] = before
     out["scipy_file"] = getattr(sys.modules.get("scipy"), "__file__", None)
@@ -216,9 +218,9 @@ def probe(zip_path: str, blend_path: str) -> dict:
 
 
 def main() -> int:
-    zip_path, blend_path = sys.argv[1:3]
+    zip_path, blend_path, rig_name, action_name = sys.argv[1:5]
     try:
-        result = probe(zip_path, blend_path)
+        result = probe(zip_path, blend_path, rig_name, action_name)
     except Exception:  # the test shows the traceback in its failure message
         result = {"error": traceback.format_exc()}
     sys.stdout.flush()

@@ -24,6 +24,7 @@ BUILD = ROOT / "tools" / "build_extension.py"
 PROBE = Path(__file__).with_name("install_probe.py")
 DOWNLOAD_FAILED = 3  # build_extension.py's exit code when a wheel cannot be fetched
 PACKAGE_SUFFIX = ".mpcm"
+RIG, SOURCE_ACTION = "Walker", "Walk"  # the sample human walk's armature and action
 
 
 def _load_build_script():
@@ -64,17 +65,18 @@ def linux_zip(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def demo_blend(tmp_path_factory) -> Path:
+def sample_blend(tmp_path_factory) -> Path:
+    """The sample human walk (obstacle collection, contacts, a push), built from the source tree."""
     from conftest import load_extension
 
     load_extension()
-    from mpcm.sample_scenes.generated import write_demo_scene
+    from mpcm.sample_scenes.catalog import build_human_walk
 
-    return write_demo_scene(tmp_path_factory.mktemp("scene") / "demo.blend")
+    return build_human_walk(tmp_path_factory.mktemp("scene") / "human_walk.blend")
 
 
 @pytest.fixture(scope="session")
-def probe(linux_zip, demo_blend, tmp_path_factory) -> dict:
+def probe(linux_zip, sample_blend, tmp_path_factory) -> dict:
     """Install, enable, bake, uninstall in a fresh Python with a temporary Blender profile."""
     profile = tmp_path_factory.mktemp("blender-profile")
     env = {k: v for k, v in os.environ.items() if not k.startswith("BLENDER_")}
@@ -85,7 +87,7 @@ def probe(linux_zip, demo_blend, tmp_path_factory) -> dict:
         BLENDER_USER_EXTENSIONS=str(profile / "extensions"),
         BLENDER_USER_DATAFILES=str(profile / "datafiles"),
     )
-    run = subprocess.run([sys.executable, str(PROBE), str(linux_zip), str(demo_blend)],
+    run = subprocess.run([sys.executable, str(PROBE), str(linux_zip), str(sample_blend), RIG, SOURCE_ACTION],
                          capture_output=True, text=True, env=env, cwd=profile, timeout=600)
     lines = [line for line in run.stdout.splitlines() if line.startswith("MPCM_PROBE ")]
     assert run.returncode == 0 and lines, f"probe failed:\n{run.stdout[-3000:]}\n{run.stderr[-3000:]}"
@@ -222,7 +224,8 @@ def test_installed_copy_registers_what_the_source_does(probe):
 def test_installed_operator_bakes_with_the_bundled_scipy(probe):
     assert probe["bake"] == ["FINISHED"]
     assert probe["engine_loaded"]
-    assert probe["rig_action"] == "DemoWalk.mpcm" and "DemoWalk.mpcm" in probe["actions"]
+    assert probe["rig_action"] == f"{SOURCE_ACTION}.mpcm" and f"{SOURCE_ACTION}.mpcm" in probe["actions"]
+    assert "obstacle_penetration_max" in probe["baked_result_metrics"]  # the scene's obstacles were used
     assert probe["baked"]["fcurves"] > 0 and probe["baked"]["keys"] > 0
     assert probe["source_unchanged"] and probe["source"]["keys"] > 0
     scipy_file = Path(probe["scipy_file"]).resolve()
