@@ -1,4 +1,7 @@
-"""A small generated biped with a procedural walk, for ``./mpcm demo``.
+"""A small generated biped with a procedural walk: the tests' quick rig (no scene around it).
+
+The four full sample scenes are in ``catalog.SCENES``; this one is just an armature and its
+action, built in a fraction of a second, with a known pop at frame 60 (0-based).
 
 The motion is authored here (no third-party capture): a sinusoidal walk cycle with
 forward travel, plus tracker-like jitter and one dropped-marker pop so that the bake
