@@ -2,10 +2,9 @@
 
 import math
 
-import bpy
 from bpy.types import Context, Panel, UILayout
 
-from .sidebar import _MPCMPanel
+from .sidebar import _MPCMPanel, baked_metadata
 
 COLUMNS = (("reference", "Input"), ("baseline", "Baseline"), ("result", "Result"))
 # Known scalar metrics in display order: key, label, digits. Other numbers the engine
@@ -37,20 +36,6 @@ WORST_METRICS = {
     "ground_penetration": "Ground Depth",
     "obstacle_penetration": "Obstacle Depth",
 }
-
-
-def baked_metadata(context: Context) -> tuple[str, dict]:
-    """The baked action to report on and its ``["mpcm"]`` metadata: the active object's action
-    if it is a bake, else the action of the scene's last bake; ``("", {})`` if there is none."""
-    obj = context.active_object
-    action = obj.animation_data.action if obj is not None and obj.animation_data else None
-    if action is None or "mpcm" not in action:
-        name = context.scene.mpcm.last_summary().get("action", "")
-        action = bpy.data.actions.get(name) if isinstance(name, str) and name else None
-    if action is None or "mpcm" not in action:
-        return "", {}
-    meta = action["mpcm"]
-    return action.name, meta.to_dict() if hasattr(meta, "to_dict") else {}
 
 
 def _number(value) -> float | None:

@@ -2,21 +2,13 @@
 
 import math
 
+import bpy
 from bpy.types import Context, Panel, PropertyGroup, UIList, UILayout
 from bpy_extras import anim_utils
 
 from ..operators.bake import graph_summary, graph_words
 from ..properties import OBSTACLE_COLLECTION, contact_frames_error, obstacle_collection, obstacle_objects
 
-TRACKS = (("result", "Result"), ("baseline", "Baseline"), ("reference", "Reference"))
-# Constraint metrics drawn when the bake reported them: key, label.
-CONSTRAINT_METRICS = (
-    ("foot_slide", "Foot Slide"),
-    ("ground_penetration_max", "Ground Depth Max"),
-    ("ground_penetration_mean", "Ground Depth Mean"),
-    ("obstacle_penetration_max", "Obstacle Depth Max"),
-    ("obstacle_penetration_mean", "Obstacle Depth Mean"),
-)
 
 
 class _MPCMPanel:
@@ -32,38 +24,18 @@ class _MPCMPanel:
         return layout, context.scene.mpcm
 
 
-def _metrics_source(context: Context) -> tuple[str, dict]:
-    """Metrics to show: the active object's baked action if it is one, else the last bake."""
+def baked_metadata(context: Context) -> tuple[str, dict]:
+    """The baked action to report on and its ``["mpcm"]`` metadata: the active object's action
+    if it is a bake, else the action of the scene's last bake; ``("", {})`` if there is none."""
     obj = context.active_object
-    action = obj.animation_data.action if obj and obj.animation_data else None
-    if action is not None and "mpcm" in action:
-        meta = action["mpcm"].to_dict()
-        return action.name, meta.get("metrics", {})
-    summary = context.scene.mpcm.last_summary()
-    return summary.get("action", ""), summary.get("metrics", {})
-
-
-def _graph_source(context: Context) -> dict:
-    """The motion graph summary to show, from the same place as the metrics."""
-    obj = context.active_object
-    action = obj.animation_data.action if obj and obj.animation_data else None
-    if action is not None and "mpcm" in action:
-        info = action["mpcm"].to_dict().get("motion_graph", {})
-        return graph_summary(info) if isinstance(info, dict) else {}
-    return context.scene.mpcm.last_summary().get("motion_graph", {}) or {}
-
-
-def _draw_metrics(layout: UILayout, metrics: dict) -> None:
-    grid = layout.grid_flow(row_major=True, columns=3, even_columns=True, align=True)
-    for text in ("", "Discontinuity", "Delay (frames)"):
-        grid.label(text=text)
-    for key, label in TRACKS:
-        values = metrics.get(key)
-        if not values:
-            continue
-        grid.label(text=label)
-        grid.label(text=f"{values.get('discontinuity', float('nan')):.4f}")
-        grid.label(text=f"{values.get('delay_frames', float('nan')):.2f}")
+    action = obj.animation_data.action if obj is not None and obj.animation_data else None
+    if action is None or "mpcm" not in action:
+        name = context.scene.mpcm.last_summary().get("action", "")
+        action = bpy.data.actions.get(name) if isinstance(name, str) and name else None
+    if action is None or "mpcm" not in action:
+        return "", {}
+    meta = action["mpcm"]
+    return action.name, meta.to_dict() if hasattr(meta, "to_dict") else {}
 
 
 def _number_text(value, digits: int = 4) -> str:
@@ -75,29 +47,27 @@ def _number_text(value, digits: int = 4) -> str:
     return f"{value:.{digits}f}" if math.isfinite(value) else "-"
 
 
-def _draw_constraint_metrics(layout: UILayout, metrics: dict) -> None:
-    """The environment metrics the bake reported, if any: per track, then per bone and push."""
-    tracks = [(key, label) for key, label in TRACKS if isinstance(metrics.get(key), dict)]
-    rows = [(key, label) for key, label in CONSTRAINT_METRICS
-            if any(key in metrics[track] for track, _ in tracks)]
-    if rows:
-        layout.separator()
-        grid = layout.grid_flow(row_major=True, columns=len(tracks) + 1, even_columns=True, align=True)
-        grid.label(text="Body Sizes")  # the engine reports these relative to the skeleton's size
-        for _, label in tracks:
-            grid.label(text=label)
-        for key, label in rows:
-            grid.label(text=label)
-            for track, _ in tracks:
-                grid.label(text=_number_text(metrics[track].get(key)))
+def _draw_headline(layout: UILayout, metrics: dict) -> None:
+    """The two figures MPCM is about, result against what it improves on (the rest: Metrics)."""
+    result, baseline, reference = (metrics.get(k, {}) for k in ("result", "baseline", "reference"))
+    if not isinstance(result, dict):
+        return
+    col = layout.column(align=True)
+    col.label(text=f"Delay {_number_text(result.get('delay_frames'), 2)} frames "
+                   f"(baseline {_number_text(baseline.get('delay_frames'), 2)})", icon='TIME')
+    col.label(text=f"Discontinuity {_number_text(result.get('discontinuity'))} "
+                   f"(input {_number_text(reference.get('discontinuity'))})", icon='IPO_EASE_IN_OUT')
 
+
+def _draw_constraint_details(layout: UILayout, metrics: dict) -> None:
+    """What the metric table cannot show: foot slide per contact bone and each push's recovery."""
     result = metrics.get("result")
     if not isinstance(result, dict):
         return
     per_bone = result.get("foot_slide_per_bone")
     if isinstance(per_bone, dict) and per_bone:
         col = layout.column(align=True)
-        col.label(text="Foot Slide per Bone", icon='BONE_DATA')
+        col.label(text="Foot Slide per Bone (body sizes)", icon='BONE_DATA')
         for bone, value in sorted(per_bone.items()):
             row = col.row()
             row.label(text=str(bone))
@@ -278,19 +248,20 @@ class VIEW3D_PT_mpcm_results(_MPCMPanel, Panel):
 
     def draw(self, context: Context) -> None:
         layout = self.layout
-        name, metrics = _metrics_source(context)
+        name, meta = baked_metadata(context)
+        metrics = meta.get("metrics", {}) if isinstance(meta.get("metrics"), dict) else {}
         if not metrics:
             layout.label(text="Nothing baked yet")
             return
         layout.label(text=name, icon='ACTION')
-        graph = _graph_source(context)
+        graph = graph_summary(meta["motion_graph"]) if isinstance(meta.get("motion_graph"), dict) else {}
         if graph:
             col = layout.column(align=True)
             col.label(text=f"Motion graph: {graph_words(graph)}", icon='GRAPH')
             if "transitions_used" in graph:
                 col.label(text=f"{graph['transitions_used']} transitions used in this bake")
-        _draw_metrics(layout, metrics)
-        _draw_constraint_metrics(layout, metrics)
+        _draw_headline(layout, metrics)
+        _draw_constraint_details(layout, metrics)
         summary = context.scene.mpcm.last_summary()
         if summary.get("action") == name and "frames" in summary:
             layout.label(text=f"{summary['frames']} frames, {summary['dofs']} DOFs, {summary['seconds']:.2f} s")
