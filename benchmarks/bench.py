@@ -435,6 +435,8 @@ def live() -> None:
 
 
 def _live_rows(bpy, live_mode, label: str, rig) -> None:
+    from mpcm.properties import obstacle_collection, obstacle_objects
+
     scene = bpy.context.scene
     bpy.context.view_layer.objects.active = rig
     first, last = (int(round(f)) for f in rig.animation_data.action.frame_range)
@@ -494,7 +496,8 @@ def _live_rows(bpy, live_mode, label: str, rig) -> None:
     settings.enabled = False
     print(f"\n{label}: {len(rig.pose.bones)} bones, {session.layout.size} DOFs, {len(frames)} sequential frames "
           f"at {scene.render.fps / scene.render.fps_base:.0f} fps; environment "
-          f"{'on' if session.constrained else 'off'} (ground '{scene.mpcm.ground}'), default settings")
+          f"{'on' if session.constrained else 'off'} (ground '{scene.mpcm.ground}', footskate {'on' if scene.mpcm.footskate else 'off'}, "
+          f"{len(obstacle_objects(obstacle_collection(scene), rig))} obstacle(s)); the scene's own settings")
     print(f"  {'per-frame work':<68} | {'fps':>8} | {'ms/frame':>8}")
     rows = (
         ("scene.frame_set, live off (Blender's animation system alone)", off),
