@@ -277,6 +277,9 @@ class MPCM_PG_live(PropertyGroup):
         ),
         get=_get_enabled,
         set=_set_enabled,
+        # Not animatable: an F-curve would have the animation system start and stop the
+        # preview on the evaluated scene copy at every frame.
+        options=set(),
     )
     push_object: PointerProperty(
         type=Object,
