@@ -38,3 +38,48 @@ def test_live_toggle_cannot_be_keyframed_so_evaluation_never_starts_a_preview(ex
     for frame in range(1, 6):
         scene.frame_set(frame)
     assert calls == [] and scene.mpcm.live.enabled
+
+
+def _render_setup(scene, frames: tuple[int, int], folder) -> None:
+    """A tiny Workbench render of ``frames`` with a camera, written to ``folder``."""
+    scene.render.engine = 'BLENDER_WORKBENCH'
+    scene.render.resolution_x = scene.render.resolution_y = 16
+    scene.frame_start, scene.frame_end = frames
+    scene.render.filepath = str(folder / "frame")
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+
+
+def test_live_preview_does_not_step_or_write_poses_during_a_render(ext, tmp_path, monkeypatch):
+    """A final render changes frames through its own depsgraph (in the UI, from the render
+    job's thread): the live handler must leave the session and the armature alone then."""
+    from mpcm import live
+
+    scene = bpy.context.scene
+    demo_rig()
+    scene.frame_set(3)
+    scene.mpcm.live.enabled = True
+    assert scene.mpcm.live.enabled, scene.mpcm.live.status
+    session = live.session(scene)
+    steps = []
+    step = session.step
+    monkeypatch.setattr(session, "step", lambda frame, *a, **k: (steps.append((frame, bpy.app.is_job_running('RENDER'))),
+                                                                 step(frame, *a, **k))[1])
+    _render_setup(scene, (5, 7), tmp_path)
+    events = []
+
+    def mark(*_args):
+        events.append(len(steps))
+
+    bpy.app.handlers.render_pre.append(mark)
+    try:
+        assert bpy.ops.render.render(animation=True) == {'FINISHED'}
+    finally:
+        bpy.app.handlers.render_pre.remove(mark)
+    assert len(events) == 3, "the render did not run"
+    assert events[0] == events[-1], f"the live session stepped while rendering: {steps}"
+    assert scene.mpcm.live.enabled  # still live once the render is over
+    before = len(steps)
+    scene.frame_set(4)
+    assert len(steps) == before + 1  # playback steps again
