@@ -37,3 +37,21 @@ class ArmatureWithActionMixin(ActiveArmatureMixin):
             cls.poll_message_set("Exit NLA tweak mode first")
             return False
         return True
+
+
+def active_pose_bone(context: Context):
+    """The pose bone the user works on, or None.
+
+    Blender's ``context.active_pose_bone`` exists only in Pose Mode (or Weight Paint on
+    the deforming armature); outside it the active armature still has an active bone
+    (the Properties editor and the MPCM bone list show and pick it), which is used then.
+    Edit Mode has no pose bones to set.
+    """
+    bone = getattr(context, "active_pose_bone", None)
+    if bone is not None:
+        return bone
+    obj = context.active_object
+    if obj is None or obj.type != 'ARMATURE' or obj.pose is None or obj.mode == 'EDIT':
+        return None
+    active = obj.data.bones.active
+    return obj.pose.bones.get(active.name) if active is not None else None

@@ -2,7 +2,7 @@
 
 from bpy.types import Context, Operator
 
-from .polls import ActiveArmatureMixin
+from .polls import ActiveArmatureMixin, active_pose_bone
 
 
 class _ActivePushMixin:
@@ -30,7 +30,7 @@ class MPCM_OT_push_add(ActiveArmatureMixin, Operator):
     def execute(self, context: Context) -> set[str]:
         settings = context.scene.mpcm
         push = settings.pushes.add()
-        bone = context.active_pose_bone
+        bone = active_pose_bone(context)
         if bone is not None and bone.id_data == context.active_object:
             push.bone = bone.name
         push.frame = context.scene.frame_current

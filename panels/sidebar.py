@@ -7,6 +7,7 @@ from bpy.types import Context, Panel, PropertyGroup, UIList, UILayout
 from bpy_extras import anim_utils
 
 from ..operators.bake import graph_summary, graph_words
+from ..operators.polls import active_pose_bone
 from ..properties import OBSTACLE_COLLECTION, contact_frames_error, obstacle_collection, obstacle_objects
 
 
@@ -216,13 +217,13 @@ class VIEW3D_PT_mpcm_bone(_MPCMPanel, Panel):
 
     @classmethod
     def poll(cls, context: Context) -> bool:
-        return context.active_pose_bone is not None
+        return active_pose_bone(context) is not None
 
     def draw(self, context: Context) -> None:
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = False
-        bone = context.active_pose_bone
+        bone = active_pose_bone(context)
         layout.prop(bone, "mpcm_weight", text="Weight")
         if bone.mpcm_weight == 0.0:
             layout.label(text="Uses the global weight", icon='INFO')

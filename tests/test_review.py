@@ -83,3 +83,36 @@ def test_live_preview_does_not_step_or_write_poses_during_a_render(ext, tmp_path
     before = len(steps)
     scene.frame_set(4)
     assert len(steps) == before + 1  # playback steps again
+
+
+# -----------------------------------------------------------------------------
+# The active bone outside Pose Mode
+
+
+def test_active_bone_panel_and_add_push_use_the_active_bone_in_object_mode(ext):
+    """Blender's ``context.active_pose_bone`` is None outside Pose Mode, yet the armature
+    has an active bone (the bone list picks it): the Active Bone panel must show it and
+    Add Push must push it, not leave a push without a bone that the bake then refuses."""
+    from mpcm.panels.sidebar import VIEW3D_PT_mpcm_bone
+    from test_panels import StandInInstance, StandInLayout
+
+    rig = demo_rig()
+    assert rig.mode == 'OBJECT'
+    scene = bpy.context.scene
+    bone_row = list(rig.pose.bones.keys()).index("LeftFoot")
+    scene.mpcm.bone_index = bone_row  # picking the row in the bone list
+    assert rig.data.bones.active.name == "LeftFoot"
+
+    assert VIEW3D_PT_mpcm_bone.poll(bpy.context)
+    layout = StandInLayout()
+    StandInInstance(VIEW3D_PT_mpcm_bone, layout).draw(bpy.context)
+    drawn = [call[1]["data"] for call in layout.log if call[0] == "prop"]
+    assert drawn and all(data == rig.pose.bones["LeftFoot"] for data in drawn)
+
+    assert bpy.ops.mpcm.push_add() == {'FINISHED'}
+    assert scene.mpcm.pushes[0].bone == "LeftFoot"
+
+    # Edit Mode has no pose bones to set: the panel stays hidden there.
+    bpy.ops.object.mode_set(mode='EDIT')
+    assert not VIEW3D_PT_mpcm_bone.poll(bpy.context)
+    bpy.ops.object.mode_set(mode='OBJECT')
