@@ -522,6 +522,7 @@ def _metadata(clip: SourceClip, result: BakeResult, settings: BakeSettings) -> d
     return {
         "addon_version": __version__,
         "source_action": clip.action.name,
+        "source": clip.action,  # the action itself: the pair survives renaming the source
         "source_slot": clip.slot.identifier,
         "frame_start": clip.frame_start,
         "source_frames": clip.frame_count,

@@ -1,7 +1,8 @@
 """Compare a bake with its source: a ghost armature, motion paths for both, a switch, an NLA push.
 
 A baked action names its source in ``action["mpcm"]["source_action"]`` (and, since this
-module, the source's slot in ``"source_slot"``). From either side the pair is found:
+module, the source's slot in ``"source_slot"``, and points to the source action itself in
+``"source"``, so renaming the source keeps the pair). From either side the pair is found:
 
 * the armature shows a result: its source is the action the metadata names;
 * the armature shows a source: its result is the newest action baked from it
@@ -65,9 +66,19 @@ def _suffix_number(name: str) -> int:
     return int(match.group(1)) if match else -1
 
 
+def source_of(result: Action) -> Action | None:
+    """The action ``result`` was baked from: the one its metadata points to (renames do not
+    matter), else (bakes before the pointer was stored) the one of the name it recorded."""
+    meta = result["mpcm"]
+    source = meta.get("source")
+    if isinstance(source, Action):
+        return source
+    return bpy.data.actions.get(meta["source_action"])
+
+
 def results_of(source: Action) -> list[Action]:
     """Actions baked from ``source``, oldest first (``walk.mpcm``, ``walk.mpcm.001``, ...)."""
-    found = [a for a in bpy.data.actions if is_result(a) and a["mpcm"]["source_action"] == source.name]
+    found = [a for a in bpy.data.actions if is_result(a) and source_of(a) == source]
     return sorted(found, key=lambda a: (_suffix_number(a.name), a.name))
 
 
@@ -97,7 +108,7 @@ def compare_pair(obj: Object | None) -> tuple[ComparePair | None, str]:
         return None, "Exit NLA tweak mode first"
     if is_result(action):
         meta = action["mpcm"]
-        source = bpy.data.actions.get(meta["source_action"])
+        source = source_of(action)
         if source is None:
             return None, f"Source action '{meta['source_action']}' of '{action.name}' no longer exists"
         slot = _slot_for(source, obj, meta.get("source_slot", ""))

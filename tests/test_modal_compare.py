@@ -491,8 +491,8 @@ def test_poll_messages_when_there_is_nothing_to_compare(rig):
         assert "Action 'DemoWalk' was never baked with MPCM" in poll_message(getattr(bpy.ops.mpcm, name)), name
 
     result = bake(rig)
-    result["mpcm"]["source_action"] = "Gone"
-    assert "Source action 'Gone' of 'DemoWalk.mpcm' no longer exists" in poll_message(bpy.ops.mpcm.compare_switch)
+    bpy.data.actions.remove(bpy.data.actions["DemoWalk"])  # a rename would keep the pair: delete it
+    assert "Source action 'DemoWalk' of 'DemoWalk.mpcm' no longer exists" in poll_message(bpy.ops.mpcm.compare_switch)
 
 
 def test_compare_panel_is_registered(ext):

@@ -116,3 +116,58 @@ def test_active_bone_panel_and_add_push_use_the_active_bone_in_object_mode(ext):
     bpy.ops.object.mode_set(mode='EDIT')
     assert not VIEW3D_PT_mpcm_bone.poll(bpy.context)
     bpy.ops.object.mode_set(mode='OBJECT')
+
+
+# -----------------------------------------------------------------------------
+# Compare after renaming
+
+
+def test_compare_survives_renaming_the_source_action(ext):
+    """Animators rename actions; the pair must still be found from either side (the
+    source still exists, so "no longer exists" would be wrong), and after a save and load."""
+    from mpcm.operators.compare import compare_pair
+
+    rig = demo_rig()
+    source = rig.animation_data.action
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    result = rig.animation_data.action
+    source.name = "walk_v2"
+
+    pair, why = compare_pair(rig)
+    assert pair is not None, why
+    assert pair.source == source and pair.result == result and pair.showing_result
+    assert bpy.ops.mpcm.compare_switch() == {'FINISHED'}
+    assert rig.animation_data.action == source
+    pair, why = compare_pair(rig)  # from the source side: its newest result
+    assert pair is not None, why
+    assert pair.result == result and not pair.showing_result
+    assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}
+
+
+def test_compare_of_a_renamed_source_survives_save_and_load(ext, tmp_path):
+    from mpcm.operators.compare import compare_pair
+
+    rig = demo_rig()
+    source = rig.animation_data.action
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    source.name = "walk_v2"
+    name = rig.name
+    path = str(tmp_path / "renamed.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    rig = bpy.data.objects[name]
+    pair, why = compare_pair(rig)
+    assert pair is not None, why
+    assert pair.source.name == "walk_v2"
+
+
+def test_compare_reports_a_deleted_source(ext):
+    from mpcm.operators.compare import compare_pair
+
+    rig = demo_rig()
+    source = rig.animation_data.action
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    name = source.name
+    bpy.data.actions.remove(source)
+    pair, why = compare_pair(rig)
+    assert pair is None and name in why and "no longer exists" in why
