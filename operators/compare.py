@@ -25,7 +25,10 @@ from bpy.types import Action, ActionSlot, AnimData, Context, Object, Operator
 from .polls import ActiveArmatureMixin
 
 COMPARE_COLLECTION = "MPCM Compare"
-GHOST_KEY = "mpcm_ghost_of"  # on the ghost object: the armature it shadows
+# On the ghost object: the name of the armature it shadows (a marker). The armature itself
+# is the target of the ghost's follow constraint, which holds no user: an ID property
+# pointing at it would keep a deleted armature alive (hidden, and saved with the file).
+GHOST_KEY = "mpcm_ghost_of"
 GHOST_SUFFIX = " (MPCM Ghost)"
 GHOST_CONSTRAINT = "MPCM Follow"
 GHOST_BONE_COLORS = ((0.35, 0.75, 1.0), (0.6, 0.9, 1.0), (0.85, 0.97, 1.0))  # normal, select, active
@@ -137,12 +140,26 @@ def assign(anim_data: AnimData, action: Action, slot: ActionSlot) -> None:
 # The ghost
 
 
+def ghost_target(ghost: Object) -> Object | None:
+    """The armature ``ghost`` shadows, or None once that armature was deleted."""
+    marker = ghost.get(GHOST_KEY)
+    if isinstance(marker, Object):  # a ghost made when the marker pointed at the armature
+        return marker
+    follow = ghost.constraints.get(GHOST_CONSTRAINT)
+    return follow.target if follow is not None else None
+
+
 def find_ghost(obj: Object) -> Object | None:
     """The ghost shadowing ``obj``, if there is one."""
     for other in bpy.data.objects:
-        if other.get(GHOST_KEY) == obj:
+        if other != obj and other.get(GHOST_KEY) is not None and ghost_target(other) == obj:
             return other
     return None
+
+
+def orphaned_ghosts() -> list[Object]:
+    """Ghosts whose armature was deleted: unselectable, they would stay in the viewport."""
+    return [o for o in bpy.data.objects if o.get(GHOST_KEY) is not None and ghost_target(o) is None]
 
 
 def _compare_collection(scene: bpy.types.Scene) -> bpy.types.Collection:
@@ -167,7 +184,7 @@ def create_ghost(context: Context, obj: Object, action: Action, slot: ActionSlot
         ghost.name = obj.name + GHOST_SUFFIX
         ghost.data.name = obj.data.name + GHOST_SUFFIX
         ghost.data.show_bone_colors = True
-        ghost[GHOST_KEY] = obj
+        ghost[GHOST_KEY] = obj.name
         ghost.display_type = 'WIRE'
         ghost.show_in_front = True
         ghost.hide_select = True
@@ -299,6 +316,8 @@ class MPCM_OT_compare_ghost(ActiveArmatureMixin, Operator):
 
     def execute(self, context: Context) -> set[str]:
         obj = context.active_object
+        for orphan in orphaned_ghosts():  # nothing else can remove them: they cannot be selected
+            remove_ghost(orphan)
         ghost = find_ghost(obj)
         if ghost is not None:
             remove_ghost(ghost)

@@ -171,3 +171,54 @@ def test_compare_reports_a_deleted_source(ext):
     bpy.data.actions.remove(source)
     pair, why = compare_pair(rig)
     assert pair is None and name in why and "no longer exists" in why
+
+
+# -----------------------------------------------------------------------------
+# The compare ghost when its armature is deleted
+
+
+def _delete(obj) -> None:
+    """Delete ``obj`` as the user does (X in the viewport)."""
+    bpy.ops.object.select_all(action='DESELECT')
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.object.delete() == {'FINISHED'}
+
+
+def test_deleting_the_armature_is_not_undone_by_its_ghost(ext, tmp_path):
+    """The ghost must not keep a deleted armature alive: it would stay in bpy.data, hidden,
+    and be saved with the file forever (the ghost's link to it held a user)."""
+    rig = demo_rig()
+    name = rig.name
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}
+    _delete(rig)
+    assert name not in bpy.data.objects
+    path = str(tmp_path / "deleted.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert name not in bpy.data.objects
+
+
+def test_a_ghost_whose_armature_was_deleted_is_cleared_by_the_next_ghost_toggle(ext):
+    """The orphan ghost is unselectable, so the user cannot delete it in the viewport: the
+    next Toggle Ghost (on any armature) removes it with its armature copy."""
+    from mpcm.operators.compare import COMPARE_COLLECTION, find_ghost
+
+    first = demo_rig()
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}
+    orphan = find_ghost(first)
+    orphan_uids = {orphan.session_uid, orphan.data.session_uid}
+    _delete(first)
+    assert orphan.name in bpy.data.objects  # still drawn in the viewport, following nothing
+
+    second = demo_rig()
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}
+    left = {id_.session_uid for id_ in (*bpy.data.objects, *bpy.data.armatures)}
+    assert not orphan_uids & left
+    ghost = find_ghost(second)
+    assert ghost is not None and ghost.name in bpy.data.collections[COMPARE_COLLECTION].objects
+    assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}  # and the toggle still removes its own
+    assert find_ghost(second) is None
