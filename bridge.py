@@ -845,7 +845,7 @@ class PoseWriter:
     """Writes live poses (``mpcm_addon.live.LivePose``) into ``clip.obj``'s pose bones.
 
     One ``foreach_set`` per channel (location and each rotation property in use) over
-    all pose bones: buffers hold every bone's current values, read once here, and the
+    all pose bones: buffers are refreshed with every bone's current values, and the
     rows of the animated bones are overwritten each frame. Each bone is written in its
     own rotation mode. Everything that depends only on the armature (bone order,
     rotation mode groups, the source values that pick equivalent rotations) is worked
@@ -886,6 +886,10 @@ class PoseWriter:
         bones = obj.pose.bones
         if len(bones) != self.bone_count:
             raise BridgeError(f"armature '{obj.name}' changed its bones")
+        # Whole channels are written back: the rows of bones not driven here must hold
+        # their current values (the user may have moved them), not those of the start.
+        for prop, buffer in self._buffers.items():
+            bones.foreach_get(prop, buffer.reshape(-1))
         for mode, buffer, picks, rows, near in self._groups:
             frame = min(pose.source_frame, len(near) - 1)
             buffer[rows] = pose_rotation_values(mode, pose.quats[picks], near[frame])

@@ -222,3 +222,25 @@ def test_a_ghost_whose_armature_was_deleted_is_cleared_by_the_next_ghost_toggle(
     assert ghost is not None and ghost.name in bpy.data.collections[COMPARE_COLLECTION].objects
     assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}  # and the toggle still removes its own
     assert find_ghost(second) is None
+
+
+def test_live_preview_keeps_what_the_user_sets_on_bones_it_does_not_drive(ext):
+    """The writer writes whole channels over all pose bones: rows of bones the action does
+    not animate must carry their current values, not the ones from when live was turned on
+    (a bone moved by hand while previewing would jump back at every frame)."""
+    from mpcm import bridge
+
+    scene = bpy.context.scene
+    rig = demo_rig()
+    clip = bridge.read_armature(rig)
+    still = next(i for i in range(clip.skeleton.bone_count) if i not in set(clip.loc_bones.tolist()))
+    name = clip.bone_names[still]
+    scene.mpcm.live.enabled = True
+    assert scene.mpcm.live.enabled, scene.mpcm.live.status
+    scene.frame_set(2)
+    moved = (0.0, 0.05, 0.02)
+    rig.pose.bones[name].location = moved
+    for frame in (3, 4):
+        scene.frame_set(frame)
+        assert tuple(rig.pose.bones[name].location) == pytest.approx(moved), frame
+    assert scene.mpcm.live.enabled, scene.mpcm.live.status
