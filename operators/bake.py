@@ -151,8 +151,11 @@ class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
         if event.type in CANCEL_EVENTS and event.value == 'PRESS':
             self.report({'INFO'}, self._bake.cancel())
             return {'CANCELLED'}
-        if event.type == 'TIMER':  # Event does not say whose timer; any tick may advance the bake
-            return self._outcome(*self._bake.tick())
+        if event.type == 'TIMER':
+            # Event does not say whose timer: any tick may advance the bake, and every one
+            # is passed on so other timer-driven modal tools keep running meanwhile.
+            status = self._outcome(*self._bake.tick())
+            return {'PASS_THROUGH'} if status == {'RUNNING_MODAL'} else status
         return {'PASS_THROUGH'} if event.type in PASS_THROUGH_EVENTS else {'RUNNING_MODAL'}
 
     def cancel(self, context: Context) -> None:

@@ -244,3 +244,43 @@ def test_live_preview_keeps_what_the_user_sets_on_bones_it_does_not_drive(ext):
         scene.frame_set(frame)
         assert tuple(rig.pose.bones[name].location) == pytest.approx(moved), frame
     assert scene.mpcm.live.enabled, scene.mpcm.live.status
+
+
+# -----------------------------------------------------------------------------
+# Modal bake: timer events
+
+
+def test_modal_bake_advances_on_timers_but_lets_them_through(ext):
+    """The window-level modal handler sees every 'TIMER' event, its own and those of other
+    modal operators (Event does not say whose). It advances on each but must pass them on,
+    as Blender's modal timer template does, or other timer-driven tools stall during a bake.
+    bpy cannot make an Event nor an Operator instance, so ``modal`` is called on small
+    stand-ins for both; the bake, window manager and window are real."""
+    import types
+
+    from mpcm.operators.bake import MPCM_OT_bake
+    from mpcm.operators.bake_job import BakeJob, ModalBake
+
+    rig = demo_rig()
+    reports = []
+    op = types.SimpleNamespace(report=lambda kind, message: reports.append((kind, message)))
+    op._outcome = types.MethodType(MPCM_OT_bake._outcome, op)
+    op._bake = ModalBake(bpy.context, BakeJob.from_context(bpy.context))
+    op._bake.begin()
+
+    def event(kind: str, value: str = 'NOTHING'):
+        return types.SimpleNamespace(type=kind, value=value)
+
+    try:
+        assert MPCM_OT_bake.modal(op, bpy.context, event('A', 'PRESS')) == {'RUNNING_MODAL'}  # held back
+        assert MPCM_OT_bake.modal(op, bpy.context, event('MOUSEMOVE')) == {'PASS_THROUGH'}
+        fraction = op._bake.job.fraction
+        status = MPCM_OT_bake.modal(op, bpy.context, event('TIMER'))
+        assert op._bake.job.fraction > fraction  # the tick advanced the bake
+        assert status == {'PASS_THROUGH'}
+        while status == {'PASS_THROUGH'}:
+            status = MPCM_OT_bake.modal(op, bpy.context, event('TIMER'))
+        assert status == {'FINISHED'} and reports[-1][0] == {'INFO'}
+        assert rig.animation_data.action.name == "DemoWalk.mpcm"
+    finally:
+        op._bake.end()
