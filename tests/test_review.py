@@ -284,3 +284,23 @@ def test_modal_bake_advances_on_timers_but_lets_them_through(ext):
         assert rig.animation_data.action.name == "DemoWalk.mpcm"
     finally:
         op._bake.end()
+
+
+def test_the_ghost_is_still_found_after_save_and_load(ext, tmp_path):
+    """The ghost's link to its armature (now its follow constraint) survives the file."""
+    from mpcm.operators.compare import find_ghost
+
+    rig = demo_rig()
+    name = rig.name
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}
+    ghost_name = find_ghost(rig).name
+    path = str(tmp_path / "ghost.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    rig = bpy.data.objects[name]
+    bpy.context.view_layer.objects.active = rig
+    ghost = find_ghost(rig)
+    assert ghost is not None and ghost.name == ghost_name
+    assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}  # removes it
+    assert find_ghost(rig) is None and ghost_name not in bpy.data.objects
