@@ -195,7 +195,15 @@ def create_ghost(context: Context, obj: Object, action: Action, slot: ActionSlot
         anim_data = ghost.animation_data_create()
         for track in list(anim_data.nla_tracks):
             anim_data.nla_tracks.remove(track)
+        on_pose = "select" in bpy.types.PoseBone.bl_rna.properties  # 5.0; 4.5 selects on bones
         for pose_bone in ghost.pose.bones:
+            # Calculate Paths puts the ghost in Pose Mode beside the armature: unselectable
+            # bones keep Select All, transforms and keying off it (and so off its action).
+            pose_bone.bone.hide_select = True
+            if on_pose:
+                pose_bone.select = False
+            else:
+                pose_bone.bone.select = False
             color = pose_bone.color
             color.palette = 'CUSTOM'
             color.custom.normal, color.custom.select, color.custom.active = GHOST_BONE_COLORS

@@ -304,3 +304,40 @@ def test_the_ghost_is_still_found_after_save_and_load(ext, tmp_path):
     assert ghost is not None and ghost.name == ghost_name
     assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}  # removes it
     assert find_ghost(rig) is None and ghost_name not in bpy.data.objects
+
+
+# -----------------------------------------------------------------------------
+# The ghost in Pose Mode
+
+
+def _selected(obj) -> list[str]:
+    on_pose = "select" in bpy.types.PoseBone.bl_rna.properties  # 5.0; 4.5 selects on bones
+    return [pb.name for pb in obj.pose.bones if (pb.select if on_pose else pb.bone.select)]
+
+
+def test_pose_tools_do_not_reach_the_ghost_after_calculate_paths(ext):
+    """Calculate Paths leaves the ghost in Pose Mode (its paths are drawn there), so it joins
+    multi-object pose editing: Select All, transforms and keying would act on its bones,
+    i.e. on the other action of the pair. Its bones must not be selectable."""
+    from mpcm.operators.compare import find_ghost
+    from test_modal_compare import select_bones
+
+    rig = demo_rig()
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}
+    ghost = find_ghost(rig)
+    bpy.ops.object.mode_set(mode='POSE')
+    select_bones(rig, ["LeftFoot"])
+    assert bpy.ops.mpcm.compare_paths() == {'FINISHED'}
+    assert ghost.pose.bones["LeftFoot"].motion_path is not None
+    assert ghost in bpy.context.objects_in_mode  # where its paths are drawn
+
+    assert bpy.ops.pose.select_all(action='SELECT') == {'FINISHED'}
+    assert len(_selected(rig)) == len(rig.pose.bones)
+    assert _selected(ghost) == []
+    bpy.context.scene.frame_set(10)
+    before = [tuple(pb.rotation_euler) for pb in ghost.pose.bones]
+    assert bpy.ops.pose.transforms_clear() == {'FINISHED'}
+    assert [tuple(pb.rotation_euler) for pb in ghost.pose.bones] == before
+    assert bpy.ops.mpcm.compare_paths() == {'FINISHED'}  # paths still work on the ghost
+    assert ghost.pose.bones["LeftFoot"].motion_path is not None
