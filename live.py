@@ -19,8 +19,8 @@ handler can only come from a file load). Objects and actions are held by name an
 ``session_uid`` and looked up each frame, never as Python references, which undo and
 file loads invalidate.
 
-Final renders (F12) do not step the preview: their frame changes come from the render
-pipeline's own depsgraph, and the render shows the action.
+Final renders (F12) and motion path calculations do not step the preview: their frame
+changes come from depsgraphs of their own, which show the action.
 
 Problems inside the handler (the armature or its action deleted, the action
 changed, bones added) never raise: live turns itself off and says why in
@@ -227,14 +227,25 @@ def _pushes(scene: Scene, live: _Live, obj: Object) -> list:
     return [(bone, np.array(force))]
 
 
+def _shown(scene: Scene, depsgraph) -> bool:
+    """Whether ``depsgraph`` is one a view layer of ``scene`` is shown with (not a render's or
+    a motion path calculation's)."""
+    if depsgraph is None:
+        return True
+    if depsgraph.mode == 'RENDER':
+        return False
+    return any(depsgraph == layer.depsgraph for layer in scene.view_layers)
+
+
 def on_frame_change(scene: Scene, depsgraph=None) -> None:
     """``frame_change_post`` handler: step ``scene``'s live session and write the pose."""
     live = _sessions.get(scene.session_uid)
     if live is None:
         return
-    # A final render changes frames through its own depsgraph (in the UI from the render
-    # job's thread) and shows the action anyway: leave the session and the pose alone.
-    if (depsgraph is not None and depsgraph.mode == 'RENDER') or bpy.app.is_job_running('RENDER'):
+    # Only the frames the scene shows step the preview. A final render (in the UI from the
+    # render job's thread) and motion paths sweep frames on depsgraphs of their own, which
+    # show the action anyway: leave the session and the pose alone then.
+    if not _shown(scene, depsgraph) or bpy.app.is_job_running('RENDER'):
         return
     try:
         obj = _armature(live)

@@ -341,3 +341,32 @@ def test_pose_tools_do_not_reach_the_ghost_after_calculate_paths(ext):
     assert [tuple(pb.rotation_euler) for pb in ghost.pose.bones] == before
     assert bpy.ops.mpcm.compare_paths() == {'FINISHED'}  # paths still work on the ghost
     assert ghost.pose.bones["LeftFoot"].motion_path is not None
+
+
+def test_live_preview_ignores_the_frame_sweep_of_calculate_paths(ext, monkeypatch):
+    """Motion paths are computed on their own depsgraph, frame by frame, and Blender runs the
+    frame-change handlers for every one: live must not step (and write) for those frames,
+    which would cost a step per frame and leave the session at the end of the sweep."""
+    from mpcm import live
+    from test_modal_compare import select_bones
+
+    scene = bpy.context.scene
+    rig = demo_rig()
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    assert bpy.ops.mpcm.compare_ghost() == {'FINISHED'}
+    scene.frame_set(5)
+    scene.mpcm.live.enabled = True
+    assert scene.mpcm.live.enabled, scene.mpcm.live.status
+    session = live.session(scene)
+    steps = []
+    step = session.step
+    monkeypatch.setattr(session, "step", lambda frame, *a, **k: (steps.append(frame), step(frame, *a, **k))[1])
+    bpy.ops.object.mode_set(mode='POSE')
+    select_bones(rig, ["LeftFoot"])
+    assert bpy.ops.mpcm.compare_paths() == {'FINISHED'}
+    assert rig.pose.bones["LeftFoot"].motion_path is not None
+    assert len(steps) == 0, f"live stepped {len(steps)} times while the paths were computed"
+    assert scene.mpcm.live.enabled
+    before = len(steps)
+    scene.frame_set(6)  # playback still steps
+    assert len(steps) == before + 1
