@@ -79,9 +79,17 @@ def source_of(result: Action) -> Action | None:
     return bpy.data.actions.get(meta["source_action"])
 
 
-def results_of(source: Action) -> list[Action]:
-    """Actions baked from ``source``, oldest first (``walk.mpcm``, ``walk.mpcm.001``, ...)."""
-    found = [a for a in bpy.data.actions if is_result(a) and source_of(a) == source]
+def results_of(source: Action, slot: ActionSlot | None = None) -> list[Action]:
+    """Actions baked from ``source``, oldest first (``walk.mpcm``, ``walk.mpcm.001``, ...).
+
+    With ``slot``, only those baked from that slot of ``source``: an action animating
+    several armatures has one slot each, and each has results of its own. (An action with
+    one slot needs no check, so renaming its slot keeps its results.)
+    """
+    if slot is not None and len(source.slots) < 2:
+        slot = None
+    found = [a for a in bpy.data.actions if is_result(a) and source_of(a) == source
+             and (slot is None or a["mpcm"].get("source_slot", slot.identifier) == slot.identifier)]
     return sorted(found, key=lambda a: (_suffix_number(a.name), a.name))
 
 
@@ -118,8 +126,11 @@ def compare_pair(obj: Object | None) -> tuple[ComparePair | None, str]:
         if slot is None:
             return None, f"Source action '{source.name}' has no slot for an object"
         return ComparePair(source, slot, action, anim_data.action_slot, True), ""
-    results = results_of(action)
+    results = results_of(action, anim_data.action_slot)
     if not results:
+        if results_of(action):  # baked, but for another armature's slot of the action
+            return None, (f"Action '{action.name}' was never baked with MPCM for '{obj.name}' "
+                          f"(slot '{anim_data.action_slot.name_display}'); bake it first")
         return None, f"Action '{action.name}' was never baked with MPCM; bake it first"
     result = results[-1]
     slot = _slot_for(result, obj)

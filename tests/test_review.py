@@ -370,3 +370,60 @@ def test_live_preview_ignores_the_frame_sweep_of_calculate_paths(ext, monkeypatc
     before = len(steps)
     scene.frame_set(6)  # playback still steps
     assert len(steps) == before + 1
+
+
+# -----------------------------------------------------------------------------
+# Compare with an action that animates two armatures (one slot each)
+
+
+def _second_armature_on_its_own_slot(first):
+    """A copy of ``first`` animated by the same action through a slot of its own (the
+    channels copied), as Blender 4.4+ lets one action animate several armatures."""
+    from bpy_extras import anim_utils
+
+    from mpcm import bridge
+
+    source = first.animation_data.action
+    second = first.copy()
+    second.data = first.data.copy()
+    second.name = "Second"
+    bpy.context.scene.collection.objects.link(second)
+    bpy.context.view_layer.update()  # build the pose before assigning a slot (5.0.1)
+    slot = source.slots.new(id_type='OBJECT', name=second.name)
+    bag = bridge._ensure_channelbag(source, slot)
+    for fc in anim_utils.action_get_channelbag_for_slot(source, first.animation_data.action_slot).fcurves:
+        bridge._copy_fcurve(fc, bag.fcurves.new(fc.data_path, index=fc.array_index), None)
+    if second.animation_data.action_slot != slot:
+        second.animation_data.action_slot = slot
+    return second
+
+
+def test_compare_pairs_a_source_only_with_results_baked_from_the_same_slot(ext):
+    """The result of one armature's slot is not the result of another armature's slot of the
+    same action: Switch would put the first armature's motion on the second."""
+    from mpcm.operators.compare import compare_pair
+
+    first = demo_rig()
+    source = first.animation_data.action
+    second = _second_armature_on_its_own_slot(first)
+    assert second.animation_data.action == source
+    assert second.animation_data.action_slot != first.animation_data.action_slot
+    bpy.context.view_layer.objects.active = first
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    first_result = first.animation_data.action
+
+    pair, why = compare_pair(second)
+    assert pair is None and "never baked" in why and "Second" in why, (pair and pair.result.name, why)
+
+    bpy.context.view_layer.objects.active = second
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    second_result = second.animation_data.action
+    assert bpy.ops.mpcm.compare_switch() == {'FINISHED'}  # back to the source, through its own slot
+    assert second.animation_data.action == source
+    pair, why = compare_pair(second)
+    assert pair is not None and pair.result == second_result, why
+    # The first armature, switched back to the source, still finds its own result.
+    bpy.context.view_layer.objects.active = first
+    assert bpy.ops.mpcm.compare_switch() == {'FINISHED'}
+    pair, why = compare_pair(first)
+    assert pair is not None and pair.result == first_result, why
