@@ -75,7 +75,9 @@ def _draw_constraint_details(layout: UILayout, metrics: dict) -> None:
             row.label(text=_number_text(value))
     recovery = result.get("recovery_frames")
     if isinstance(recovery, (list, tuple)) and recovery:
-        texts = [_number_text(v, 0) if v is not None else "never" for v in recovery]
+        # A push that never recovered is stored as -1 (ID properties hold no None).
+        texts = ["never" if v is None or (isinstance(v, (int, float)) and v < 0) else _number_text(v, 0)
+                 for v in recovery]
         layout.label(text=f"Recovery (frames): {', '.join(texts)}", icon='FORCE_FORCE')
 
 

@@ -691,3 +691,16 @@ def test_jump_needs_a_scene(ext):
     with bpy.context.temp_override(scene=None):
         assert not bpy.ops.mpcm.jump_to_frame.poll()
     assert bpy.ops.mpcm.jump_to_frame.poll()
+
+
+def test_last_bake_says_never_for_a_push_that_did_not_recover(ext, tmp_path):
+    from mpcm.panels.sidebar import VIEW3D_PT_mpcm_results
+
+    obj = demo_rig(tmp_path)
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    meta = obj.animation_data.action["mpcm"]
+    meta["metrics"]["result"]["recovery_frames"] = [12, -1]  # -1: how a bake stores "never"
+    layout = StandInLayout()
+    VIEW3D_PT_mpcm_results.draw(StandInInstance(VIEW3D_PT_mpcm_results, layout), bpy.context)
+    texts = [call[1].get("text", "") for call in layout.log if call[0] == "label"]
+    assert "Recovery (frames): 12, never" in texts, texts
