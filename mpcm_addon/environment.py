@@ -33,6 +33,8 @@ from .skeleton import FK_CHUNK, Motion, Skeleton
 
 CHAIN_LEVELS = 4  # IK moves at most this many joints above a constrained bone
 RELEASE_SECONDS = 0.15  # corrections fade with this time constant once not needed
+ROOT_RETURN_SECONDS = 0.5  # the root's horizontal offset returns to the capture's path this fast
+COLLISION_PASSES = 3  # IK steps per frame at most while a capsule penetrates an obstacle
 CAPSULE_RADIUS = 0.03  # body sizes, when not overridden
 DAMPING = 0.01  # IK damping, body sizes
 COLLISION_HZ, FOOTSKATE_HZ = 6.0, 4.0  # stiffness of the reaction forces
@@ -109,6 +111,7 @@ class Environment:
         n = layout.size
         self.mean_weight = float(np.mean(weights)) if weights is not None and len(weights) else 1.0
         self.release = float(np.exp(-self.dt / RELEASE_SECONDS))
+        self.root_release = float(np.exp(-self.dt / ROOT_RETURN_SECONDS))
         names = skeleton.names
 
         def bone(name: str, what: str) -> int:
@@ -207,6 +210,39 @@ class Environment:
         return depth.reshape(frames, caps)
 
     # --- the per-frame interface ---------------------------------------------------
+    def _collisions(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Penetrating capsules of the pose ``world``: indices (h,), push-out normals,
+        depths and deepest axis points."""
+        a, b = self.capsule_axes(world)
+        # Only capsules whose box meets the obstacles' box are queried.
+        r = self.cap_radius[:, None]
+        lo, hi = self.obstacles.bounds
+        near = np.flatnonzero(((np.minimum(a, b) - r <= hi) & (np.maximum(a, b) + r >= lo)).all(axis=1))
+        if not len(near):
+            return np.zeros(0, dtype=np.int64), _EMPTY3, _EMPTY, _EMPTY3
+        depth, normal, point = self.obstacles.capsule_contacts(a[near], b[near], self.cap_radius[near])
+        keep = depth > 1e-4 * self.size
+        return near[keep], normal[keep], depth[keep], point[keep]
+
+    def _ik_step(self, jac: np.ndarray, falloff: np.ndarray, err: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        """One damped least-squares step ``(n,)`` moving the points of rows ``jac`` ``(k, 3, n)``
+        by ``err`` ``(k, 3)`` with the DOFs their chains ``masks`` ``(k, n)`` allow."""
+        # Rows keep their full Jacobian: a DOF one constraint may move still moves
+        # every other constrained point. The chains only choose which DOFs move.
+        d = (falloff * masks).max(axis=0)
+        flat = jac.reshape(-1, jac.shape[-1])
+        lhs = (flat * d) @ flat.T
+        lhs.flat[:: len(flat) + 1] += (DAMPING * self.size) ** 2
+        # Cholesky: the damped system is symmetric positive definite.
+        return d * (flat.T @ cho_solve(cho_factor(lhs, check_finite=False), err.reshape(-1), check_finite=False))
+
+    def _planted_points(self, world: np.ndarray, plant_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The planted contact points of ``world`` and their horizontal drift from their anchors."""
+        cp = world_points(world, self.contacts.bones[plant_idx], self.contacts.offsets[plant_idx])
+        drift = self.anchors[plant_idx] - cp
+        drift[:, self.up] = 0.0
+        return cp, drift
+
     def target(self, t: int, xi: float, obs: np.ndarray) -> np.ndarray:
         """The observation ``(2, n)`` at time stamp ``xi``, corrected for the constraints."""
         kin, up, size = self.kin, self.up, self.size
@@ -223,6 +259,16 @@ class Environment:
             delta[self.root_cols] += self.root_up * (lift - self.lift)
             self.lift = lift
 
+        # The root's horizontal offset from the capture (what planted feet made it travel)
+        # returns to the capture's path; planted legs absorb the return (below), so feet
+        # stay put while the body drifts back, and the drift stays bounded over a walk.
+        back = np.zeros(3)
+        if self.root_cols is not None:
+            back = self.root_frame @ self.offset[self.root_cols]
+            back[up] = 0.0
+            back *= -(1.0 - self.root_release)
+            delta[self.root_cols] += self.root_frame.T @ back
+
         rows_pts, rows_bones, rows_err, rows_mask = [], [], [], []
         geometry = FrameGeometry()
         # Footskate: planted contacts keep their point where the contact began.
@@ -230,46 +276,33 @@ class Environment:
         if self.settings.footskate and self.contacts.count:
             frame = min(max(int(round(xi)), 0), len(self.contacts.planted) - 1)
             planted = self.contacts.planted[frame]
-            cp = world_points(world, self.contacts.bones, self.contacts.offsets)
             fresh = planted & np.isnan(self.anchors[:, 0])
-            self.anchors[fresh] = cp[fresh]
+            self.anchors[fresh] = world_points(world, self.contacts.bones[fresh], self.contacts.offsets[fresh])
             self.anchors[~planted] = np.nan
             plant_idx = np.flatnonzero(planted)
             if len(plant_idx):
-                drift = self.anchors[plant_idx] - cp[plant_idx]
-                drift[:, up] = 0.0
+                cp, drift = self._planted_points(world, plant_idx)
                 if self.root_cols is not None:
                     # The body follows its planted feet: exact for one planted foot.
                     mean = drift.mean(axis=0)
                     delta[self.root_cols] += self.root_frame.T @ mean
-                    drift = drift - mean
-                rows_pts.append(cp[plant_idx] + 0.0)
+                    drift = drift - mean - back  # the root's return moves every point: the legs reach back
+                rows_pts.append(cp)
                 rows_bones.append(self.contacts.bones[plant_idx])
                 rows_err.append(drift)
                 rows_mask.append(self.chain_masks[plant_idx])
 
         # Obstacles: push penetrating capsules out along the contact normal.
+        margin = 1e-3 * size  # aim just outside so the residual lands under tolerance
         hit = np.zeros(0, dtype=np.int64)
         if self.obstacles is not None:
-            a, b = self.capsule_axes(world)
-            # Only capsules whose box meets the obstacles' box are queried.
-            r = self.cap_radius[:, None]
-            lo, hi = self.obstacles.bounds
-            near = np.flatnonzero(((np.minimum(a, b) - r <= hi) & (np.maximum(a, b) + r >= lo)).all(axis=1))
-            depth = np.zeros(len(a))
-            normal = point = np.zeros((len(a), 3))
-            if len(near):
-                depth[near], n_near, p_near = self.obstacles.capsule_contacts(a[near], b[near], self.cap_radius[near])
-                normal, point = normal.copy(), point.copy()
-                normal[near], point[near] = n_near, p_near
-            hit = np.flatnonzero(depth > 1e-4 * size)
+            hit, normal, depth, point = self._collisions(world)
             if len(hit):
-                margin = 1e-3 * size  # aim just outside so the residual lands under tolerance
-                rows_pts.append(point[hit])
+                rows_pts.append(point)
                 rows_bones.append(self.cap_owner[hit])
-                rows_err.append(normal[hit] * (depth[hit] + margin)[:, None])
+                rows_err.append(normal * (depth + margin)[:, None])
                 rows_mask.append(self.cap_masks[hit])
-                geometry.normals, geometry.depths = normal[hit], depth[hit]
+                geometry.normals, geometry.depths = normal, depth
 
         # Push points join the constraint points: one Jacobian serves the IK rows and
         # the force map.
@@ -287,24 +320,42 @@ class Environment:
             falloff = kin.falloff(bones, self.jac_mult)
         if rows_pts:
             rows = sum(len(r) for r in rows_pts)
-            err = np.concatenate(rows_err)
             masks = np.concatenate(rows_mask)
-            # Rows keep their full Jacobian: a DOF one constraint may move still moves
-            # every other constrained point. The chains only choose which DOFs move.
-            d = (falloff[:rows] * masks).max(axis=0)
-            flat = jac[:rows].reshape(-1, len(pos))
-            lhs = (flat * d) @ flat.T
-            lhs.flat[:: len(flat) + 1] += (DAMPING * size) ** 2
-            # Cholesky: the damped system is symmetric positive definite.
-            delta += d * (flat.T @ cho_solve(cho_factor(lhs, check_finite=False), err.reshape(-1), check_finite=False))
-            active_dofs = d > 0.0
+            delta += self._ik_step(jac[:rows], falloff[:rows], np.concatenate(rows_err), masks)
+            active_dofs = (falloff[:rows] * masks).max(axis=0) > 0.0
 
-        # Corrections nobody needs any more fade out (root translation stays: it is travel).
+        # Corrections nobody needs any more fade out (root translation: see its return above).
         fade = ~active_dofs
         if self.root_cols is not None:
             fade[self.root_cols] = False
         self.offset[fade] *= self.release
         self.offset += delta
+
+        # A fast limb swept into an obstacle is not cleared by one linearised step
+        # (the contact moves along a curved surface); a few more steps from the corrected
+        # pose, holding the planted points, finish it within the frame.
+        for _ in range(COLLISION_PASSES - 1) if len(hit) else ():
+            pose = kin.frame(obs[0] + self.offset, directions=False)[0]
+            extra, normal2, depth2, point2 = self._collisions(pose)
+            if not len(extra):
+                break
+            p_pts, p_err = (self._planted_points(pose, plant_idx) if len(plant_idx) else (_EMPTY3, _EMPTY3))
+            axes2, pivots2 = kin.directions(pose)
+            bones2 = np.concatenate((self.contacts.bones[plant_idx], self.cap_owner[extra]))
+            jac2 = kin.jacobian(np.concatenate((p_pts, point2)), bones2, axes2, pivots2)
+            masks2 = np.concatenate((self.chain_masks[plant_idx], self.cap_masks[extra]))
+            err2 = np.concatenate((p_err, normal2 * (depth2 + margin)[:, None]))
+            self.offset += self._ik_step(jac2, kin.falloff(bones2, self.jac_mult), err2, masks2)
+
+        if len(hit):
+            # The force answers what is left after the correction: the target no longer
+            # penetrates (to first order), so the reaction only resists what the bundles'
+            # perturbation adds. Reacting to the depth the correction already removed
+            # would count it twice, and the unwanted half throws the whole body (root
+            # translation included) off the capture.
+            first = sum(len(r) for r in rows_pts[:-1])  # the collision rows come last
+            moved = jac[first:first + len(hit)] @ (self.offset - before)
+            geometry.depths = geometry.depths - np.einsum("ki,ki->k", geometry.normals, moved)
         if len(pts):
             geometry.jac, geometry.falloff = jac, falloff
             geometry.kinds = ([("plant", k) for k in range(len(plant_idx))]
@@ -316,13 +367,17 @@ class Environment:
         corrected[1] += (self.offset - before) * self.fps
         return corrected
 
-    def forces(self, t: int, perturbations: list[np.ndarray]) -> list[np.ndarray | None]:
+    def forces(self, t: int, perturbations: list[np.ndarray],
+               lags: list[np.ndarray] | None = None) -> list[np.ndarray | None]:
         """DOF forces ``(n,)`` for the coming frame, one per stepper.
 
         The corrected target already satisfies the constraints, so the reaction forces
         answer what the bundles' perturbation (``(2, n)``, their response to forces)
         does to the constrained points: a push that would drag a planted foot or
-        drive a hand into an obstacle is resisted there.
+        drive a hand into an obstacle is resisted there. The collision reaction also
+        answers each stepper's ``lags`` (``(2, n)``, :meth:`OnlineStepper.lag`): the
+        bundles reach a target that was just pushed out of an obstacle a frame or two
+        late, and the obstacle pushes back on what would still be inside it.
         """
         g = self.geometry
         if g is None or not g.kinds:
@@ -338,7 +393,7 @@ class Environment:
         push_force = np.array([self.pushes[i].force if self.pushes[i].active(t) else np.zeros(3)
                                for kind, i in g.kinds if kind == "push"]).reshape(-1, 3)
         out = []
-        for pert in perturbations:
+        for j, pert in enumerate(perturbations):
             moved = g.jac @ pert[0]  # (k, 3) displacement of each point by the perturbation
             f = np.zeros_like(moved)
             if plant.any():
@@ -347,7 +402,8 @@ class Environment:
                 fp[:, self.up] = 0.0
                 f[plant] = fp
             if collide.any():
-                depth = g.depths - np.einsum("ki,ki->k", g.normals, moved[collide])
+                short = moved[collide] if lags is None else moved[collide] + g.jac[collide] @ lags[j][0]
+                depth = g.depths - np.einsum("ki,ki->k", g.normals, short)
                 f[collide] = k_col * np.maximum(depth, 0.0)[:, None] * g.normals
             if push.any():
                 f[push] = push_force

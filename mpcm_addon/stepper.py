@@ -46,15 +46,18 @@ class OnlineStepper:
         self.perturbation = np.zeros((2, n))  # the response to environmental forces
         self._z = np.zeros((6, n))
         self._linear = self._linear_map()
+        # The iterative matchers converge to the exact one: its map predicts them.
+        self._prediction = self._linear if self._linear is not None else self._linear_map(exact=True)
 
-    def _linear_map(self) -> np.ndarray | None:
-        """``(2, 6, n)`` map from ``[x, y_now, y_next]`` to the next state, if linear."""
+    def _linear_map(self, exact: bool = False) -> np.ndarray | None:
+        """``(2, 6, n)`` map from ``[x, y_now, y_next]`` to the next state, if linear
+        (with ``exact``: the exact matcher's map, whatever the solver)."""
         b = self.bundles
         n = b.size
         if self.mode == "baseline":
             # Desired state = the observation itself.
             return np.concatenate((b.phi, np.zeros((2, 2, n)), b.gamma), axis=1)
-        if self.matcher.solver != "exact":
+        if self.matcher.solver != "exact" and not exact:
             return None
         # delta = P (y_next - free), free = Phi x + Gamma y_now; x+ = free + Gamma delta.
         g = _matmul(b.gamma, self.matcher.exact_map)
@@ -69,6 +72,13 @@ class OnlineStepper:
         self._perturbed = False
         if self.matcher is not None:
             self.matcher.reset()
+
+    def lag(self, now: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """How far ``(2, n)`` the coming :meth:`step` from ``now`` to ``target`` will leave the
+        tracking motion short of ``target``, before any force: a target that jumps (a
+        correction) is reached over a few frames, not at once."""
+        z = np.concatenate((self.nominal, now, target))
+        return np.einsum("ijn,jn->in", self._prediction, z) - target
 
     def step(self, now: np.ndarray, target: np.ndarray, force: np.ndarray | None = None) -> np.ndarray:
         """Advance one frame and return the new state ``(2, n)``.
