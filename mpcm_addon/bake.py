@@ -397,7 +397,8 @@ def _run_constrained(
             env.watch_baseline(t, steppers[-1].perturbation)
         xi = min(xi + provider.step_speed(t) * rate, last)
         target = env.target(t, xi, provider.observe(xi))
-        forces = env.forces(t, [s.perturbation for s in steppers], [s.lag(now, target) for s in steppers])
+        lags = [s.lag(now, target) for s in steppers] if env.obstacles is not None else None  # collisions only
+        forces = env.forces(t, [s.perturbation for s in steppers], lags)
         for k, stepper in enumerate(steppers):
             tracks[k].append(stepper.step(now, target, forces[k])[0].copy())
         now = target

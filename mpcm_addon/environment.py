@@ -33,11 +33,12 @@ from .skeleton import FK_CHUNK, Motion, Skeleton
 
 CHAIN_LEVELS = 4  # IK moves at most this many joints above a constrained bone
 RELEASE_SECONDS = 0.15  # corrections fade with this time constant once not needed
-ROOT_RETURN_SECONDS = 0.5  # the root's horizontal offset returns to the capture's path this fast
+ROOT_RETURN_SECONDS = 0.25  # the root's horizontal offset returns to the capture's path this fast
 COLLISION_PASSES = 3  # IK steps per frame at most while a capsule penetrates an obstacle
+PLANT_TOLERANCE = 0.002  # body sizes: a planted point this near its anchor needs no second IK step
 CAPSULE_RADIUS = 0.03  # body sizes, when not overridden
 DAMPING = 0.01  # IK damping, body sizes
-COLLISION_HZ, FOOTSKATE_HZ = 6.0, 4.0  # stiffness of the reaction forces
+COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
 MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time stamp
 
 
@@ -334,12 +335,13 @@ class Environment:
         # A fast limb swept into an obstacle is not cleared by one linearised step
         # (the contact moves along a curved surface); a few more steps from the corrected
         # pose, holding the planted points, finish it within the frame.
-        for _ in range(COLLISION_PASSES - 1) if len(hit) else ():
+        for _ in range(COLLISION_PASSES - 1) if len(hit) or len(plant_idx) else ():
             pose = kin.frame(obs[0] + self.offset, directions=False)[0]
-            extra, normal2, depth2, point2 = self._collisions(pose)
-            if not len(extra):
-                break
+            extra, normal2, depth2, point2 = (self._collisions(pose) if self.obstacles is not None
+                                              else (np.zeros(0, np.int64), _EMPTY3, _EMPTY, _EMPTY3))
             p_pts, p_err = (self._planted_points(pose, plant_idx) if len(plant_idx) else (_EMPTY3, _EMPTY3))
+            if not len(extra) and (not len(p_err) or np.abs(p_err).max() < PLANT_TOLERANCE * size):
+                break
             axes2, pivots2 = kin.directions(pose)
             bones2 = np.concatenate((self.contacts.bones[plant_idx], self.cap_owner[extra]))
             jac2 = kin.jacobian(np.concatenate((p_pts, point2)), bones2, axes2, pivots2)

@@ -139,8 +139,10 @@ class LiveSession:
     def _advance(self, t: int, bones: np.ndarray, forces: np.ndarray) -> None:
         """One frame of the batch bake's online loop, plus the live pushes."""
         target = self._target(t)
-        force = (self.env.forces(t, [self.stepper.perturbation], [self.stepper.lag(self._now, target)])[0]
-                 if self.constrained else None)
+        force = None
+        if self.constrained:
+            lags = [self.stepper.lag(self._now, target)] if self.env.obstacles is not None else None
+            force = self.env.forces(t, [self.stepper.perturbation], lags)[0]
         if len(bones):
             push = self.env.push_forces(target[0], bones, forces)
             force = push if force is None else force + push

@@ -64,10 +64,8 @@ PAWS = [f"{side}{end}Foot" for side in ("Left", "Right") for end in ("Hind", "Fr
 
 SETTINGS = {
     "scene": {"mode": 'mpcm', "solver": 'exact', "weight": 3.0, "spring": 1.0, "damping": 0.3,
-              # Footskate stays off: with it, the paws' planted spans pull the body off the
-              # capture's travel around the jump and the hind paws meet the hurdle's wall
-              # instead of its rail (see the report); the paws are contacts for whoever turns it on.
-              "ground": 'height', "ground_height": 0.0, "footskate": False},
+              # Planted paws hold the body while down; it returns to the capture's path after.
+              "ground": 'height', "ground_height": 0.0, "footskate": True},
     "bones": {**{name: {"mpcm_radius": r} for name, r in RADII.items()},
               **{paw: {"mpcm_radius": RADII[paw], "mpcm_contact": 'always'} for paw in PAWS},
               # A light tail follows its wag closely (the rest: the scene weight). A heavy

@@ -1,0 +1,117 @@
+"""The root returns to the capture's path after the environment moved it.
+
+Planted feet may hold the root while they are down and an obstacle may deflect the
+body, but afterwards the root comes back to the capture smoothly, so a bake neither
+leads nor lags the capture for good and its drift stays bounded over a walk.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mpcm_addon import BakeSettings, DofLayout, bake, read_bvh
+from mpcm_addon.constraints import ConstraintSettings
+from mpcm_addon.environment import Environment
+from mpcm_addon.obstacles import MeshObstacle, ObstacleSet
+from mpcm_addon.provider import Provider
+from sample_scenes.shapes import box_mesh
+
+
+def _clip(mocap, name):
+    bvh = read_bvh(str(mocap(name)))
+    bvh.values = bvh.values[1:].copy()  # cgspeed's synthetic T-pose (SOURCE.md)
+    return bvh
+
+
+def _root_paths(sk, motion, rot, loc, result) -> tuple[np.ndarray, np.ndarray]:
+    """The root's path ``(T, 3)`` in the result and in the capture at the result's time stamps."""
+    layout = DofLayout.fit(motion, rot, loc)
+    capture = layout.decode(Provider(layout.encode(motion), motion.fps).observe(result.time_stamps)[:, 0], motion)
+    root = int(np.flatnonzero(sk.parents < 0)[0])
+    baked = sk.world_transforms(result.motion.quats, result.motion.locs)[:, root, :3, 3]
+    return baked, sk.world_transforms(capture.quats, capture.locs)[:, root, :3, 3]
+
+
+def _root_offset(sk, motion, rot, loc, result) -> np.ndarray:
+    """Per output frame, how far the result's root is from the capture's, in body sizes."""
+    baked, capture = _root_paths(sk, motion, rot, loc, result)
+    return np.linalg.norm(baked - capture, axis=1) / sk.size()
+
+
+def test_planted_feet_do_not_drag_the_root_off_a_walk(mocap):
+    bvh = _clip(mocap, "cmu/12_01_walk.bvh")
+    sk, motion = bvh.skeleton(), bvh.motion()
+    rot, loc = bvh.animated_bones()
+    r = bake(sk, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(ground="auto", footskate=True)))
+    offset = _root_offset(sk, motion, rot, loc, r)
+    # Before, the root followed every planted foot for good: 16% of body size by the end.
+    assert offset.max() < 0.04, offset.max()
+    second = int(motion.fps)
+    assert offset[-second:].max() < 0.03
+    m = r.metrics
+    assert m["result"]["foot_slide"] <= 0.35 * m["reference"]["foot_slide"]  # and the feet stay planted
+    # The return is smooth: the root's path is no rougher than the capture's.
+    baked, capture = _root_paths(sk, motion, rot, loc, r)
+    assert np.abs(np.diff(baked, 2, axis=0)).max() <= 1.5 * np.abs(np.diff(capture, 2, axis=0)).max()
+
+
+def test_drift_stays_bounded_when_the_capture_skates_all_the_way(mocap):
+    bvh = _clip(mocap, "cmu/12_01_walk.bvh")
+    v = bvh.values  # root travel scaled to 60%: every planted foot slides back
+    for col in (0, 2):
+        v[:, col] = v[0, col] + 0.6 * (v[:, col] - v[0, col])
+    sk, motion = bvh.skeleton(), bvh.motion()
+    rot, loc = bvh.animated_bones()
+    r = bake(sk, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(ground="auto", footskate=True)))
+    offset = _root_offset(sk, motion, rot, loc, r)
+    assert offset.max() < 0.15, offset.max()  # before: 0.82 body sizes, growing with every step
+    assert r.metrics["result"]["foot_slide"] <= 0.12 * r.metrics["reference"]["foot_slide"]
+
+
+def test_a_box_that_stops_a_punch_does_not_shove_the_body(mocap):
+    bvh = _clip(mocap, "cmu/02_05_punch_strike.bvh")
+    sk, motion = bvh.skeleton(), bvh.motion()
+    rot, loc = bvh.animated_bones()
+    size = sk.size()
+    world = sk.world_transforms(motion.quats, motion.locs)
+    hand = world[:, sk.index("rHand"), :3, 3]
+    reach = hand - world[:, 0, :3, 3]
+    reach[:, 1] = 0.0
+    far = int(np.argmax(np.linalg.norm(reach, axis=1)))
+    direction = reach[far] / np.linalg.norm(reach[far])
+    half = 0.15 * size
+    centre = hand[far] + direction * (half - 0.10 * size)  # the hand enters by 10% of body size
+    box = MeshObstacle(*box_mesh(centre - half, centre + half), "box")
+    r = bake(sk, motion, rot, loc, BakeSettings(), obstacles=[box])
+    assert r.metrics["result"]["obstacle_penetration_max"] <= 0.005
+    offset = _root_offset(sk, motion, rot, loc, r)
+    # The arm folds against the box; the reaction to what the fold already cleared is
+    # not felt again by the whole body (before: the root was shoved by 4% of body size).
+    assert offset.max() < 0.02, offset.max()
+    env = Environment(sk, DofLayout.fit(motion, rot, loc), motion, ConstraintSettings(), ObstacleSet([box]))
+    last_touch = int(np.flatnonzero(env.capsule_depths(world).max(axis=1) > 0.0).max())
+    assert offset[last_touch + int(0.5 * motion.fps):].max() < 0.002  # back on the capture soon after
+
+
+@pytest.mark.usefixtures("ext")
+def test_quadruped_clears_the_hurdle_without_being_thrown_ahead(tmp_path):
+    bpy = pytest.importorskip("bpy")
+    from conftest import load_extension
+
+    load_extension()
+    from mpcm import bridge
+    from mpcm.properties import obstacle_collection, obstacle_objects, to_settings
+    from mpcm.sample_scenes import quadruped
+
+    bpy.ops.wm.open_mainfile(filepath=str(quadruped.build(tmp_path / "q.blend")), load_ui=False)
+    scene, rig = bpy.context.scene, bpy.context.active_object
+    clip = bridge.read_armature(rig)
+    meshes = bridge.obstacles_from_objects(obstacle_objects(obstacle_collection(scene), rig), rig)
+    r = bake(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, to_settings(scene.mpcm, rig), meshes)
+    m = r.metrics
+    assert m["result"]["obstacle_penetration_max"] < 0.2 * m["reference"]["obstacle_penetration_max"]
+    offset = _root_offset(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, r)
+    shove = min(p["frame"] for p in quadruped.SETTINGS["pushes"]) - scene.frame_start
+    # Before: the paws' collision threw the body 0.3 body sizes ahead of the capture.
+    assert offset[:shove].max() < 0.1, offset[:shove].max()
