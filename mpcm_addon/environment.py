@@ -3,11 +3,11 @@
 Two mechanisms act together each frame:
 
 * **Forces** enter the bundle dynamics (``x' = C x + D x_d + b f_env``): user pushes,
-  collision reaction from penetration depth and normal, and the footskate force from
-  a planted contact's drift. Cartesian forces become DOF forces through a weighted
-  Jacobian transpose (``kinematics.PoseKinematics.falloff``: joints nearer the root
-  move less). The matchers do not see these forces, so a push deflects the bundles
-  and they recover with their own dynamics while the time stamp waits.
+  collision reaction, and the footskate force from a planted contact's drift.
+  Cartesian forces become DOF forces through a weighted Jacobian transpose
+  (``kinematics.PoseKinematics.falloff``: joints nearer the root move less). The
+  matchers do not see these forces, so a push deflects the bundles and they recover
+  with their own dynamics while the time stamp waits.
 * **Exact corrections** of the observation the matchers track: the ground lifts the
   root so no point is below it, a planted contact pins its point (the root follows
   the planted feet, a damped IK step on the leg removes what is left), and a
@@ -15,7 +15,14 @@ Two mechanisms act together each frame:
   leave visible slide and penetration, because the matchers pull the bundles back
   toward the capture within a few frames; correcting what they track removes both
   without fighting them. Corrections are warm-started frame to frame (one IK step per
-  frame suffices) and released smoothly.
+  frame, a few while a capsule is still inside) and released smoothly.
+
+The two do not count the same thing twice: the collision reaction answers only what
+the correction leaves, the residual depth plus what the bundles' lag and perturbation
+would still push in (a reaction to the depth already corrected threw the whole body,
+root included, off the capture). And nothing moves the root for good: its horizontal
+offset returns to the capture's path with ``ROOT_RETURN_SECONDS`` (planted legs absorb
+the return, so the feet stay put), so drift from planted feet stays bounded over a walk.
 """
 
 from __future__ import annotations
