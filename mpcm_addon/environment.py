@@ -174,7 +174,6 @@ class Environment:
                                  np.asarray(p.force, dtype=np.float64)) for p in settings.pushes]
         # Running state.
         self.offset = np.zeros(n)
-        self.active = np.zeros(n, dtype=bool)  # DOFs a constraint moved last frame: they do not fade
         self.lift = 0.0
         self.anchors = np.full((self.contacts.count, 3), np.nan)
         self.geometry: FrameGeometry | None = None
@@ -184,7 +183,6 @@ class Environment:
         """Forget the running corrections, as at the first frame (a live preview that
         re-seeds elsewhere in the clip)."""
         self.offset[:] = 0.0
-        self.active[:] = False
         self.lift = 0.0
         self.anchors[:] = np.nan
         self.geometry = None
@@ -257,15 +255,7 @@ class Environment:
         """The observation ``(2, n)`` at time stamp ``xi``, corrected for the constraints."""
         kin, up, size = self.kin, self.up, self.size
         before = self.offset.copy()
-        # Corrections no constraint needed last frame fade out (root translation: see its
-        # return below). Faded first, so this frame's constraints see what the fade does
-        # (a finger let go of would sink back into the ball it holds) and answer it.
-        fade = ~self.active
-        if self.root_cols is not None:
-            fade[self.root_cols] = False
-        self.offset[fade] *= self.release
-        faded = self.offset.copy()  # the pose the constraints below are measured on
-        pos = obs[0] + faded
+        pos = obs[0] + self.offset
         world, _, _ = kin.frame(pos, directions=False)  # directions only if a row needs them
         delta = np.zeros_like(pos)
 
@@ -342,12 +332,19 @@ class Environment:
             delta += self._ik_step(jac[:rows], falloff[:rows], np.concatenate(rows_err), masks)
             active_dofs = (falloff[:rows] * masks).max(axis=0) > 0.0
 
+        # Corrections nobody needs any more fade out (root translation: see its return above).
+        fade = ~active_dofs
+        if self.root_cols is not None:
+            fade[self.root_cols] = False
+        released = self.obstacles is not None and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-6)
+        self.offset[fade] *= self.release
         self.offset += delta
 
         # A fast limb swept into an obstacle is not cleared by one linearised step
-        # (the contact moves along a curved surface); a few more steps from the corrected
-        # pose, holding the planted points, finish it within the frame.
-        for _ in range(COLLISION_PASSES - 1) if len(hit) or len(plant_idx) else ():
+        # (the contact moves along a curved surface), and a limb let go of may sink back
+        # into what it held (a finger into a ball); a few more steps from the corrected
+        # pose, holding the planted points, finish both within the frame.
+        for _ in range(COLLISION_PASSES - 1) if len(hit) or len(plant_idx) or released else ():
             pose = kin.frame(obs[0] + self.offset, directions=False)[0]
             extra, normal2, depth2, point2 = (self._collisions(pose) if self.obstacles is not None
                                               else (np.zeros(0, np.int64), _EMPTY3, _EMPTY, _EMPTY3))
@@ -359,10 +356,7 @@ class Environment:
             jac2 = kin.jacobian(np.concatenate((p_pts, point2)), bones2, axes2, pivots2)
             masks2 = np.concatenate((self.chain_masks[plant_idx], self.cap_masks[extra]))
             err2 = np.concatenate((p_err, normal2 * (depth2 + margin)[:, None]))
-            falloff2 = kin.falloff(bones2, self.jac_mult)
-            self.offset += self._ik_step(jac2, falloff2, err2, masks2)
-            active_dofs |= (falloff2 * masks2).max(axis=0) > 0.0
-        self.active = active_dofs
+            self.offset += self._ik_step(jac2, kin.falloff(bones2, self.jac_mult), err2, masks2)
 
         if len(hit):
             # The force answers what is left after the correction: the target no longer
@@ -371,7 +365,7 @@ class Environment:
             # would count it twice, and the unwanted half throws the whole body (root
             # translation included) off the capture.
             first = sum(len(r) for r in rows_pts[:-1])  # the collision rows come last
-            moved = jac[first:first + len(hit)] @ (self.offset - faded)
+            moved = jac[first:first + len(hit)] @ (self.offset - before)
             geometry.depths = geometry.depths - np.einsum("ki,ki->k", geometry.normals, moved)
         if len(pts):
             geometry.jac, geometry.falloff = jac, falloff
