@@ -372,10 +372,12 @@ class Environment:
             geometry.kinds = ([("plant", k) for k in range(len(plant_idx))]
                               + [("collide", k) for k in range(len(hit))]
                               + [("push", i) for i in pushed])
+        starting = self.geometry is None  # the first frame after a (re)start: the correction is where it starts
         self.geometry = geometry
         corrected = obs.copy()
         corrected[0] += self.offset
-        corrected[1] += (self.offset - before) * self.fps
+        if not starting:  # later, the correction's change is motion
+            corrected[1] += (self.offset - before) * self.fps
         return corrected
 
     def forces(self, t: int, perturbations: list[np.ndarray],

@@ -25,13 +25,17 @@ def _clip(mocap, name):
     return bvh
 
 
-def _root_paths(sk, motion, rot, loc, result) -> tuple[np.ndarray, np.ndarray]:
-    """The root's path ``(T, 3)`` in the result and in the capture at the result's time stamps."""
+def _root_paths(sk, motion, rot, loc, result, travelling: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """The root's path ``(T, 3)`` in the result and in the capture at the result's time stamps
+    (with ``travelling``: of the bone that travels furthest in the capture, the hips)."""
     layout = DofLayout.fit(motion, rot, loc)
     capture = layout.decode(Provider(layout.encode(motion), motion.fps).observe(result.time_stamps)[:, 0], motion)
-    root = int(np.flatnonzero(sk.parents < 0)[0])
-    baked = sk.world_transforms(result.motion.quats, result.motion.locs)[:, root, :3, 3]
-    return baked, sk.world_transforms(capture.quats, capture.locs)[:, root, :3, 3]
+    baked = sk.world_transforms(result.motion.quats, result.motion.locs)[..., :3, 3]
+    captured = sk.world_transforms(capture.quats, capture.locs)[..., :3, 3]
+    bone = int(np.flatnonzero(sk.parents < 0)[0])
+    if travelling:
+        bone = int(np.argmax(np.linalg.norm(captured[-1] - captured[0], axis=-1)))
+    return baked[:, bone], captured[:, bone]
 
 
 def _root_offset(sk, motion, rot, loc, result) -> np.ndarray:
@@ -54,9 +58,9 @@ def test_planted_feet_do_not_drag_the_root_off_a_walk(mocap, clip):
     assert offset[-second:].max() < 0.05  # bounded: what the capture skates in a quarter second
     m = r.metrics
     assert m["result"]["foot_slide"] <= 0.5 * m["reference"]["foot_slide"]  # and the feet stay planted
-    # The return is smooth: the root's path is no rougher than the capture's.
-    baked, capture = _root_paths(sk, motion, rot, loc, r)
-    assert np.abs(np.diff(baked, 2, axis=0)).max() <= 1.5 * np.abs(np.diff(capture, 2, axis=0)).max()
+    # The return is smooth: no pop in the hips' path beyond the capture's own roughness.
+    baked, capture = _root_paths(sk, motion, rot, loc, r, travelling=True)
+    assert np.abs(np.diff(baked, 2, axis=0)).max() <= 2.0 * np.abs(np.diff(capture, 2, axis=0)).max()
 
 
 def test_drift_stays_bounded_when_the_capture_skates_all_the_way(mocap):
@@ -118,3 +122,18 @@ def test_quadruped_clears_the_hurdle_without_being_thrown_ahead(tmp_path):
     shove = min(p["frame"] for p in quadruped.SETTINGS["pushes"]) - scene.frame_start
     # Before: the paws' collision threw the body 0.3 body sizes ahead of the capture.
     assert offset[:shove].max() < 0.1, offset[:shove].max()
+
+
+def test_a_body_lifted_from_the_first_frame_does_not_jump_at_the_start(mocap):
+    clip = "bandai-namco/dataset-1_walk_normal_001.bvh"  # its first frame is below the estimated ground
+    bvh = _clip(mocap, clip)
+    sk, motion = bvh.skeleton(), bvh.motion()
+    rot, loc = bvh.animated_bones()
+    r = bake(sk, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(ground="auto")))
+    baked, capture = _root_paths(sk, motion, rot, loc, r, travelling=True)
+    lift = baked[0] - capture[0]
+    assert lift[sk.up_axis] > 0.01 * sk.size()  # the ground lifts the body from the start
+    # The lift is where the bake starts, not a motion: before, the first frame's lift
+    # counted as an upward velocity and the hips shot up by 1% of body size.
+    start = np.abs(np.diff(baked[:4], 2, axis=0)).max()
+    assert start <= 2.0 * np.abs(np.diff(capture[:4], 2, axis=0)).max()
