@@ -336,7 +336,8 @@ class Environment:
         fade = ~active_dofs
         if self.root_cols is not None:
             fade[self.root_cols] = False
-        released = self.obstacles is not None and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-6)
+        # Something still let go of (a few thousandths of a radian or length unit) may sink back.
+        released = self.obstacles is not None and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
         self.offset[fade] *= self.release
         self.offset += delta
 
