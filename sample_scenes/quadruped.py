@@ -69,9 +69,9 @@ SETTINGS = {
               "ground": 'height', "ground_height": 0.0, "footskate": True},
     "bones": {**{name: {"mpcm_radius": r} for name, r in RADII.items()},
               **{paw: {"mpcm_radius": RADII[paw], "mpcm_contact": 'always'} for paw in PAWS},
-              # Over the preset's heavy trunk: the root keeps the scene weight. A heavy root
-              # damps the lunge after the hind paws touch the rail, but the legs then clear
-              # the rail only half as well. The light tail (1.5) is the preset's.
+              # Over the preset's heavy trunk: the root keeps the scene weight. With the
+              # preset's heavy root the hind legs clear the rail less well (deepest 0.35%
+              # of body size instead of 0.15%). The light tail (1.5) is the preset's.
               "Hips": {"mpcm_radius": RADII["Hips"], "mpcm_weight": 0.0}},
     "pushes": [{"bone": "Chest", "frame": 95, "frames": 5, "force": (40.0, 0.0, 0.0)}],
 }
