@@ -344,8 +344,6 @@ def _metric_line(metrics: dict) -> str:
 
 
 def bake_bvh(args) -> dict:
-    import numpy as np
-
     from .mpcm_addon import bake, read_bvh, write_bvh
 
     t0 = time.perf_counter()

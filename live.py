@@ -291,7 +291,8 @@ class MPCM_PG_live(PropertyGroup):
         name="Live Preview",
         description=(
             "Drive the active armature's pose with the MPCM online stepper while the "
-            "animation plays (uses the settings above; the bake's environment is not previewed)"
+            "animation plays (the scene's settings, ground, footskate and obstacles, as a bake; "
+            "Extend and the Pushes list are not previewed)"
         ),
         get=_get_enabled,
         set=_set_enabled,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.ndimage import binary_dilation
 
+from conftest import punch_box
 from mpcm_addon import BakeSettings, DofLayout, SettingsError, bake, read_bvh
 from mpcm_addon import metrics
 from mpcm_addon.constraints import ConstraintSettings, Push
@@ -94,15 +95,7 @@ def test_box_stops_a_punch_and_leaves_other_frames_alone(mocap):
     sk, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
     size = sk.size()
-    world = sk.world_transforms(motion.quats, motion.locs)
-    hand = world[:, sk.index("rHand"), :3, 3]
-    reach = hand - world[:, 0, :3, 3]
-    reach[:, 1] = 0.0
-    far = int(np.argmax(np.linalg.norm(reach, axis=1)))
-    direction = reach[far] / np.linalg.norm(reach[far])
-    half = 0.15 * size
-    centre = hand[far] + direction * (half - 0.10 * size)  # the hand enters by 10% of body size
-    box = _box(centre - half, centre + half)
+    box, world = punch_box(sk, motion)  # the hand enters the box by 10% of body size
     free = bake(sk, motion, rot, loc, BakeSettings())
     hit = bake(sk, motion, rot, loc, BakeSettings(), obstacles=[box])
     assert hit.metrics["reference"]["obstacle_penetration_max"] >= 0.10

@@ -10,12 +10,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import punch_box
 from mpcm_addon import BakeSettings, DofLayout, bake, read_bvh
 from mpcm_addon.constraints import ConstraintSettings
 from mpcm_addon.environment import Environment
-from mpcm_addon.obstacles import MeshObstacle, ObstacleSet
+from mpcm_addon.obstacles import ObstacleSet
 from mpcm_addon.provider import Provider
-from sample_scenes.shapes import box_mesh
 
 
 def _clip(mocap, name):
@@ -80,16 +80,7 @@ def test_a_box_that_stops_a_punch_does_not_shove_the_body(mocap):
     bvh = _clip(mocap, "cmu/02_05_punch_strike.bvh")
     sk, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
-    size = sk.size()
-    world = sk.world_transforms(motion.quats, motion.locs)
-    hand = world[:, sk.index("rHand"), :3, 3]
-    reach = hand - world[:, 0, :3, 3]
-    reach[:, 1] = 0.0
-    far = int(np.argmax(np.linalg.norm(reach, axis=1)))
-    direction = reach[far] / np.linalg.norm(reach[far])
-    half = 0.15 * size
-    centre = hand[far] + direction * (half - 0.10 * size)  # the hand enters by 10% of body size
-    box = MeshObstacle(*box_mesh(centre - half, centre + half), "box")
+    box, world = punch_box(sk, motion)  # the hand enters the box by 10% of body size
     r = bake(sk, motion, rot, loc, BakeSettings(), obstacles=[box])
     assert r.metrics["result"]["obstacle_penetration_max"] <= 0.005
     offset = _root_offset(sk, motion, rot, loc, r)
