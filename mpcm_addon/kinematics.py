@@ -21,6 +21,7 @@ from .skeleton import Motion, Skeleton
 _LEVI = np.zeros((3, 3, 3))  # Levi-Civita symbol: skew(v)[i, j] = LEVI[i, j, k] v[k]
 _LEVI[0, 2, 1] = _LEVI[1, 0, 2] = _LEVI[2, 1, 0] = 1.0
 _LEVI[0, 1, 2] = _LEVI[1, 2, 0] = _LEVI[2, 0, 1] = -1.0
+_SKEW = np.ascontiguousarray(_LEVI.reshape(9, 3).T)  # (3, 9): v @ _SKEW is skew(v) flattened (one matmul)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -81,6 +82,13 @@ class PoseKinematics:
         self._rest_rot_lb = sk.rest_rotation[lb]
         self._rest_off_lb = sk.rest_offset[lb]
         self._nan_pivots = np.full((3 * len(lb), 3), np.nan)
+        self._is_loc = np.arange(lay.size) >= self.split
+        self._anc_dof = np.ascontiguousarray(self.ancestor[self.dof_bone])  # (n, B): DOF moves bone
+        # Falloff weights per bone, before overrides: row c is the weight of each DOF for a force on c.
+        da = self.depth[self.dof_bone][None, :] + 1.0
+        self._falloff_rows = np.minimum(da / (self.depth[:, None] + 1.0), 1.0)
+        self._falloff_cache: tuple[object, np.ndarray] | None = None
+        self._lin: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def frame(self, x: np.ndarray, directions: bool = True):
         """World transforms ``(B, 4, 4)`` and DOF axes and pivots ``(n, 3)`` for DOFs ``x``
@@ -99,7 +107,7 @@ class PoseKinematics:
         swing_vec = coords[:, 0:1] * self._u + coords[:, 1:2] * self._w
         theta = np.sqrt((swing_vec * swing_vec).sum(axis=1))
         k = swing_vec / np.where(theta > 1e-12, theta, 1.0)[:, None]
-        skew = np.einsum("ijk,rk->rij", _LEVI, k)
+        skew = (k @ _SKEW).reshape(-1, 3, 3)
         ct, st = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
         swing = ct * eye + st * skew + (1.0 - ct) * (k[:, :, None] * k[:, None, :])
         pre_twist = self._pre  # rest @ ref: the frame in which the twist acts
@@ -144,6 +152,19 @@ class PoseKinematics:
         pivots = np.concatenate((np.repeat(world[rb, :3, 3], 3, axis=0), self._nan_pivots))
         return axes, pivots
 
+    def _linear_parts(self, axes: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The Jacobian as an affine map of the point: column n of a point p's Jacobian is
+        ``skew(axis_n) p - c_n`` (``c_n = axis_n x pivot_n`` for a rotation, ``-axis_n`` for a
+        location), so K points need one ``(3n, 3) @ (3, K)`` product. Returns the
+        ``(3n, 3)`` stacked skews (zero for locations) and ``c`` ``(3, n)``."""
+        split = self.split
+        skew = np.zeros((len(axes), 9))
+        np.matmul(axes[:split], _SKEW, out=skew[:split])
+        c = np.empty((3, len(axes)))
+        c[:, :split] = _cross(axes[:split], pivots[:split]).T
+        c[:, split:] = -axes[split:].T
+        return skew.reshape(-1, 3), c
+
     def lowest(self, world: np.ndarray, up: int) -> float:
         """Height of the lowest head or tip along axis ``up`` (the ground test, every frame)."""
         tipped = world[self.has_tip]
@@ -165,12 +186,14 @@ class PoseKinematics:
     # --- Jacobians -----------------------------------------------------------------
     def jacobian(self, points: np.ndarray, bones: np.ndarray, axes: np.ndarray, pivots: np.ndarray) -> np.ndarray:
         """``(K, 3, n)`` derivative of world ``points`` (K, 3) fixed to ``bones`` (K,)."""
-        moves = self.ancestor[self.dof_bone][:, bones].T  # (K, n): DOF moves the point's bone
-        lever = points[:, None, :] - pivots[None]  # (K, n, 3)
-        rot = _cross(axes[None], lever)
-        lin = np.broadcast_to(axes[None], rot.shape)
-        cols = np.where(np.isnan(pivots[None, :, :1]), lin, rot)
-        return (cols * moves[..., None]).transpose(0, 2, 1)
+        lin = self._lin
+        if lin is None or lin[0] is not axes or lin[1] is not pivots:  # once per pose (directions)
+            lin = self._lin = (axes, pivots) + self._linear_parts(axes, pivots)
+        skew, c = lin[2], lin[3]
+        moves = self._anc_dof[:, bones].T  # (K, n): DOF moves the point's bone
+        n = len(axes)
+        cols = (skew @ points.T).reshape(n, 3, -1).transpose(2, 1, 0)  # (K, 3, n)
+        return (cols - c) * moves[:, None, :]
 
     def falloff(self, bones: np.ndarray, overrides: np.ndarray | None = None) -> np.ndarray:
         """``(K, n)`` Jacobian-transpose weights: a joint nearer the root is less affected.
@@ -179,9 +202,9 @@ class PoseKinematics:
         ``(depth(a) + 1) / (depth(c) + 1)`` (1 for the pushed bone itself, small for the
         hips), times the per-bone multiplier in ``overrides`` (B,).
         """
-        da = self.depth[self.dof_bone][None, :] + 1.0
-        dc = self.depth[bones][:, None] + 1.0
-        w = np.minimum(da / dc, 1.0)
-        if overrides is not None:
-            w = w * overrides[self.dof_bone][None, :]
-        return w
+        if overrides is None:
+            return self._falloff_rows[bones]
+        cache = self._falloff_cache
+        if cache is None or cache[0] is not overrides:  # the same multipliers every frame
+            cache = self._falloff_cache = (overrides, self._falloff_rows * overrides[self.dof_bone][None, :])
+        return cache[1][bones]
