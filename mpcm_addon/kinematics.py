@@ -65,15 +65,27 @@ class PoseKinematics:
         axis = lay.basis[:, 2]
         skew = np.einsum("ijk,rk->rij", _LEVI, axis)
         self._twist_k, self._twist_k2 = skew, np.matmul(skew, skew)
+        # rest @ ref @ twist = pre + sin(phi) pre K + (1 - cos(phi)) pre K^2: one matmul fewer per frame.
+        self._pre_k, self._pre_k2 = self._pre @ skew, self._pre @ self._twist_k2
+        self._pre_a = self._pre @ lay.basis[:, 2, :, None]  # (R, 3, 1) twist axis in the parent frame
         self._u, self._w, self._a = lay.basis[:, 0], lay.basis[:, 1], axis
         # Pointer jumping: after step k every bone's transform spans 2^k parent links.
+        # The FK runs on the bones sorted by depth: the bones a step updates (those at
+        # least 2^k deep) are then a suffix, a slice rather than a gather and a scatter.
         depth_max = int(self.depth.max(initial=0))
-        anc = sk.parents.copy()
+        order = np.argsort(self.depth, kind="stable")
+        slot = np.empty(count, dtype=np.int64)
+        slot[order] = np.arange(count)  # where bone b sits in the sorted order
+        self._fk_slot, self._fk_rb, self._fk_lb = slot, slot[rb], slot[lb]
+        anc = np.where(sk.parents[order] >= 0, slot[np.maximum(sk.parents[order], 0)], -1)
         self._jumps = []
         for _ in range(int(np.ceil(np.log2(depth_max + 1))) if depth_max else 0):
             idx = np.flatnonzero(anc >= 0)
-            self._jumps.append((idx, anc[idx]))
+            start = int(idx[0]) if len(idx) else count
+            assert np.array_equal(idx, np.arange(start, count))  # a suffix, by the sort
+            self._jumps.append((start, anc[idx]))
             anc = np.where(anc >= 0, anc[np.maximum(anc, 0)], -1)
+        self._base_sorted = base[order]
         self._parent_safe = np.maximum(sk.parents, 0)
         self._is_root = sk.parents < 0
         self._eye = np.eye(3)
@@ -103,36 +115,34 @@ class PoseKinematics:
         coords = x[: self.split].reshape(-1, 3)
         phi = coords[:, 2, None, None]
         eye = self._eye
-        twist = eye + np.sin(phi) * self._twist_k + (1.0 - np.cos(phi)) * self._twist_k2
+        pre_twist = self._pre + np.sin(phi) * self._pre_k + (1.0 - np.cos(phi)) * self._pre_k2  # rest @ ref @ twist
         swing_vec = coords[:, 0:1] * self._u + coords[:, 1:2] * self._w
         theta = np.sqrt((swing_vec * swing_vec).sum(axis=1))
         k = swing_vec / np.where(theta > 1e-12, theta, 1.0)[:, None]
         skew = (k @ _SKEW).reshape(-1, 3, 3)
         ct, st = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
         swing = ct * eye + st * skew + (1.0 - ct) * (k[:, :, None] * k[:, None, :])
-        pre_twist = self._pre  # rest @ ref: the frame in which the twist acts
-        local = self._base.copy()
-        local[rb, :3, :3] = pre_twist @ twist @ swing
+        local = self._base_sorted.copy()  # in FK order
+        local[self._fk_rb, :3, :3] = pre_twist @ swing
         if len(lb):
             loc = x[self.split:].reshape(-1, 3) + lay.ref_loc
-            local[lb, :3, 3] = self._rest_off_lb + np.einsum("bij,bj->bi", self._rest_rot_lb, loc)
-        world = local
-        for idx, anc in self._jumps:
-            world[idx] = world[anc] @ world[idx]
-        self._pieces = (twist, swing_vec, coords, theta)
+            local[self._fk_lb, :3, 3] = self._rest_off_lb + np.einsum("bij,bj->bi", self._rest_rot_lb, loc)
+        for start, anc in self._jumps:
+            local[start:] = local[anc] @ local[start:]
+        world = local[self._fk_slot]  # back to bone order
+        self._pieces = (pre_twist, swing_vec, coords, theta)
         if not directions:
             return world, None, None
         return (world,) + self.directions(world)
 
     def directions(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """DOF axes and pivots ``(n, 3)`` in world space for the pose of the last :meth:`frame`."""
-        twist, swing_vec, coords, theta = self._pieces
+        pre_twist, swing_vec, coords, theta = self._pieces
         lay = self.layout
         rb, lb = lay.rot_bones, lay.loc_bones
-        eye, pre_twist = self._eye, self._pre
         parent_rot = world[self._parent_safe, :3, :3]
-        parent_rot[self._is_root] = eye
-        base = parent_rot[rb] @ pre_twist
+        parent_rot[self._is_root] = self._eye
+        parent_rb = parent_rot[rb]
         # Swing coordinates turn the bone about J(s) u and J(s) w, J the left Jacobian of
         # SO(3). With s = su u + sw w (u x w = a): J u = (1 - b t^2) u - c sw a + b su s and
         # J w = (1 - b t^2) w + c su a + b sw s, c = (1 - cos t)/t^2, b = (t - sin t)/t^3.
@@ -144,8 +154,8 @@ class PoseKinematics:
         su, sw, keep = coords[:, 0:1], coords[:, 1:2], 1.0 - b * t * t
         uw = np.stack((keep * self._u - c * sw * self._a + b * su * swing_vec,
                        keep * self._w + c * su * self._a + b * sw * swing_vec), axis=1)  # (R, 2, 3)
-        swing_axes = (base @ twist) @ uw.transpose(0, 2, 1)  # (R, 3, 2)
-        rot_axes = np.concatenate((swing_axes.transpose(0, 2, 1), (base @ self._a_col).transpose(0, 2, 1)),
+        swing_axes = (parent_rb @ pre_twist) @ uw.transpose(0, 2, 1)  # (R, 3, 2)
+        rot_axes = np.concatenate((swing_axes.transpose(0, 2, 1), (parent_rb @ self._pre_a).transpose(0, 2, 1)),
                                   axis=1).reshape(-1, 3)
         loc_axes = (parent_rot[lb] @ self._rest_rot_lb).transpose(0, 2, 1).reshape(-1, 3)
         axes = np.concatenate((rot_axes, loc_axes))
