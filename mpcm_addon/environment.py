@@ -30,7 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg import get_lapack_funcs
 
 from .constraints import ConstraintSettings
 from .contacts import Contacts, contact_bones, detect, estimate_ground, world_points
@@ -47,6 +47,11 @@ CAPSULE_RADIUS = 0.03  # body sizes, when not overridden
 DAMPING = 0.01  # IK damping, body sizes
 COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
 MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time stamp
+
+
+# The Cholesky factor and solve behind scipy's cho_factor / cho_solve, called directly:
+# the same LAPACK routines without their per-call checks (this runs every frame).
+_POTRF, _POTRS = get_lapack_funcs(("potrf", "potrs"), (np.zeros(1),))
 
 
 class ConstraintError(ValueError):
@@ -139,10 +144,11 @@ class Environment:
         if roots:
             r = roots[0]
             self.root_cols = 3 * len(layout.rot_bones) + 3 * r + np.arange(3)
+            self._root = slice(int(self.root_cols[0]), int(self.root_cols[0]) + 3)  # the same, as a slice
             self.root_frame = skeleton.rest_rotation[layout.loc_bones[r]]  # world = frame @ loc
             self.root_up = self.root_frame[self.up]  # root DOF change that lifts by one unit
         else:
-            self.root_cols, self.root_frame = None, None
+            self.root_cols, self.root_frame, self._root = None, None, None
 
         # Contacts and ground, from the capture.
         need_contacts = settings.footskate or settings.ground == "auto"
@@ -164,11 +170,17 @@ class Environment:
         self.cap_end_bone = np.array([b for _, b in ends], dtype=np.int64)
         self.cap_end_is_tip = np.array([k == "tip" for k, _ in ends])
         self.cap_tip = np.nan_to_num(skeleton.tips[self.cap_end_bone])
+        # End points as homogeneous points in the end bone's frame: (tip, 1), or the head (0, 1).
+        self._cap_end_h = np.concatenate((np.where(self.cap_end_is_tip[:, None], self.cap_tip, 0.0),
+                                          np.ones((len(self.cap_tip), 1))), axis=1)[:, :, None]
         radii = np.full(len(self.cap_owner), CAPSULE_RADIUS * self.size)
         for name, value in settings.capsule_radii.items():
             radii[self.cap_owner == bone(name, "a capsule radius")] = value
         self.cap_radius = radii
         self.cap_masks = np.array([self._chain_mask(int(b)) for b in self.cap_owner]).reshape(-1, n)
+        if self.obstacles is not None:  # broad phase: capsule boxes against the obstacles' box grown by each radius
+            lo, hi = self.obstacles.bounds
+            self._near_lo, self._near_hi = lo - radii[:, None], hi + radii[:, None]
 
         self.pushes = [PushState(bone(p.bone, "a push"), int(p.frame), max(1, int(p.frames)),
                                  np.asarray(p.force, dtype=np.float64)) for p in settings.pushes]
@@ -203,11 +215,8 @@ class Environment:
 
     def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""
-        start = world[..., self.cap_start, :, :]
-        end_frame = world[..., self.cap_end_bone, :, :]
-        end = end_frame[..., :3, 3]
-        tip = end + np.einsum("...cij,cj->...ci", end_frame[..., :3, :3], self.cap_tip)
-        return start[..., :3, 3], np.where(self.cap_end_is_tip[:, None], tip, end)
+        end = (world[..., self.cap_end_bone, :3, :] @ self._cap_end_h)[..., 0]
+        return world[..., self.cap_start, :, :][..., :3, 3], end  # (two steps: mixed indices would reorder axes)
 
     def capsule_depths(self, world: np.ndarray) -> np.ndarray:
         """Penetration depth ``(F, C)`` of every capsule in every frame of ``world``."""
@@ -223,26 +232,31 @@ class Environment:
         depths and deepest axis points."""
         a, b = self.capsule_axes(world)
         # Only capsules whose box meets the obstacles' box are queried.
-        r = self.cap_radius[:, None]
-        lo, hi = self.obstacles.bounds
-        near = np.flatnonzero(((np.minimum(a, b) - r <= hi) & (np.maximum(a, b) + r >= lo)).all(axis=1))
+        near = np.flatnonzero(((np.minimum(a, b) <= self._near_hi) & (np.maximum(a, b) >= self._near_lo)).all(axis=1))
         if not len(near):
             return np.zeros(0, dtype=np.int64), _EMPTY3, _EMPTY, _EMPTY3
         depth, normal, point = self.obstacles.capsule_contacts(a[near], b[near], self.cap_radius[near])
         keep = depth > 1e-4 * self.size
         return near[keep], normal[keep], depth[keep], point[keep]
 
-    def _ik_step(self, jac: np.ndarray, falloff: np.ndarray, err: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    def _ik_step(self, jac: np.ndarray, falloff: np.ndarray, err: np.ndarray, masks: np.ndarray,
+                 d: np.ndarray | None = None) -> np.ndarray:
         """One damped least-squares step ``(n,)`` moving the points of rows ``jac`` ``(k, 3, n)``
-        by ``err`` ``(k, 3)`` with the DOFs their chains ``masks`` ``(k, n)`` allow."""
+        by ``err`` ``(k, 3)`` with the DOFs their chains ``masks`` ``(k, n)`` allow (``d``:
+        the DOF weights ``(falloff * masks).max(axis=0)``, if the caller has them)."""
         # Rows keep their full Jacobian: a DOF one constraint may move still moves
         # every other constrained point. The chains only choose which DOFs move.
-        d = (falloff * masks).max(axis=0)
+        if d is None:
+            d = (falloff * masks).max(axis=0)
         flat = jac.reshape(-1, jac.shape[-1])
         lhs = (flat * d) @ flat.T
         lhs.flat[:: len(flat) + 1] += (DAMPING * self.size) ** 2
         # Cholesky: the damped system is symmetric positive definite.
-        return d * (flat.T @ cho_solve(cho_factor(lhs, check_finite=False), err.reshape(-1), check_finite=False))
+        factor, info = _POTRF(lhs, lower=False, overwrite_a=True, clean=False)
+        if info:
+            raise np.linalg.LinAlgError("IK system not positive definite")
+        x, info = _POTRS(factor, err.reshape(-1), lower=False, overwrite_b=False)
+        return d * (flat.T @ x)
 
     def _planted_points(self, world: np.ndarray, plant_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The planted contact points of ``world`` and their horizontal drift from their anchors."""
@@ -264,7 +278,7 @@ class Environment:
             lowest = kin.lowest(world, up) - self.lift
             needed = max(0.0, self.ground - lowest)
             lift = max(needed, self.lift * self.release)
-            delta[self.root_cols] += self.root_up * (lift - self.lift)
+            delta[self._root] += self.root_up * (lift - self.lift)
             self.lift = lift
 
         # The root's horizontal offset from the capture (what planted feet made it travel)
@@ -272,10 +286,10 @@ class Environment:
         # stay put while the body drifts back, and the drift stays bounded over a walk.
         back = np.zeros(3)
         if self.root_cols is not None:
-            back = self.root_frame @ self.offset[self.root_cols]
+            back = self.root_frame @ self.offset[self._root]
             back[up] = 0.0
             back *= -(1.0 - self.root_release)
-            delta[self.root_cols] += self.root_frame.T @ back
+            delta[self._root] += self.root_frame.T @ back
 
         rows_pts, rows_bones, rows_err, rows_mask = [], [], [], []
         geometry = FrameGeometry()
@@ -285,15 +299,16 @@ class Environment:
             frame = min(max(int(round(xi)), 0), len(self.contacts.planted) - 1)
             planted = self.contacts.planted[frame]
             fresh = planted & np.isnan(self.anchors[:, 0])
-            self.anchors[fresh] = world_points(world, self.contacts.bones[fresh], self.contacts.offsets[fresh])
+            if fresh.any():
+                self.anchors[fresh] = world_points(world, self.contacts.bones[fresh], self.contacts.offsets[fresh])
             self.anchors[~planted] = np.nan
             plant_idx = np.flatnonzero(planted)
             if len(plant_idx):
                 cp, drift = self._planted_points(world, plant_idx)
                 if self.root_cols is not None:
                     # The body follows its planted feet: exact for one planted foot.
-                    mean = drift.mean(axis=0)
-                    delta[self.root_cols] += self.root_frame.T @ mean
+                    mean = drift.sum(axis=0) / len(drift)  # drift.mean(axis=0), without its overhead
+                    delta[self._root] += self.root_frame.T @ mean
                     drift = drift - mean - back  # the root's return moves every point: the legs reach back
                 rows_pts.append(cp)
                 rows_bones.append(self.contacts.bones[plant_idx])
@@ -329,13 +344,14 @@ class Environment:
         if rows_pts:
             rows = sum(len(r) for r in rows_pts)
             masks = np.concatenate(rows_mask)
-            delta += self._ik_step(jac[:rows], falloff[:rows], np.concatenate(rows_err), masks)
-            active_dofs = (falloff[:rows] * masks).max(axis=0) > 0.0
+            d = (falloff[:rows] * masks).max(axis=0)
+            delta += self._ik_step(jac[:rows], falloff[:rows], np.concatenate(rows_err), masks, d)
+            active_dofs = d > 0.0
 
         # Corrections nobody needs any more fade out (root translation: see its return above).
         fade = ~active_dofs
         if self.root_cols is not None:
-            fade[self.root_cols] = False
+            fade[self._root] = False
         # Something still let go of (a few thousandths of a radian or length unit) may sink back.
         released = self.obstacles is not None and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
         self.offset[fade] *= self.release
