@@ -80,13 +80,14 @@ class FrameGeometry:
     Filled in by :meth:`Environment.target`; the empty defaults are shared, never written.
     """
 
-    __slots__ = ("jac", "kinds", "normals", "depths", "falloff")
+    __slots__ = ("jac", "kinds", "normals", "depths", "falloff", "plants", "hits")
 
     def __init__(self) -> None:
         self.jac = _EMPTY_JAC  # (k, 3, n) Jacobian of the force points
         self.kinds: list[tuple[str, int]] = []  # ("push" | "collide" | "plant", index) per point
         self.normals, self.depths = _EMPTY3, _EMPTY  # per colliding point
         self.falloff = _EMPTY3  # (k, n) Jacobian-transpose weights of the points
+        self.plants = self.hits = 0  # rows: plants first, then collisions, then pushes
 
 
 def _capsules(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -386,6 +387,7 @@ class Environment:
             geometry.depths = geometry.depths - np.einsum("ki,ki->k", geometry.normals, moved)
         if len(pts):
             geometry.jac, geometry.falloff = jac, falloff
+            geometry.plants, geometry.hits = len(plant_idx), len(hit)
             geometry.kinds = ([("plant", k) for k in range(len(plant_idx))]
                               + [("collide", k) for k in range(len(hit))]
                               + [("push", i) for i in pushed])
@@ -412,30 +414,33 @@ class Environment:
         g = self.geometry
         if g is None or not g.kinds:
             return [None for _ in perturbations]
-        quiet = not any(kind != "plant" for kind, _ in g.kinds)
+        # The rows come in order: planted points, colliding capsules, pushed bones.
+        plant, collide = slice(0, g.plants), slice(g.plants, g.plants + g.hits)
+        push = slice(g.plants + g.hits, len(g.kinds))
+        quiet = len(g.kinds) == g.plants
         if quiet and not any(p.any() for p in perturbations):
             return [None for _ in perturbations]  # planted feet and nothing moving them
         m = self.mean_weight
         k_col, k_fs = m * (2 * np.pi * COLLISION_HZ) ** 2, m * (2 * np.pi * FOOTSKATE_HZ) ** 2
         c_fs = 2.0 * m * 2 * np.pi * FOOTSKATE_HZ
-        kinds = np.array([k for k, _ in g.kinds])
-        plant, collide, push = kinds == "plant", kinds == "collide", kinds == "push"
-        push_force = np.array([self.pushes[i].force if self.pushes[i].active(t) else np.zeros(3)
-                               for kind, i in g.kinds if kind == "push"]).reshape(-1, 3)
+        pushing = push.stop > push.start
+        if pushing:
+            push_force = np.array([self.pushes[i].force if self.pushes[i].active(t) else np.zeros(3)
+                                   for _, i in g.kinds[push]]).reshape(-1, 3)
         out = []
         for j, pert in enumerate(perturbations):
             moved = g.jac @ pert[0]  # (k, 3) displacement of each point by the perturbation
             f = np.zeros_like(moved)
-            if plant.any():
+            if g.plants:
                 vel = g.jac[plant] @ pert[1]
                 fp = -k_fs * moved[plant] - c_fs * vel
                 fp[:, self.up] = 0.0
                 f[plant] = fp
-            if collide.any():
+            if g.hits:
                 short = moved[collide] if lags is None else moved[collide] + g.jac[collide] @ lags[j][0]
                 depth = g.depths - np.einsum("ki,ki->k", g.normals, short)
                 f[collide] = k_col * np.maximum(depth, 0.0)[:, None] * g.normals
-            if push.any():
+            if pushing:
                 f[push] = push_force
             out.append(self.dof_forces(g.jac, f, g.falloff))
         return out
