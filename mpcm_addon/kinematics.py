@@ -67,7 +67,6 @@ class PoseKinematics:
         self._twist_k, self._twist_k2 = skew, np.matmul(skew, skew)
         # rest @ ref @ twist = pre + sin(phi) pre K + (1 - cos(phi)) pre K^2: one matmul fewer per frame.
         self._pre_k, self._pre_k2 = self._pre @ skew, self._pre @ self._twist_k2
-        self._pre_a = self._pre @ lay.basis[:, 2, :, None]  # (R, 3, 1) twist axis in the parent frame
         self._u, self._w, self._a = lay.basis[:, 0], lay.basis[:, 1], axis
         # Pointer jumping: after step k every bone's transform spans 2^k parent links.
         # The FK runs on the bones sorted by depth: the bones a step updates (those at
@@ -88,9 +87,12 @@ class PoseKinematics:
         self._base_sorted = base[order]
         self._parent_safe = np.maximum(sk.parents, 0)
         self._is_root = sk.parents < 0
+        self._parent_rb, self._rb_is_root = self._parent_safe[rb], self._is_root[rb]
+        self._parent_lb, self._lb_is_root = self._parent_safe[lb], self._is_root[lb]
+        self._rb3 = np.repeat(rb, 3)  # the pivot of each rotation DOF: its bone's head
+        self._perp = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (su, sw) @ perp = (-sw, su)
         self._eye = np.eye(3)
         self._uw = np.stack((lay.basis[:, 0], lay.basis[:, 1]), axis=1)  # (R, 2, 3)
-        self._a_col = lay.basis[:, 2, :, None]
         self._rest_rot_lb = sk.rest_rotation[lb]
         self._rest_off_lb = sk.rest_offset[lb]
         self._nan_pivots = np.full((3 * len(lb), 3), np.nan)
@@ -120,7 +122,8 @@ class PoseKinematics:
         theta = np.sqrt((swing_vec * swing_vec).sum(axis=1))
         k = swing_vec / np.where(theta > 1e-12, theta, 1.0)[:, None]
         skew = (k @ _SKEW).reshape(-1, 3, 3)
-        ct, st = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
+        cos_t, sin_t = np.cos(theta), np.sin(theta)
+        ct, st = cos_t[:, None, None], sin_t[:, None, None]
         swing = ct * eye + st * skew + (1.0 - ct) * (k[:, :, None] * k[:, None, :])
         local = self._base_sorted.copy()  # in FK order
         local[self._fk_rb, :3, :3] = pre_twist @ swing
@@ -130,36 +133,38 @@ class PoseKinematics:
         for start, anc in self._jumps:
             local[start:] = local[anc] @ local[start:]
         world = local[self._fk_slot]  # back to bone order
-        self._pieces = (pre_twist, swing_vec, coords, theta)
+        self._pieces = (pre_twist, swing_vec, coords, theta, cos_t, sin_t)
         if not directions:
             return world, None, None
         return (world,) + self.directions(world)
 
     def directions(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """DOF axes and pivots ``(n, 3)`` in world space for the pose of the last :meth:`frame`."""
-        pre_twist, swing_vec, coords, theta = self._pieces
-        lay = self.layout
-        rb, lb = lay.rot_bones, lay.loc_bones
-        parent_rot = world[self._parent_safe, :3, :3]
-        parent_rot[self._is_root] = self._eye
-        parent_rb = parent_rot[rb]
+        pre_twist, swing_vec, coords, theta, cos_t, sin_t = self._pieces
+        parent_rb = world[self._parent_rb, :3, :3]  # parents' rotations (identity above a root)
+        parent_rb[self._rb_is_root] = self._eye
         # Swing coordinates turn the bone about J(s) u and J(s) w, J the left Jacobian of
         # SO(3). With s = su u + sw w (u x w = a): J u = (1 - b t^2) u - c sw a + b su s and
         # J w = (1 - b t^2) w + c su a + b sw s, c = (1 - cos t)/t^2, b = (t - sin t)/t^3.
+        # The twist leaves its own axis a fixed, so all three axes are one matmul away.
         t = theta[:, None]
         small = t < 1e-6
         ts = np.where(small, 1.0, t)
-        c = np.where(small, 0.5, (1.0 - np.cos(ts)) / ts**2)
-        b = np.where(small, 1.0 / 6.0, (ts - np.sin(ts)) / ts**3)
-        su, sw, keep = coords[:, 0:1], coords[:, 1:2], 1.0 - b * t * t
-        uw = np.stack((keep * self._u - c * sw * self._a + b * su * swing_vec,
-                       keep * self._w + c * su * self._a + b * sw * swing_vec), axis=1)  # (R, 2, 3)
-        swing_axes = (parent_rb @ pre_twist) @ uw.transpose(0, 2, 1)  # (R, 3, 2)
-        rot_axes = np.concatenate((swing_axes.transpose(0, 2, 1), (parent_rb @ self._pre_a).transpose(0, 2, 1)),
-                                  axis=1).reshape(-1, 3)
-        loc_axes = (parent_rot[lb] @ self._rest_rot_lb).transpose(0, 2, 1).reshape(-1, 3)
+        ts2 = ts * ts
+        c = np.where(small, 0.5, (1.0 - cos_t[:, None]) / ts2)
+        b = np.where(small, 1.0 / 6.0, (ts - sin_t[:, None]) / (ts2 * ts))
+        s2 = coords[:, 0:2]  # (su, sw)
+        local = np.empty((len(t), 3, 3))  # rows: J u, J w, a in the bone's pre-swing frame
+        local[:, :2] = ((1.0 - b * t * t)[:, :, None] * self._uw
+                        + (c * (s2 @ self._perp))[:, :, None] * self._a[:, None, :]
+                        + (b * s2)[:, :, None] * swing_vec[:, None, :])
+        local[:, 2] = self._a
+        rot_axes = (local @ (parent_rb @ pre_twist).transpose(0, 2, 1)).reshape(-1, 3)
+        parent_lb = world[self._parent_lb, :3, :3]
+        parent_lb[self._lb_is_root] = self._eye
+        loc_axes = (parent_lb @ self._rest_rot_lb).transpose(0, 2, 1).reshape(-1, 3)
         axes = np.concatenate((rot_axes, loc_axes))
-        pivots = np.concatenate((np.repeat(world[rb, :3, 3], 3, axis=0), self._nan_pivots))
+        pivots = np.concatenate((world[self._rb3, :3, 3], self._nan_pivots))
         return axes, pivots
 
     def _linear_parts(self, axes: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
