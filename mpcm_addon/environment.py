@@ -164,6 +164,8 @@ class Environment:
             self.ground = float(settings.ground_height)
         else:
             self.ground = None
+        # Contact points as homogeneous points in their bones' frames (one matmul per query).
+        self._contact_h = np.concatenate((self.contacts.offsets, np.ones((self.contacts.count, 1))), axis=1)[:, :, None]
         self.chain_masks = np.array([self._chain_mask(int(b)) for b in self.contacts.bones]).reshape(-1, n)
 
         # Capsule proxies.
@@ -259,9 +261,13 @@ class Environment:
         x, info = _POTRS(factor, err.reshape(-1), lower=False, overwrite_b=False)
         return d * (flat.T @ x)
 
+    def _contact_points(self, world: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """World positions ``(k, 3)`` of the contacts ``idx`` in the pose ``world`` ``(B, 4, 4)``."""
+        return (world[self.contacts.bones[idx], :3, :] @ self._contact_h[idx])[..., 0]
+
     def _planted_points(self, world: np.ndarray, plant_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The planted contact points of ``world`` and their horizontal drift from their anchors."""
-        cp = world_points(world, self.contacts.bones[plant_idx], self.contacts.offsets[plant_idx])
+        cp = self._contact_points(world, plant_idx)
         drift = self.anchors[plant_idx] - cp
         drift[:, self.up] = 0.0
         return cp, drift
@@ -301,7 +307,7 @@ class Environment:
             planted = self.contacts.planted[frame]
             fresh = planted & np.isnan(self.anchors[:, 0])
             if fresh.any():
-                self.anchors[fresh] = world_points(world, self.contacts.bones[fresh], self.contacts.offsets[fresh])
+                self.anchors[fresh] = self._contact_points(world, np.flatnonzero(fresh))
             self.anchors[~planted] = np.nan
             plant_idx = np.flatnonzero(planted)
             if len(plant_idx):
@@ -334,9 +340,17 @@ class Environment:
                   if t >= p.start and (p.active(t) or p.recovered_at is None
                                        or p.baseline_recovered_at is None and t - p.start <= self.max_frames_waited)
                   ] if self.pushes else []
-        push_bones = np.array([self.pushes[i].bone for i in pushed], dtype=np.int64)
-        pts = np.concatenate(rows_pts + [world[push_bones, :3, 3]]) if rows_pts or pushed else np.zeros((0, 3))
-        bones = np.concatenate(rows_bones + [push_bones]) if rows_pts or pushed else np.zeros(0, np.int64)
+        if pushed:
+            push_bones = np.array([self.pushes[i].bone for i in pushed], dtype=np.int64)
+            rows_pts_all, rows_bones_all = rows_pts + [world[push_bones, :3, 3]], rows_bones + [push_bones]
+        else:
+            rows_pts_all, rows_bones_all = rows_pts, rows_bones
+        if len(rows_pts_all) > 1:
+            pts, bones = np.concatenate(rows_pts_all), np.concatenate(rows_bones_all)
+        elif rows_pts_all:  # one kind of row: no copy
+            pts, bones = rows_pts_all[0], rows_bones_all[0]
+        else:
+            pts, bones = _EMPTY3, np.zeros(0, np.int64)
         active_dofs = np.zeros(len(pos), dtype=bool)
         if len(pts):
             axes, pivots = kin.directions(world)
@@ -355,7 +369,7 @@ class Environment:
             fade[self._root] = False
         # Something still let go of (a few thousandths of a radian or length unit) may sink back.
         released = self.obstacles is not None and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
-        self.offset[fade] *= self.release
+        self.offset *= np.where(fade, self.release, 1.0)  # x * 1.0 is x: the same as scaling offset[fade]
         self.offset += delta
 
         # A fast limb swept into an obstacle is not cleared by one linearised step

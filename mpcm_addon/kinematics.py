@@ -24,17 +24,6 @@ _LEVI[0, 1, 2] = _LEVI[1, 2, 0] = _LEVI[2, 0, 1] = -1.0
 _SKEW = np.ascontiguousarray(_LEVI.reshape(9, 3).T)  # (3, 9): v @ _SKEW is skew(v) flattened (one matmul)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` for (..., 3) arrays without its axis juggling (this runs every frame)."""
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = ay * bz - az * by
-    out[..., 1] = az * bx - ax * bz
-    out[..., 2] = ax * by - ay * bx
-    return out
-
-
 class PoseKinematics:
     def __init__(self, skeleton: Skeleton, layout: DofLayout, template: Motion) -> None:
         self.skeleton = skeleton
@@ -89,6 +78,8 @@ class PoseKinematics:
         self._is_root = sk.parents < 0
         self._parent_rb, self._rb_is_root = self._parent_safe[rb], self._is_root[rb]
         self._parent_lb, self._lb_is_root = self._parent_safe[lb], self._is_root[lb]
+        self._tip_bones = np.flatnonzero(self.has_tip)
+        self._tip_h = np.concatenate((sk.tips[self._tip_bones], np.ones((len(self._tip_bones), 1))), axis=1)
         self._rb3 = np.repeat(rb, 3)  # the pivot of each rotation DOF: its bone's head
         self._perp = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (su, sw) @ perp = (-sw, su)
         self._eye = np.eye(3)
@@ -176,14 +167,13 @@ class PoseKinematics:
         skew = np.zeros((len(axes), 9))
         np.matmul(axes[:split], _SKEW, out=skew[:split])
         c = np.empty((3, len(axes)))
-        c[:, :split] = _cross(axes[:split], pivots[:split]).T
+        c[:, :split] = (skew[:split].reshape(-1, 3, 3) @ pivots[:split, :, None])[..., 0].T  # axis x pivot
         c[:, split:] = -axes[split:].T
         return skew.reshape(-1, 3), c
 
     def lowest(self, world: np.ndarray, up: int) -> float:
         """Height of the lowest head or tip along axis ``up`` (the ground test, every frame)."""
-        tipped = world[self.has_tip]
-        tips = tipped[:, up, 3] + (tipped[:, up, :3] * self.skeleton.tips[self.has_tip]).sum(axis=1)
+        tips = (world[self._tip_bones, up, :] * self._tip_h).sum(axis=1)  # row up of (tip, 1)
         return float(min(world[:, up, 3].min(), tips.min(initial=np.inf)))
 
     def points(self, world: np.ndarray) -> np.ndarray:
