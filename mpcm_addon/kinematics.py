@@ -50,12 +50,10 @@ class PoseKinematics:
         base[:, :3, :3] = local_rot
         base[:, :3, 3] = sk.rest_offset + np.einsum("bij,bj->bi", sk.rest_rotation, self.locs)
         base[:, 3, 3] = 1.0
-        self._base = base
         axis = lay.basis[:, 2]
         skew = np.einsum("ijk,rk->rij", _LEVI, axis)
-        self._twist_k, self._twist_k2 = skew, np.matmul(skew, skew)
         # rest @ ref @ twist = pre + sin(phi) pre K + (1 - cos(phi)) pre K^2: one matmul fewer per frame.
-        self._pre_k, self._pre_k2 = self._pre @ skew, self._pre @ self._twist_k2
+        self._pre_k, self._pre_k2 = self._pre @ skew, self._pre @ (skew @ skew)
         self._u, self._w, self._a = lay.basis[:, 0], lay.basis[:, 1], axis
         # Pointer jumping: after step k every bone's transform spans 2^k parent links.
         # The FK runs on the bones sorted by depth: the bones a step updates (those at
