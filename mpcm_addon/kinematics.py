@@ -203,7 +203,8 @@ class PoseKinematics:
 
         The weight of a DOF of bone ``a`` for a force on bone ``c`` is
         ``(depth(a) + 1) / (depth(c) + 1)`` (1 for the pushed bone itself, small for the
-        hips), times the per-bone multiplier in ``overrides`` (B,).
+        hips), times the per-bone multiplier in ``overrides`` (B,). The weighted rows are
+        cached per ``overrides`` array (by identity: do not change it in place).
         """
         if overrides is None:
             return self._falloff_rows[bones]
