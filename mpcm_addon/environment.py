@@ -30,7 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg import get_lapack_funcs
 
 from .constraints import ConstraintSettings
 from .contacts import Contacts, contact_bones, detect, estimate_ground, world_points
@@ -47,6 +47,11 @@ CAPSULE_RADIUS = 0.03  # body sizes, when not overridden
 DAMPING = 0.01  # IK damping, body sizes
 COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
 MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time stamp
+
+
+# The Cholesky factor and solve behind scipy's cho_factor / cho_solve, called directly:
+# the same LAPACK routines without their per-call checks (this runs every frame).
+_POTRF, _POTRS = get_lapack_funcs(("potrf", "potrs"), (np.zeros(1),))
 
 
 class ConstraintError(ValueError):
@@ -75,13 +80,14 @@ class FrameGeometry:
     Filled in by :meth:`Environment.target`; the empty defaults are shared, never written.
     """
 
-    __slots__ = ("jac", "kinds", "normals", "depths", "falloff")
+    __slots__ = ("jac", "kinds", "normals", "depths", "falloff", "plants", "hits")
 
     def __init__(self) -> None:
         self.jac = _EMPTY_JAC  # (k, 3, n) Jacobian of the force points
         self.kinds: list[tuple[str, int]] = []  # ("push" | "collide" | "plant", index) per point
         self.normals, self.depths = _EMPTY3, _EMPTY  # per colliding point
         self.falloff = _EMPTY3  # (k, n) Jacobian-transpose weights of the points
+        self.plants = self.hits = 0  # rows: plants first, then collisions, then pushes
 
 
 def _capsules(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -139,10 +145,11 @@ class Environment:
         if roots:
             r = roots[0]
             self.root_cols = 3 * len(layout.rot_bones) + 3 * r + np.arange(3)
+            self._root = slice(int(self.root_cols[0]), int(self.root_cols[0]) + 3)  # the same, as a slice
             self.root_frame = skeleton.rest_rotation[layout.loc_bones[r]]  # world = frame @ loc
             self.root_up = self.root_frame[self.up]  # root DOF change that lifts by one unit
         else:
-            self.root_cols, self.root_frame = None, None
+            self.root_cols, self.root_frame, self._root = None, None, None
 
         # Contacts and ground, from the capture.
         need_contacts = settings.footskate or settings.ground == "auto"
@@ -157,6 +164,8 @@ class Environment:
             self.ground = float(settings.ground_height)
         else:
             self.ground = None
+        # Contact points as homogeneous points in their bones' frames (one matmul per query).
+        self._contact_h = np.concatenate((self.contacts.offsets, np.ones((self.contacts.count, 1))), axis=1)[:, :, None]
         self.chain_masks = np.array([self._chain_mask(int(b)) for b in self.contacts.bones]).reshape(-1, n)
 
         # Capsule proxies.
@@ -164,11 +173,17 @@ class Environment:
         self.cap_end_bone = np.array([b for _, b in ends], dtype=np.int64)
         self.cap_end_is_tip = np.array([k == "tip" for k, _ in ends])
         self.cap_tip = np.nan_to_num(skeleton.tips[self.cap_end_bone])
+        # End points as homogeneous points in the end bone's frame: (tip, 1), or the head (0, 1).
+        self._cap_end_h = np.concatenate((np.where(self.cap_end_is_tip[:, None], self.cap_tip, 0.0),
+                                          np.ones((len(self.cap_tip), 1))), axis=1)[:, :, None]
         radii = np.full(len(self.cap_owner), CAPSULE_RADIUS * self.size)
         for name, value in settings.capsule_radii.items():
             radii[self.cap_owner == bone(name, "a capsule radius")] = value
         self.cap_radius = radii
         self.cap_masks = np.array([self._chain_mask(int(b)) for b in self.cap_owner]).reshape(-1, n)
+        if self.obstacles is not None:  # broad phase: capsule boxes against the obstacles' box grown by each radius
+            lo, hi = self.obstacles.bounds
+            self._near_lo, self._near_hi = lo - radii[:, None], hi + radii[:, None]
 
         self.pushes = [PushState(bone(p.bone, "a push"), int(p.frame), max(1, int(p.frames)),
                                  np.asarray(p.force, dtype=np.float64)) for p in settings.pushes]
@@ -203,11 +218,8 @@ class Environment:
 
     def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""
-        start = world[..., self.cap_start, :, :]
-        end_frame = world[..., self.cap_end_bone, :, :]
-        end = end_frame[..., :3, 3]
-        tip = end + np.einsum("...cij,cj->...ci", end_frame[..., :3, :3], self.cap_tip)
-        return start[..., :3, 3], np.where(self.cap_end_is_tip[:, None], tip, end)
+        end = (world[..., self.cap_end_bone, :3, :] @ self._cap_end_h)[..., 0]
+        return world[..., self.cap_start, :, :][..., :3, 3], end  # (two steps: mixed indices would reorder axes)
 
     def capsule_depths(self, world: np.ndarray) -> np.ndarray:
         """Penetration depth ``(F, C)`` of every capsule in every frame of ``world``."""
@@ -223,30 +235,39 @@ class Environment:
         depths and deepest axis points."""
         a, b = self.capsule_axes(world)
         # Only capsules whose box meets the obstacles' box are queried.
-        r = self.cap_radius[:, None]
-        lo, hi = self.obstacles.bounds
-        near = np.flatnonzero(((np.minimum(a, b) - r <= hi) & (np.maximum(a, b) + r >= lo)).all(axis=1))
+        near = np.flatnonzero(((np.minimum(a, b) <= self._near_hi) & (np.maximum(a, b) >= self._near_lo)).all(axis=1))
         if not len(near):
             return np.zeros(0, dtype=np.int64), _EMPTY3, _EMPTY, _EMPTY3
         depth, normal, point = self.obstacles.capsule_contacts(a[near], b[near], self.cap_radius[near])
         keep = depth > 1e-4 * self.size
         return near[keep], normal[keep], depth[keep], point[keep]
 
-    def _ik_step(self, jac: np.ndarray, falloff: np.ndarray, err: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    def _ik_step(self, jac: np.ndarray, falloff: np.ndarray, err: np.ndarray, masks: np.ndarray,
+                 d: np.ndarray | None = None) -> np.ndarray:
         """One damped least-squares step ``(n,)`` moving the points of rows ``jac`` ``(k, 3, n)``
-        by ``err`` ``(k, 3)`` with the DOFs their chains ``masks`` ``(k, n)`` allow."""
+        by ``err`` ``(k, 3)`` with the DOFs their chains ``masks`` ``(k, n)`` allow (``d``:
+        the DOF weights ``(falloff * masks).max(axis=0)``, if the caller has them)."""
         # Rows keep their full Jacobian: a DOF one constraint may move still moves
         # every other constrained point. The chains only choose which DOFs move.
-        d = (falloff * masks).max(axis=0)
+        if d is None:
+            d = (falloff * masks).max(axis=0)
         flat = jac.reshape(-1, jac.shape[-1])
         lhs = (flat * d) @ flat.T
         lhs.flat[:: len(flat) + 1] += (DAMPING * self.size) ** 2
         # Cholesky: the damped system is symmetric positive definite.
-        return d * (flat.T @ cho_solve(cho_factor(lhs, check_finite=False), err.reshape(-1), check_finite=False))
+        factor, info = _POTRF(lhs, lower=False, overwrite_a=True, clean=False)
+        if info:
+            raise np.linalg.LinAlgError("IK system not positive definite")
+        x, info = _POTRS(factor, err.reshape(-1), lower=False, overwrite_b=False)
+        return d * (flat.T @ x)
+
+    def _contact_points(self, world: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """World positions ``(k, 3)`` of the contacts ``idx`` in the pose ``world`` ``(B, 4, 4)``."""
+        return (world[self.contacts.bones[idx], :3, :] @ self._contact_h[idx])[..., 0]
 
     def _planted_points(self, world: np.ndarray, plant_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The planted contact points of ``world`` and their horizontal drift from their anchors."""
-        cp = world_points(world, self.contacts.bones[plant_idx], self.contacts.offsets[plant_idx])
+        cp = self._contact_points(world, plant_idx)
         drift = self.anchors[plant_idx] - cp
         drift[:, self.up] = 0.0
         return cp, drift
@@ -264,7 +285,7 @@ class Environment:
             lowest = kin.lowest(world, up) - self.lift
             needed = max(0.0, self.ground - lowest)
             lift = max(needed, self.lift * self.release)
-            delta[self.root_cols] += self.root_up * (lift - self.lift)
+            delta[self._root] += self.root_up * (lift - self.lift)
             self.lift = lift
 
         # The root's horizontal offset from the capture (what planted feet made it travel)
@@ -272,10 +293,10 @@ class Environment:
         # stay put while the body drifts back, and the drift stays bounded over a walk.
         back = np.zeros(3)
         if self.root_cols is not None:
-            back = self.root_frame @ self.offset[self.root_cols]
+            back = self.root_frame @ self.offset[self._root]
             back[up] = 0.0
             back *= -(1.0 - self.root_release)
-            delta[self.root_cols] += self.root_frame.T @ back
+            delta[self._root] += self.root_frame.T @ back
 
         rows_pts, rows_bones, rows_err, rows_mask = [], [], [], []
         geometry = FrameGeometry()
@@ -285,15 +306,16 @@ class Environment:
             frame = min(max(int(round(xi)), 0), len(self.contacts.planted) - 1)
             planted = self.contacts.planted[frame]
             fresh = planted & np.isnan(self.anchors[:, 0])
-            self.anchors[fresh] = world_points(world, self.contacts.bones[fresh], self.contacts.offsets[fresh])
+            if fresh.any():
+                self.anchors[fresh] = self._contact_points(world, np.flatnonzero(fresh))
             self.anchors[~planted] = np.nan
             plant_idx = np.flatnonzero(planted)
             if len(plant_idx):
                 cp, drift = self._planted_points(world, plant_idx)
                 if self.root_cols is not None:
                     # The body follows its planted feet: exact for one planted foot.
-                    mean = drift.mean(axis=0)
-                    delta[self.root_cols] += self.root_frame.T @ mean
+                    mean = drift.sum(axis=0) / len(drift)  # drift.mean(axis=0), without its overhead
+                    delta[self._root] += self.root_frame.T @ mean
                     drift = drift - mean - back  # the root's return moves every point: the legs reach back
                 rows_pts.append(cp)
                 rows_bones.append(self.contacts.bones[plant_idx])
@@ -318,9 +340,17 @@ class Environment:
                   if t >= p.start and (p.active(t) or p.recovered_at is None
                                        or p.baseline_recovered_at is None and t - p.start <= self.max_frames_waited)
                   ] if self.pushes else []
-        push_bones = np.array([self.pushes[i].bone for i in pushed], dtype=np.int64)
-        pts = np.concatenate(rows_pts + [world[push_bones, :3, 3]]) if rows_pts or pushed else np.zeros((0, 3))
-        bones = np.concatenate(rows_bones + [push_bones]) if rows_pts or pushed else np.zeros(0, np.int64)
+        if pushed:
+            push_bones = np.array([self.pushes[i].bone for i in pushed], dtype=np.int64)
+            rows_pts_all, rows_bones_all = rows_pts + [world[push_bones, :3, 3]], rows_bones + [push_bones]
+        else:
+            rows_pts_all, rows_bones_all = rows_pts, rows_bones
+        if len(rows_pts_all) > 1:
+            pts, bones = np.concatenate(rows_pts_all), np.concatenate(rows_bones_all)
+        elif rows_pts_all:  # one kind of row: no copy
+            pts, bones = rows_pts_all[0], rows_bones_all[0]
+        else:
+            pts, bones = _EMPTY3, np.zeros(0, np.int64)
         active_dofs = np.zeros(len(pos), dtype=bool)
         if len(pts):
             axes, pivots = kin.directions(world)
@@ -329,16 +359,17 @@ class Environment:
         if rows_pts:
             rows = sum(len(r) for r in rows_pts)
             masks = np.concatenate(rows_mask)
-            delta += self._ik_step(jac[:rows], falloff[:rows], np.concatenate(rows_err), masks)
-            active_dofs = (falloff[:rows] * masks).max(axis=0) > 0.0
+            d = (falloff[:rows] * masks).max(axis=0)
+            delta += self._ik_step(jac[:rows], falloff[:rows], np.concatenate(rows_err), masks, d)
+            active_dofs = d > 0.0
 
         # Corrections nobody needs any more fade out (root translation: see its return above).
         fade = ~active_dofs
         if self.root_cols is not None:
-            fade[self.root_cols] = False
+            fade[self._root] = False
         # Something still let go of (a few thousandths of a radian or length unit) may sink back.
         released = self.obstacles is not None and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
-        self.offset[fade] *= self.release
+        self.offset *= np.where(fade, self.release, 1.0)  # x * 1.0 is x: the same as scaling offset[fade]
         self.offset += delta
 
         # A fast limb swept into an obstacle is not cleared by one linearised step
@@ -370,6 +401,7 @@ class Environment:
             geometry.depths = geometry.depths - np.einsum("ki,ki->k", geometry.normals, moved)
         if len(pts):
             geometry.jac, geometry.falloff = jac, falloff
+            geometry.plants, geometry.hits = len(plant_idx), len(hit)
             geometry.kinds = ([("plant", k) for k in range(len(plant_idx))]
                               + [("collide", k) for k in range(len(hit))]
                               + [("push", i) for i in pushed])
@@ -396,30 +428,33 @@ class Environment:
         g = self.geometry
         if g is None or not g.kinds:
             return [None for _ in perturbations]
-        quiet = not any(kind != "plant" for kind, _ in g.kinds)
+        # The rows come in order: planted points, colliding capsules, pushed bones.
+        plant, collide = slice(0, g.plants), slice(g.plants, g.plants + g.hits)
+        push = slice(g.plants + g.hits, len(g.kinds))
+        quiet = len(g.kinds) == g.plants
         if quiet and not any(p.any() for p in perturbations):
             return [None for _ in perturbations]  # planted feet and nothing moving them
         m = self.mean_weight
         k_col, k_fs = m * (2 * np.pi * COLLISION_HZ) ** 2, m * (2 * np.pi * FOOTSKATE_HZ) ** 2
         c_fs = 2.0 * m * 2 * np.pi * FOOTSKATE_HZ
-        kinds = np.array([k for k, _ in g.kinds])
-        plant, collide, push = kinds == "plant", kinds == "collide", kinds == "push"
-        push_force = np.array([self.pushes[i].force if self.pushes[i].active(t) else np.zeros(3)
-                               for kind, i in g.kinds if kind == "push"]).reshape(-1, 3)
+        pushing = push.stop > push.start
+        if pushing:
+            push_force = np.array([self.pushes[i].force if self.pushes[i].active(t) else np.zeros(3)
+                                   for _, i in g.kinds[push]]).reshape(-1, 3)
         out = []
         for j, pert in enumerate(perturbations):
             moved = g.jac @ pert[0]  # (k, 3) displacement of each point by the perturbation
             f = np.zeros_like(moved)
-            if plant.any():
+            if g.plants:
                 vel = g.jac[plant] @ pert[1]
                 fp = -k_fs * moved[plant] - c_fs * vel
                 fp[:, self.up] = 0.0
                 f[plant] = fp
-            if collide.any():
+            if g.hits:
                 short = moved[collide] if lags is None else moved[collide] + g.jac[collide] @ lags[j][0]
                 depth = g.depths - np.einsum("ki,ki->k", g.normals, short)
                 f[collide] = k_col * np.maximum(depth, 0.0)[:, None] * g.normals
-            if push.any():
+            if pushing:
                 f[push] = push_force
             out.append(self.dof_forces(g.jac, f, g.falloff))
         return out

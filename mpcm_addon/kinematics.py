@@ -21,17 +21,7 @@ from .skeleton import Motion, Skeleton
 _LEVI = np.zeros((3, 3, 3))  # Levi-Civita symbol: skew(v)[i, j] = LEVI[i, j, k] v[k]
 _LEVI[0, 2, 1] = _LEVI[1, 0, 2] = _LEVI[2, 1, 0] = 1.0
 _LEVI[0, 1, 2] = _LEVI[1, 2, 0] = _LEVI[2, 0, 1] = -1.0
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` for (..., 3) arrays without its axis juggling (this runs every frame)."""
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = ay * bz - az * by
-    out[..., 1] = az * bx - ax * bz
-    out[..., 2] = ax * by - ay * bx
-    return out
+_SKEW = np.ascontiguousarray(_LEVI.reshape(9, 3).T)  # (3, 9): v @ _SKEW is skew(v) flattened (one matmul)
 
 
 class PoseKinematics:
@@ -60,27 +50,48 @@ class PoseKinematics:
         base[:, :3, :3] = local_rot
         base[:, :3, 3] = sk.rest_offset + np.einsum("bij,bj->bi", sk.rest_rotation, self.locs)
         base[:, 3, 3] = 1.0
-        self._base = base
         axis = lay.basis[:, 2]
         skew = np.einsum("ijk,rk->rij", _LEVI, axis)
-        self._twist_k, self._twist_k2 = skew, np.matmul(skew, skew)
+        # rest @ ref @ twist = pre + sin(phi) pre K + (1 - cos(phi)) pre K^2: one matmul fewer per frame.
+        self._pre_k, self._pre_k2 = self._pre @ skew, self._pre @ (skew @ skew)
         self._u, self._w, self._a = lay.basis[:, 0], lay.basis[:, 1], axis
         # Pointer jumping: after step k every bone's transform spans 2^k parent links.
+        # The FK runs on the bones sorted by depth: the bones a step updates (those at
+        # least 2^k deep) are then a suffix, a slice rather than a gather and a scatter.
         depth_max = int(self.depth.max(initial=0))
-        anc = sk.parents.copy()
+        order = np.argsort(self.depth, kind="stable")
+        slot = np.empty(count, dtype=np.int64)
+        slot[order] = np.arange(count)  # where bone b sits in the sorted order
+        self._fk_slot, self._fk_rb, self._fk_lb = slot, slot[rb], slot[lb]
+        anc = np.where(sk.parents[order] >= 0, slot[np.maximum(sk.parents[order], 0)], -1)
         self._jumps = []
         for _ in range(int(np.ceil(np.log2(depth_max + 1))) if depth_max else 0):
             idx = np.flatnonzero(anc >= 0)
-            self._jumps.append((idx, anc[idx]))
+            start = int(idx[0]) if len(idx) else count
+            assert np.array_equal(idx, np.arange(start, count))  # a suffix, by the sort
+            self._jumps.append((start, anc[idx]))
             anc = np.where(anc >= 0, anc[np.maximum(anc, 0)], -1)
+        self._base_sorted = base[order]
         self._parent_safe = np.maximum(sk.parents, 0)
         self._is_root = sk.parents < 0
+        self._parent_rb, self._rb_is_root = self._parent_safe[rb], self._is_root[rb]
+        self._parent_lb, self._lb_is_root = self._parent_safe[lb], self._is_root[lb]
+        self._tip_bones = np.flatnonzero(self.has_tip)
+        self._tip_h = np.concatenate((sk.tips[self._tip_bones], np.ones((len(self._tip_bones), 1))), axis=1)
+        self._rb3 = np.repeat(rb, 3)  # the pivot of each rotation DOF: its bone's head
+        self._perp = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (su, sw) @ perp = (-sw, su)
         self._eye = np.eye(3)
         self._uw = np.stack((lay.basis[:, 0], lay.basis[:, 1]), axis=1)  # (R, 2, 3)
-        self._a_col = lay.basis[:, 2, :, None]
         self._rest_rot_lb = sk.rest_rotation[lb]
         self._rest_off_lb = sk.rest_offset[lb]
         self._nan_pivots = np.full((3 * len(lb), 3), np.nan)
+        self._is_loc = np.arange(lay.size) >= self.split
+        self._anc_dof = np.ascontiguousarray(self.ancestor[self.dof_bone])  # (n, B): DOF moves bone
+        # Falloff weights per bone, before overrides: row c is the weight of each DOF for a force on c.
+        da = self.depth[self.dof_bone][None, :] + 1.0
+        self._falloff_rows = np.minimum(da / (self.depth[:, None] + 1.0), 1.0)
+        self._falloff_cache: tuple[object, np.ndarray] | None = None
+        self._lin: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def frame(self, x: np.ndarray, directions: bool = True):
         """World transforms ``(B, 4, 4)`` and DOF axes and pivots ``(n, 3)`` for DOFs ``x``
@@ -95,59 +106,72 @@ class PoseKinematics:
         coords = x[: self.split].reshape(-1, 3)
         phi = coords[:, 2, None, None]
         eye = self._eye
-        twist = eye + np.sin(phi) * self._twist_k + (1.0 - np.cos(phi)) * self._twist_k2
+        pre_twist = self._pre + np.sin(phi) * self._pre_k + (1.0 - np.cos(phi)) * self._pre_k2  # rest @ ref @ twist
         swing_vec = coords[:, 0:1] * self._u + coords[:, 1:2] * self._w
         theta = np.sqrt((swing_vec * swing_vec).sum(axis=1))
         k = swing_vec / np.where(theta > 1e-12, theta, 1.0)[:, None]
-        skew = np.einsum("ijk,rk->rij", _LEVI, k)
-        ct, st = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
+        skew = (k @ _SKEW).reshape(-1, 3, 3)
+        cos_t, sin_t = np.cos(theta), np.sin(theta)
+        ct, st = cos_t[:, None, None], sin_t[:, None, None]
         swing = ct * eye + st * skew + (1.0 - ct) * (k[:, :, None] * k[:, None, :])
-        pre_twist = self._pre  # rest @ ref: the frame in which the twist acts
-        local = self._base.copy()
-        local[rb, :3, :3] = pre_twist @ twist @ swing
+        local = self._base_sorted.copy()  # in FK order
+        local[self._fk_rb, :3, :3] = pre_twist @ swing
         if len(lb):
             loc = x[self.split:].reshape(-1, 3) + lay.ref_loc
-            local[lb, :3, 3] = self._rest_off_lb + np.einsum("bij,bj->bi", self._rest_rot_lb, loc)
-        world = local
-        for idx, anc in self._jumps:
-            world[idx] = world[anc] @ world[idx]
-        self._pieces = (twist, swing_vec, coords, theta)
+            local[self._fk_lb, :3, 3] = self._rest_off_lb + np.einsum("bij,bj->bi", self._rest_rot_lb, loc)
+        for start, anc in self._jumps:
+            local[start:] = local[anc] @ local[start:]
+        world = local[self._fk_slot]  # back to bone order
+        self._pieces = (pre_twist, swing_vec, coords, theta, cos_t, sin_t)
         if not directions:
             return world, None, None
         return (world,) + self.directions(world)
 
     def directions(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """DOF axes and pivots ``(n, 3)`` in world space for the pose of the last :meth:`frame`."""
-        twist, swing_vec, coords, theta = self._pieces
-        lay = self.layout
-        rb, lb = lay.rot_bones, lay.loc_bones
-        eye, pre_twist = self._eye, self._pre
-        parent_rot = world[self._parent_safe, :3, :3]
-        parent_rot[self._is_root] = eye
-        base = parent_rot[rb] @ pre_twist
+        pre_twist, swing_vec, coords, theta, cos_t, sin_t = self._pieces
+        parent_rb = world[self._parent_rb, :3, :3]  # parents' rotations (identity above a root)
+        parent_rb[self._rb_is_root] = self._eye
         # Swing coordinates turn the bone about J(s) u and J(s) w, J the left Jacobian of
         # SO(3). With s = su u + sw w (u x w = a): J u = (1 - b t^2) u - c sw a + b su s and
         # J w = (1 - b t^2) w + c su a + b sw s, c = (1 - cos t)/t^2, b = (t - sin t)/t^3.
+        # The twist leaves its own axis a fixed, so all three axes are one matmul away.
         t = theta[:, None]
         small = t < 1e-6
         ts = np.where(small, 1.0, t)
-        c = np.where(small, 0.5, (1.0 - np.cos(ts)) / ts**2)
-        b = np.where(small, 1.0 / 6.0, (ts - np.sin(ts)) / ts**3)
-        su, sw, keep = coords[:, 0:1], coords[:, 1:2], 1.0 - b * t * t
-        uw = np.stack((keep * self._u - c * sw * self._a + b * su * swing_vec,
-                       keep * self._w + c * su * self._a + b * sw * swing_vec), axis=1)  # (R, 2, 3)
-        swing_axes = (base @ twist) @ uw.transpose(0, 2, 1)  # (R, 3, 2)
-        rot_axes = np.concatenate((swing_axes.transpose(0, 2, 1), (base @ self._a_col).transpose(0, 2, 1)),
-                                  axis=1).reshape(-1, 3)
-        loc_axes = (parent_rot[lb] @ self._rest_rot_lb).transpose(0, 2, 1).reshape(-1, 3)
+        ts2 = ts * ts
+        c = np.where(small, 0.5, (1.0 - cos_t[:, None]) / ts2)
+        b = np.where(small, 1.0 / 6.0, (ts - sin_t[:, None]) / (ts2 * ts))
+        s2 = coords[:, 0:2]  # (su, sw)
+        local = np.empty((len(t), 3, 3))  # rows: J u, J w, a in the bone's pre-swing frame
+        local[:, :2] = ((1.0 - b * t * t)[:, :, None] * self._uw
+                        + (c * (s2 @ self._perp))[:, :, None] * self._a[:, None, :]
+                        + (b * s2)[:, :, None] * swing_vec[:, None, :])
+        local[:, 2] = self._a
+        rot_axes = (local @ (parent_rb @ pre_twist).transpose(0, 2, 1)).reshape(-1, 3)
+        parent_lb = world[self._parent_lb, :3, :3]
+        parent_lb[self._lb_is_root] = self._eye
+        loc_axes = (parent_lb @ self._rest_rot_lb).transpose(0, 2, 1).reshape(-1, 3)
         axes = np.concatenate((rot_axes, loc_axes))
-        pivots = np.concatenate((np.repeat(world[rb, :3, 3], 3, axis=0), self._nan_pivots))
+        pivots = np.concatenate((world[self._rb3, :3, 3], self._nan_pivots))
         return axes, pivots
+
+    def _linear_parts(self, axes: np.ndarray, pivots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The Jacobian as an affine map of the point: column n of a point p's Jacobian is
+        ``skew(axis_n) p - c_n`` (``c_n = axis_n x pivot_n`` for a rotation, ``-axis_n`` for a
+        location), so K points need one ``(3n, 3) @ (3, K)`` product. Returns the
+        ``(3n, 3)`` stacked skews (zero for locations) and ``c`` ``(3, n)``."""
+        split = self.split
+        skew = np.zeros((len(axes), 9))
+        np.matmul(axes[:split], _SKEW, out=skew[:split])
+        c = np.empty((3, len(axes)))
+        c[:, :split] = (skew[:split].reshape(-1, 3, 3) @ pivots[:split, :, None])[..., 0].T  # axis x pivot
+        c[:, split:] = -axes[split:].T
+        return skew.reshape(-1, 3), c
 
     def lowest(self, world: np.ndarray, up: int) -> float:
         """Height of the lowest head or tip along axis ``up`` (the ground test, every frame)."""
-        tipped = world[self.has_tip]
-        tips = tipped[:, up, 3] + (tipped[:, up, :3] * self.skeleton.tips[self.has_tip]).sum(axis=1)
+        tips = (world[self._tip_bones, up, :] * self._tip_h).sum(axis=1)  # row up of (tip, 1)
         return float(min(world[:, up, 3].min(), tips.min(initial=np.inf)))
 
     def points(self, world: np.ndarray) -> np.ndarray:
@@ -165,23 +189,26 @@ class PoseKinematics:
     # --- Jacobians -----------------------------------------------------------------
     def jacobian(self, points: np.ndarray, bones: np.ndarray, axes: np.ndarray, pivots: np.ndarray) -> np.ndarray:
         """``(K, 3, n)`` derivative of world ``points`` (K, 3) fixed to ``bones`` (K,)."""
-        moves = self.ancestor[self.dof_bone][:, bones].T  # (K, n): DOF moves the point's bone
-        lever = points[:, None, :] - pivots[None]  # (K, n, 3)
-        rot = _cross(axes[None], lever)
-        lin = np.broadcast_to(axes[None], rot.shape)
-        cols = np.where(np.isnan(pivots[None, :, :1]), lin, rot)
-        return (cols * moves[..., None]).transpose(0, 2, 1)
+        lin = self._lin
+        if lin is None or lin[0] is not axes or lin[1] is not pivots:  # once per pose (directions)
+            lin = self._lin = (axes, pivots) + self._linear_parts(axes, pivots)
+        skew, c = lin[2], lin[3]
+        moves = self._anc_dof[:, bones].T  # (K, n): DOF moves the point's bone
+        n = len(axes)
+        cols = (skew @ points.T).reshape(n, 3, -1).transpose(2, 1, 0)  # (K, 3, n)
+        return (cols - c) * moves[:, None, :]
 
     def falloff(self, bones: np.ndarray, overrides: np.ndarray | None = None) -> np.ndarray:
         """``(K, n)`` Jacobian-transpose weights: a joint nearer the root is less affected.
 
         The weight of a DOF of bone ``a`` for a force on bone ``c`` is
         ``(depth(a) + 1) / (depth(c) + 1)`` (1 for the pushed bone itself, small for the
-        hips), times the per-bone multiplier in ``overrides`` (B,).
+        hips), times the per-bone multiplier in ``overrides`` (B,). The weighted rows are
+        cached per ``overrides`` array (by identity: do not change it in place).
         """
-        da = self.depth[self.dof_bone][None, :] + 1.0
-        dc = self.depth[bones][:, None] + 1.0
-        w = np.minimum(da / dc, 1.0)
-        if overrides is not None:
-            w = w * overrides[self.dof_bone][None, :]
-        return w
+        if overrides is None:
+            return self._falloff_rows[bones]
+        cache = self._falloff_cache
+        if cache is None or cache[0] is not overrides:  # the same multipliers every frame
+            cache = self._falloff_cache = (overrides, self._falloff_rows * overrides[self.dof_bone][None, :])
+        return cache[1][bones]
