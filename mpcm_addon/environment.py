@@ -27,7 +27,7 @@ the return, so the feet stay put), so drift from planted feet stays bounded over
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import get_lapack_funcs

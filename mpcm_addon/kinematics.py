@@ -102,7 +102,7 @@ class PoseKinematics:
         the tree depth steps), and the DOF directions from the same matrices.
         """
         lay = self.layout
-        rb, lb = lay.rot_bones, lay.loc_bones
+        lb = lay.loc_bones
         coords = x[: self.split].reshape(-1, 3)
         phi = coords[:, 2, None, None]
         eye = self._eye
