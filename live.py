@@ -77,18 +77,21 @@ def is_live(scene: Scene) -> bool:
     return scene.session_uid in _sessions
 
 
+def _running(scene: Scene) -> "_Live | None":
+    """``scene``'s running preview, or ``None``."""
+    return _sessions.get(scene.session_uid) if is_live(scene) else None
+
+
 def session(scene: Scene):
     """The engine ``LiveSession`` running in ``scene``, or ``None`` (benchmarks and tests)."""
-    live = _sessions.get(scene.session_uid) if is_live(scene) else None
+    live = _running(scene)
     return live.session if live is not None else None
 
 
 def driven_armature(scene: Scene) -> Object | None:
     """The armature ``scene``'s live preview drives, if one runs and it still exists."""
-    live = _sessions.get(scene.session_uid) if is_live(scene) else None
-    if live is None:
-        return None
-    return _find_armature(live)
+    live = _running(scene)
+    return _find_armature(live) if live is not None else None
 
 
 def _find_armature(live: "_Live") -> Object | None:
@@ -142,24 +145,27 @@ def start(scene: Scene, obj: Object | None) -> None:
     reanchor(scene)
 
 
+def _release(live: _Live) -> None:
+    """Give the driven armature (if it still exists) back to its action."""
+    obj = _find_armature(live)
+    if obj is not None:
+        obj.update_tag(refresh={'TIME'})  # the action's pose comes back on the next update
+
+
 def stop(scene: Scene, message: str = "") -> None:
     """Stop ``scene``'s live preview (if any); ``message`` says why, when it is not the user."""
     live = _sessions.pop(scene.session_uid, None)
     if not _sessions and _handler_installed():
         bpy.app.handlers.frame_change_post.remove(on_frame_change)
     if live is not None:
-        obj = _find_armature(live)
-        if obj is not None:
-            obj.update_tag(refresh={'TIME'})  # the action's pose comes back on the next update
+        _release(live)
     _say(scene, message)
 
 
 def stop_all() -> None:
     """Stop every live preview and remove the handler (add-on unregister)."""
     for uid in list(_sessions):
-        obj = _find_armature(_sessions.pop(uid))
-        if obj is not None:
-            obj.update_tag(refresh={'TIME'})
+        _release(_sessions.pop(uid))
     while _handler_installed():
         bpy.app.handlers.frame_change_post.remove(on_frame_change)
 
@@ -169,7 +175,7 @@ def reanchor(scene: Scene) -> bool:
 
     Returns False when no live preview runs or no push object is set.
     """
-    live = _sessions.get(scene.session_uid) if is_live(scene) else None
+    live = _running(scene)
     source = scene.mpcm.live.push_object
     if live is None or source is None:
         return False
