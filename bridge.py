@@ -19,6 +19,7 @@ import bpy
 import numpy as np
 from bpy.types import Action, ActionChannelbag, ActionSlot, FCurve, Object
 from bpy_extras import anim_utils
+from mathutils import Vector
 
 from .mpcm_addon import BakeResult, BakeSettings, SettingsError, __version__
 from .mpcm_addon.bake import bake_iter
@@ -839,6 +840,14 @@ def pose_rotation_values(mode: str, quats: np.ndarray, near: np.ndarray) -> np.n
     values = np.empty((len(quats), 3))
     values[:, order] = euler_nearest(quats, mode.lower(), near=near[:, order])
     return values
+
+
+def armature_vector(obj: Object, world) -> np.ndarray:
+    """World-space vector ``world`` (a force, 3 numbers) in armature ``obj``'s space, the engine's.
+
+    Only ``obj``'s rotation and scale apply, not its translation.
+    """
+    return np.array(obj.matrix_world.to_3x3().inverted_safe() @ Vector(world), dtype=np.float64)
 
 
 class PoseWriter:

@@ -226,11 +226,10 @@ def _pushes(scene: Scene, live: _Live, obj: Object) -> list:
     shift = position - live.anchor
     if shift.length_squared == 0.0:
         return []
-    import numpy as np
+    from .bridge import armature_vector
 
     # World force -> the armature's space, the engine's (as the bake's pushes).
-    force = obj.matrix_world.to_3x3().inverted_safe() @ (shift * float(settings.strength))
-    return [(bone, np.array(force))]
+    return [(bone, armature_vector(obj, shift * float(settings.strength)))]
 
 
 def _shown(scene: Scene, depsgraph) -> bool:
