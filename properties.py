@@ -26,7 +26,6 @@ from bpy.props import (
     StringProperty,
 )
 from bpy.types import Collection, Object, PropertyGroup
-from mathutils import Vector
 
 from .live import MPCM_PG_live
 
@@ -371,13 +370,11 @@ def localize_constraints(scene_space: "ConstraintSettings", obj: Object | None) 
                 f"armature '{obj.name}' is tilted or upside down, so a ground height cannot be "
                 "given along world Z; use Ground: Auto, or clear the armature's rotation")
         ground_height = (c.ground_height - matrix[2][3]) / linear[2][2]
-    try:
-        to_local = linear.inverted()
-    except ValueError:
-        raise _settings_error(f"armature '{obj.name}' has a zero scale") from None
     size_scale = abs(linear.determinant()) ** (1.0 / 3.0)
     if size_scale == 0.0:
         raise _settings_error(f"armature '{obj.name}' has a zero scale")
+
+    from .bridge import armature_vector
 
     first, last = action_frame_range(obj)
     pushes = []
@@ -390,7 +387,7 @@ def localize_constraints(scene_space: "ConstraintSettings", obj: Object | None) 
         force = tuple(float(v) for v in push.force)
         if not all(math.isfinite(v) for v in force):
             raise _settings_error(f"push on '{push.bone}' has a non-finite force {force}")
-        local = tuple(float(v) for v in to_local @ Vector(force))
+        local = tuple(float(v) for v in armature_vector(obj, force))
         pushes.append(Push(push.bone, int(push.frame) - first, local, int(push.frames)))
     ranges = {}
     for bone, spans in c.contact_ranges.items():
