@@ -271,8 +271,8 @@ def read_armature(obj: Object) -> SourceClip:
 # Result -> Blender channel values
 
 
-def _nearest_source_frames(clip: SourceClip, stamps: np.ndarray, result: BakeResult | None = None) -> np.ndarray:
-    frames = getattr(result, "source_frames", None)
+def _nearest_source_frames(clip: SourceClip, stamps: np.ndarray, result: BakeResult) -> np.ndarray:
+    frames = result.source_frames
     if frames is not None and len(frames) == len(stamps):  # a motion graph bake maps frames itself
         return np.clip(np.asarray(frames, dtype=np.int64), 0, clip.frame_count - 1)
     return np.clip(np.rint(stamps).astype(np.int64), 0, clip.frame_count - 1)
@@ -533,14 +533,14 @@ def _metadata(clip: SourceClip, result: BakeResult, settings: BakeSettings) -> d
         "settings": settings.as_dict(),
         "metrics": result.metrics,
         "timings": result.timings,
-        "motion_graph": getattr(result, "motion_graph", None) or {},
+        "motion_graph": result.motion_graph or {},
         "worst_frames": worst_frames_in_action(result, clip.frame_start),
     }
 
 
 def worst_frames_in_action(result: BakeResult, frame_start: int) -> dict:
     """The bake's worst frames numbered as the baked action's frames (its first is ``frame_start``)."""
-    worst = getattr(result, "worst_frames", None) or {}
+    worst = result.worst_frames or {}
     return {track: {metric: {"frames": [int(f) + frame_start for f in entry["frames"]],
                              "values": list(entry["values"])}
                     for metric, entry in metrics.items()}
