@@ -343,14 +343,13 @@ def _metric_line(metrics: dict) -> str:
     )
 
 
-def bake_bvh(args) -> dict:
+def bake_bvh(args, settings) -> dict:
     from .mpcm_addon import bake, read_bvh, write_bvh
 
     t0 = time.perf_counter()
     bvh = read_bvh(args.input)
     skeleton, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
-    settings = _settings(args)
     _check_bones(settings.constraints, skeleton.names, args.input)
     for push in settings.constraints.pushes:
         if push.frame < 0:
@@ -402,7 +401,7 @@ def _read_obstacles(paths: list[str]):
         raise CliError(f"cannot read obstacles: {message}") from None
 
 
-def bake_blend(args) -> dict:
+def bake_blend(args, settings) -> dict:
     from dataclasses import replace
 
     import bpy
@@ -429,7 +428,6 @@ def bake_blend(args) -> dict:
         armatures = [o for o in armatures if o.animation_data and o.animation_data.action]
     if not armatures:
         raise CliError(f"no armature with an action in {args.input}")
-    settings = _settings(args)
     # World space and scene frames -> each armature's space and action frames, all
     # checked before anything is baked.
     local = {}
@@ -466,8 +464,9 @@ def run_bake(args) -> int:
     _check_obstacles(args, kind)
     _check_graph_flags(args)
     try:
-        _settings(args).validate()
-        report = bake_bvh(args) if kind == ".bvh" else bake_blend(args)
+        settings = _settings(args)
+        settings.validate()
+        report = (bake_bvh if kind == ".bvh" else bake_blend)(args, settings)
     except (BvhError, SettingsError) as exc:
         raise CliError(str(exc)) from None
     if args.report:
