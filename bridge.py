@@ -150,18 +150,19 @@ def _channels(curves: dict[tuple[str, int], FCurve], path: str, static, frames: 
     return out
 
 
+def _unit(v: np.ndarray, fallback) -> np.ndarray:
+    """``v`` normalised along its last axis; ``fallback`` where ``v`` is (nearly) zero."""
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.where(norm > 1e-12, v / np.where(norm > 1e-12, norm, 1.0), fallback)
+
+
 def _to_quats(mode: str, values: np.ndarray) -> np.ndarray:
     """Blender rotation channels ``(..., 3|4)`` of ``mode`` to scalar-last quaternions."""
     if mode == "QUATERNION":
-        norm = np.linalg.norm(values, axis=-1, keepdims=True)
         # Blender normalises before use; a zero quaternion acts as the identity.
-        safe = np.where(norm > 1e-12, values / np.where(norm > 1e-12, norm, 1.0), [1.0, 0.0, 0.0, 0.0])
-        return safe[..., [1, 2, 3, 0]]
+        return _unit(values, [1.0, 0.0, 0.0, 0.0])[..., [1, 2, 3, 0]]
     if mode == "AXIS_ANGLE":
-        axis = values[..., 1:]
-        norm = np.linalg.norm(axis, axis=-1, keepdims=True)
-        rotvec = np.where(norm > 1e-12, axis / np.where(norm > 1e-12, norm, 1.0), 0.0) * values[..., :1]
-        return quat_exp(rotvec)
+        return quat_exp(_unit(values[..., 1:], 0.0) * values[..., :1])
     return quat_from_euler(values[..., _euler_order(mode)], mode.lower())
 
 
@@ -317,13 +318,10 @@ def _rotation_channels(
 def _axis_angle(wxyz: np.ndarray, near: np.ndarray) -> np.ndarray:
     """``(angle, x, y, z)`` of quaternions ``wxyz``, axis signs following ``near``."""
     vec = wxyz[..., 1:]
-    length = np.linalg.norm(vec, axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(length[..., 0], wxyz[..., 0])
-    ref = near[..., 1:]
-    ref_len = np.linalg.norm(ref, axis=-1, keepdims=True)
-    ref = np.where(ref_len > 1e-12, ref / np.where(ref_len > 1e-12, ref_len, 1.0), [0.0, 1.0, 0.0])
+    angle = 2.0 * np.arctan2(np.linalg.norm(vec, axis=-1), wxyz[..., 0])
+    ref = _unit(near[..., 1:], [0.0, 1.0, 0.0])
     # No rotation: any axis will do, keep the source's so curves stay flat.
-    axis = np.where(length > 1e-12, vec / np.where(length > 1e-12, length, 1.0), ref)
+    axis = _unit(vec, ref)
     sign = np.where(np.einsum("...i,...i->...", axis, ref) < 0.0, -1.0, 1.0)
     return np.concatenate(((angle * sign)[..., None], axis * sign[..., None]), axis=-1)
 
