@@ -590,8 +590,7 @@ def curve_path(curve: Object, armature: Object) -> list[tuple[float, float, floa
         points = points[np.concatenate((last[:, 0], last[-1:, 1]))]
     if len(points) < 2:
         raise BridgeError(f"curve '{curve.name}' has fewer than two points to walk along")
-    to_local = np.array(armature.matrix_world.inverted() @ curve.matrix_world)
-    local = points @ to_local[:3, :3].T + to_local[:3, 3]
+    local = _transform(np.array(armature.matrix_world.inverted() @ curve.matrix_world), points)
     return [tuple(float(v) for v in p) for p in local]
 
 
