@@ -237,7 +237,7 @@ def bake_iter(
     graph_info = None
     if graph is not None:
         yield last_fraction
-        graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, named, stamps, scores)
+        graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, figures, stamps, scores)
         nearest = walk.frames[nearest]
     worst = metrics.worst_report(figures)
     t3 = time.perf_counter()
@@ -311,9 +311,11 @@ def _walk_constraints(constraints: ConstraintSettings, frames: np.ndarray) -> Co
 TRANSITION_SECONDS = 0.1  # output frames this close to a transition count as "at" it
 
 
-def _graph_report(skeleton, layout, graph, walk, source, poses, points, named, stamps, scores) -> dict:
+def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_frame, stamps, scores) -> dict:
     """Graph size, transitions used (with their output frames) and the figures a motion graph
-    bake is judged by; the per-track figures are added to ``scores``, the capture's returned."""
+    bake is judged by; the per-track figures are added to ``scores``, the capture's returned.
+
+    ``points`` and ``per_frame`` are the joint positions and per-frame figures ``evaluate`` made."""
     from .motion_graph import heading_rate
 
     fps, size, root = source.fps, skeleton.size(), graph.root
@@ -340,10 +342,9 @@ def _graph_report(skeleton, layout, graph, walk, source, poses, points, named, s
             "heading_rate": heading_rate(graph, motion),  # degrees per second
         }
 
-    for name, dofs in named.items():
-        pts = points[name]  # the joint positions ``evaluate`` already computed
+    for name, pts in points.items():
         fig = figures(poses[name], pts)
-        per, per_pos = metrics.discontinuity_per_frame(dofs), metrics.discontinuity_per_frame(pts)
+        per, per_pos = per_frame[name]["discontinuity"][0], per_frame[name]["position_discontinuity"][0]
         pick = near[:len(per)]
         fig["transition_discontinuity"] = float(per[pick].mean()) if pick.any() else 0.0
         fig["transition_position_discontinuity"] = float(per_pos[pick].mean()) if pick.any() else 0.0
