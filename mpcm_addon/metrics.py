@@ -124,10 +124,6 @@ def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None)
     return delays([result], reference, max_lag)[0]
 
 
-def summary(signal: np.ndarray, reference: np.ndarray) -> dict[str, float]:
-    return {"discontinuity": discontinuity(signal), "delay_frames": delay(signal, reference)}
-
-
 # -----------------------------------------------------------------------------
 # Worst frames: where a take is at its worst, for the sidebar to jump to
 
@@ -158,15 +154,14 @@ def worst_frames(values: np.ndarray, count: int = WORST_COUNT, first: int = 0,
     return first + order, v[order]
 
 
-def frame_figures(tracks: dict[str, np.ndarray], points: dict[str, np.ndarray],
-                  extra: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, dict[str, tuple[np.ndarray, int]]]:
+def frame_figures(tracks: dict[str, np.ndarray],
+                  points: dict[str, np.ndarray]) -> dict[str, dict[str, tuple[np.ndarray, int]]]:
     """Per-frame figures of every track: ``{track: {metric: (values, first frame)}}``.
 
     * ``discontinuity`` / ``position_discontinuity``: eq. 18's summand on the DOFs / on the
       joint positions (body sizes); the value at index ``i`` is that of frame ``i + 1``.
     * ``position_error``: RMS distance of the joints from the reference's (not for the
       reference itself).
-    * ``extra``: further per-frame series of a track (e.g. ground penetration), frame 0 first.
 
     ``tracks`` are ``(F, n)`` DOF tracks, ``points`` ``(F, P, 3)`` joint positions; both
     must hold ``"reference"``.
@@ -182,8 +177,6 @@ def frame_figures(tracks: dict[str, np.ndarray], points: dict[str, np.ndarray],
         if name != "reference":
             err = flat(pts - ref)
             figures["position_error"] = (np.sqrt(np.einsum("ij,ij->i", err, err) / pts.shape[1]), 0)
-        for metric, values in (extra or {}).get(name, {}).items():
-            figures[metric] = (np.asarray(values, dtype=np.float64), 0)
         out[name] = figures
     return out
 
