@@ -20,7 +20,7 @@ from .contacts import ContactError, true_runs
 from .dofs import DofLayout
 from .environment import ConstraintError, Environment, constraint_metrics
 from .matchers import SOLVERS, Matcher
-from .provider import SPEED_RANGE, Provider
+from .provider import SPEED_RANGE, Provider, frame_steps
 from .skeleton import Motion, Skeleton
 from .stepper import MODES, OnlineStepper
 
@@ -133,8 +133,7 @@ def online_parts(
     """
     layout = DofLayout.fit(motion, rot_bones, loc_bones)
     reference_dofs = layout.encode(motion)
-    speed = settings.speed if settings.speed_curve is None else np.asarray(settings.speed_curve, dtype=np.float64)
-    provider = Provider(reference_dofs, motion.fps, speed, frames=int(settings.extend) or None)
+    provider = Provider(reference_dofs, motion.fps, _speed(settings), frames=int(settings.extend) or None)
     dt = 1.0 / motion.fps
     bundles = DiscreteBundles.build(
         dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping)
@@ -146,6 +145,11 @@ def online_parts(
     if baseline or settings.mode == "baseline":
         steppers.append(OnlineStepper(bundles, None, "baseline"))
     return layout, provider, bundles, steppers
+
+
+def _speed(settings: BakeSettings):
+    """The constant speed, or the speed curve (one speed per output frame) if there is one."""
+    return settings.speed if settings.speed_curve is None else np.asarray(settings.speed_curve, dtype=np.float64)
 
 
 def make_environment(
@@ -272,11 +276,7 @@ def _extend(skeleton: Skeleton, motion: Motion, rot_bones, loc_bones, settings: 
         raise SettingsError(f"the travelling root {skeleton.names[graph.root]!r} has no animated rotation, "
                             "so the motion graph cannot turn it")
     frames = int(settings.extend)
-    if settings.speed_curve is None:
-        steps = np.full(frames - 1, float(settings.speed))
-    else:
-        curve = np.asarray(settings.speed_curve, dtype=np.float64).reshape(-1)
-        steps = curve[np.minimum(np.arange(frames - 1), len(curve) - 1)]
+    steps = frame_steps(_speed(settings), frames)
     stamps = np.concatenate(([0.0], np.cumsum(steps)))
     count = max(2, int(np.ceil(stamps[-1] - 1e-9)) + 1)
     # When each walk frame is shown: the time warp's inverse (frames past the end keep the last speed).

@@ -14,6 +14,13 @@ import numpy as np
 SPEED_RANGE = (0.5, 2.0)
 
 
+def frame_steps(speed, count: int) -> np.ndarray:
+    """How far each of output frames ``1 .. count - 1`` advances the time stamp: ``speed``
+    is one constant speed, or a speed curve whose last value holds beyond its end."""
+    curve = np.atleast_1d(np.asarray(speed, dtype=np.float64))
+    return curve[np.minimum(np.arange(count - 1), len(curve) - 1)]
+
+
 class Provider:
     def __init__(self, dofs: np.ndarray, fps: float, speed=1.0, frames: int | None = None) -> None:
         """``speed``: a number, or ``(T,)`` speeds per output frame (frame t advances by
@@ -32,8 +39,11 @@ class Provider:
         # d(theta)/d(source frame) * fps: velocity per second at speed 1.
         self.rates = np.gradient(self.dofs, axis=0) * self.fps
         self._stamps = None
+        self._stamp_speeds = None  # with a curve: the speed in effect at each time stamp
         if self.curve is not None or frames is not None:
             self._stamps = self._warped_stamps()
+            if self.curve is not None:
+                self._stamp_speeds = frame_steps(self.curve, len(self._stamps) + 1)
 
     @property
     def last(self) -> float:
@@ -55,10 +65,7 @@ class Provider:
             count = int(self.frames)
         else:  # as many frames as fit: at least the clip at the slowest speed could need
             count = int(np.ceil(self.last / SPEED_RANGE[0])) + 2
-        if self.curve is None:
-            steps = np.full(count - 1, self.speed)
-        else:
-            steps = self.curve[np.minimum(np.arange(count - 1), len(self.curve) - 1)]
+        steps = frame_steps(self.speed if self.curve is None else self.curve, count)
         stamps = np.concatenate(([0.0], np.cumsum(steps)))
         if self.frames is None:
             stamps = stamps[stamps <= self.last + 1e-9]
@@ -78,9 +85,7 @@ class Provider:
         """The speed in effect at time stamps ``xi`` (the constant speed, or the curve's)."""
         if self.curve is None:
             return self.speed
-        stamps = self._stamps
-        speeds = self.curve[np.minimum(np.arange(len(stamps)), len(self.curve) - 1)]
-        return np.interp(xi, stamps, speeds)
+        return np.interp(xi, self._stamps, self._stamp_speeds)
 
     def observe(self, xi: np.ndarray | float) -> np.ndarray:
         """Observation ``(..., 2, n)``: value and velocity (per output second) at ``xi``."""
