@@ -180,6 +180,12 @@ def orthonormal_basis(axis: np.ndarray) -> np.ndarray:
     return np.stack((u, np.cross(axis, u), axis), axis=-2)
 
 
+def _twist_quat(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotations by ``angle`` ``(...)`` about unit ``axis`` ``(..., 3)``."""
+    half = 0.5 * angle
+    return np.concatenate((axis * np.sin(half)[..., None], np.cos(half)[..., None]), axis=-1)
+
+
 def quat_to_swing_twist(
     quat: np.ndarray, basis: np.ndarray, carry: tuple[np.ndarray, np.ndarray] | None = None
 ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
@@ -206,9 +212,7 @@ def quat_to_swing_twist(
         phi = np.unwrap(phi, axis=0, period=4.0 * np.pi)
     if carry is not None:
         q, phi = q[1:], phi[1:]
-    half = 0.5 * phi
-    twist = np.concatenate((axis * np.sin(half)[..., None], np.cos(half)[..., None]), axis=-1)
-    swing = quat_multiply(quat_conjugate(twist), q)
+    swing = quat_multiply(quat_conjugate(_twist_quat(axis, phi)), q)
     s = quat_log(swing)
     su = (s * basis[..., 0, :]).sum(axis=-1)
     sw = (s * basis[..., 1, :]).sum(axis=-1)
@@ -219,6 +223,4 @@ def swing_twist_to_quat(coords: np.ndarray, basis: np.ndarray) -> np.ndarray:
     """Inverse of :func:`quat_to_swing_twist`."""
     s = coords[..., 0:1] * basis[..., 0, :] + coords[..., 1:2] * basis[..., 1, :]
     swing = quat_exp(s)
-    half = 0.5 * coords[..., 2]
-    twist = np.concatenate((basis[..., 2, :] * np.sin(half)[..., None], np.cos(half)[..., None]), axis=-1)
-    return quat_multiply(twist, swing)
+    return quat_multiply(_twist_quat(basis[..., 2, :], coords[..., 2]), swing)
