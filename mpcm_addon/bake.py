@@ -237,7 +237,7 @@ def bake_iter(
             figures[name].update({metric: (depths, 0) for metric, depths in series.items()})
         scores["result"]["recovery_frames"] = env.recovery_frames()
         scores["baseline"]["recovery_frames"] = env.recovery_frames(baseline=len(steppers) > 1)
-    nearest = np.clip(np.rint(stamps).astype(np.int64), 0, motion.frame_count - 1)
+    nearest = provider.nearest_frames(stamps)
     graph_info = None
     if graph is not None:
         yield last_fraction

@@ -70,7 +70,7 @@ class LiveSession:
         self.stepper = steppers[0]
         self.stamps = provider.time_stamps()
         self.obs = provider.observe(self.stamps)  # (T, 2, n): value and velocity per output frame
-        self.source_frames = np.clip(np.rint(self.stamps).astype(np.int64), 0, motion.frame_count - 1)
+        self.source_frames = provider.nearest_frames(self.stamps)
         # The environment serves the push path always and corrects the targets when asked to.
         self.env = make_environment(skeleton, layout, motion, constraints, obstacles, bundles.weights)
         self.constrained = constraints.active or bool(obstacles)

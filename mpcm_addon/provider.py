@@ -81,6 +81,10 @@ class Provider:
         count = int(np.floor(self.last / self.speed + 1e-9)) + 1
         return np.minimum(np.arange(count) * self.speed, self.last)
 
+    def nearest_frames(self, xi: np.ndarray) -> np.ndarray:
+        """The clip frame nearest each time stamp ``xi``."""
+        return np.clip(np.rint(xi).astype(np.int64), 0, len(self.dofs) - 1)
+
     def speeds_at(self, xi: np.ndarray | float) -> np.ndarray | float:
         """The speed in effect at time stamps ``xi`` (the constant speed, or the curve's)."""
         if self.curve is None:
