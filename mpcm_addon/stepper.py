@@ -44,6 +44,7 @@ class OnlineStepper:
         self.state = np.zeros((2, n))
         self.nominal = np.zeros((2, n))  # the tracking motion the matcher sees
         self.perturbation = np.zeros((2, n))  # the response to environmental forces
+        self._perturbed = False  # the perturbation is still alive (stepping it costs)
         self._z = np.zeros((6, n))
         self._linear = self._linear_map()
         # The iterative matchers converge to the exact one: its map predicts them.
