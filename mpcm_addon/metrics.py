@@ -58,16 +58,21 @@ def lag_errors(results: list[np.ndarray], reference: np.ndarray, max_lag: int) -
         # Transposed copies put time on the contiguous axis, where the FFT is fastest.
         yc = np.ascontiguousarray(y[:, start:start + DIM_CHUNK].T)
         fy = np.conj(scipy.fft.rfft(yc, size, axis=-1))
-        ey = np.concatenate((np.zeros((len(yc), 1)), np.cumsum(yc * yc, axis=1)), axis=1)
+        ey = _energy_prefix(yc)
         # lag >= 0 compares x[lag:] with y[:F-lag]; lag < 0 compares x[:F+lag] with y[-lag:].
         sy = np.where(lags >= 0, ey[:, frames - pos], ey[:, frames:frames + 1] - ey[:, pos])
         for result, err in zip(results, errs):
             xc = np.ascontiguousarray(flat(result)[:frames, start:start + DIM_CHUNK].T)
             corr = scipy.fft.irfft(scipy.fft.rfft(xc, size, axis=-1) * fy, size, axis=-1)[:, lags % size]
-            ex = np.concatenate((np.zeros((len(xc), 1)), np.cumsum(xc * xc, axis=1)), axis=1)
+            ex = _energy_prefix(xc)
             sx = np.where(lags >= 0, ex[:, frames:frames + 1] - ex[:, pos], ex[:, frames - pos])
             err[start:start + DIM_CHUNK] = np.maximum((sx + sy - 2.0 * corr) / (frames - pos), 0.0)
     return lags, errs
+
+
+def _energy_prefix(rows: np.ndarray) -> np.ndarray:
+    """``(D, F + 1)`` running sums of squares along time, from 0: any window's energy in two lookups."""
+    return np.concatenate((np.zeros((len(rows), 1)), np.cumsum(rows * rows, axis=1)), axis=1)
 
 
 def _best_lags(lags: np.ndarray, err: np.ndarray) -> np.ndarray:
