@@ -85,12 +85,13 @@ class DofLayout:
         return out
 
     def decode_pose(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One pose's animated channels from DOF values ``x`` ``(n,)``: rotations ``(R, 4)``
-        of ``rot_bones`` and locations ``(L, 3)`` of ``loc_bones`` (the per-frame path of
-        :meth:`decode`, without a whole-skeleton template)."""
+        """The animated channels of DOF values ``x`` ``(..., n)``: rotations ``(..., R, 4)``
+        of ``rot_bones`` and locations ``(..., L, 3)`` of ``loc_bones`` (one pose for the
+        live preview, without a whole-skeleton template; a chunk of frames for :meth:`decode`)."""
         split = 3 * len(self.rot_bones)
-        rel = swing_twist_to_quat(x[:split].reshape(-1, 3), self.basis)
-        return quat_multiply(self.ref_quat, rel), x[split:].reshape(-1, 3) + self.ref_loc
+        lead = x.shape[:-1]
+        rel = swing_twist_to_quat(x[..., :split].reshape(lead + (-1, 3)), self.basis)
+        return quat_multiply(self.ref_quat, rel), x[..., split:].reshape(lead + (-1, 3)) + self.ref_loc
 
     def decode(self, dofs: np.ndarray, template: Motion) -> Motion:
         """Motion whose animated channels come from ``dofs`` and the rest from ``template``.
@@ -100,15 +101,12 @@ class DofLayout:
         which are constant by construction of the layout.
         """
         frames = len(dofs)
-        split = 3 * len(self.rot_bones)
         if template.frame_count == frames:
             quats, locs = template.quats.copy(), template.locs.copy()
         else:
             quats = np.repeat(template.quats[:1], frames, axis=0)
             locs = np.repeat(template.locs[:1], frames, axis=0)
         for start in range(0, frames, CHUNK):  # chunks of frames bound the temporaries
-            rel = swing_twist_to_quat(dofs[start:start + CHUNK, :split].reshape(-1, len(self.rot_bones), 3),
-                                      self.basis)
-            quats[start:start + CHUNK, self.rot_bones] = quat_multiply(self.ref_quat, rel)
-        locs[:, self.loc_bones] = dofs[:, split:].reshape(frames, -1, 3) + self.ref_loc
+            chunk = slice(start, start + CHUNK)
+            quats[chunk, self.rot_bones], locs[chunk, self.loc_bones] = self.decode_pose(dofs[chunk])
         return Motion(quats, locs, template.fps)
