@@ -78,9 +78,14 @@ class DiscreteBundles:
     def size(self) -> int:
         return self.phi.shape[-1]
 
-    def predict(self, x: np.ndarray, desired: np.ndarray, force: np.ndarray | None = None) -> np.ndarray:
+    def predict(self, x: np.ndarray, desired: np.ndarray) -> np.ndarray:
         """Next state ``(2, n)`` from state ``x`` and desired state ``desired`` (both ``(2, n)``)."""
-        nxt = (self.phi * x[None]).sum(axis=1) + (self.gamma * desired[None]).sum(axis=1)
+        return (self.phi * x[None]).sum(axis=1) + (self.gamma * desired[None]).sum(axis=1)
+
+    def respond(self, p: np.ndarray, force: np.ndarray | None = None) -> np.ndarray:
+        """Next response ``Phi p + g f`` ``(2, n)`` to environmental forces ``force`` ``(n,)``
+        (none: the response decays), with no desired state of its own."""
+        nxt = (self.phi * p[None]).sum(axis=1)
         if force is not None:
             nxt += self.force * force
         return nxt

@@ -102,12 +102,7 @@ class OnlineStepper:
             desired = now + self.matcher.solve(target - free)
             self.nominal = self.bundles.predict(self.nominal, desired)
         if force is not None or self._perturbed:
-            b = self.bundles
-            p = self.perturbation
-            p = (b.phi * p[None]).sum(axis=1)
-            if force is not None:
-                p += b.force * force
-            self.perturbation = p
+            p = self.perturbation = self.bundles.respond(self.perturbation, force)
             # A response that has died away stops costing anything (and stops being one).
             self._perturbed = force is not None or bool(np.abs(p).max() > 1e-12 * (1.0 + np.abs(self.nominal).max()))
             if not self._perturbed:
