@@ -8,7 +8,7 @@ and returns a ``BakeResult``. ``bake`` drives it to the end.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Generator
 
 import numpy as np
@@ -297,8 +297,6 @@ def _walk_constraints(constraints: ConstraintSettings, frames: np.ndarray) -> Co
     """``constraints`` with contact frame ranges (frames of the capture) moved onto the walk's frames."""
     if not constraints.contact_ranges:
         return constraints
-    from dataclasses import replace
-
     ranges = {}
     for bone, spans in constraints.contact_ranges.items():
         held = np.zeros(len(frames), dtype=bool)
