@@ -78,8 +78,15 @@ class OnlineStepper:
         """How far ``(2, n)`` the coming :meth:`step` from ``now`` to ``target`` will leave the
         tracking motion short of ``target``, before any force: a target that jumps (a
         correction) is reached over a few frames, not at once."""
-        z = np.concatenate((self.nominal, now, target))
-        return np.einsum("ijn,jn->in", self._prediction, z) - target
+        return np.einsum("ijn,jn->in", self._prediction, self._inputs(now, target)) - target
+
+    def _inputs(self, now: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """``z = [x, y_now, y_next]`` ``(6, n)`` of the linear maps, in a reused buffer."""
+        z = self._z
+        z[0:2] = self.nominal
+        z[2:4] = now
+        z[4:6] = target
+        return z
 
     def step(self, now: np.ndarray, target: np.ndarray, force: np.ndarray | None = None) -> np.ndarray:
         """Advance one frame and return the new state ``(2, n)``.
@@ -92,11 +99,7 @@ class OnlineStepper:
         prediction leaves it out.
         """
         if self._linear is not None:
-            z = self._z
-            z[0:2] = self.nominal
-            z[2:4] = now
-            z[4:6] = target
-            self.nominal = np.einsum("ijn,jn->in", self._linear, z)
+            self.nominal = np.einsum("ijn,jn->in", self._linear, self._inputs(now, target))
         else:
             free = self.bundles.predict(self.nominal, now)
             desired = now + self.matcher.solve(target - free)
