@@ -8,7 +8,7 @@ and returns a ``BakeResult``. ``bake`` drives it to the end.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Generator
 
 import numpy as np
@@ -20,7 +20,7 @@ from .contacts import ContactError, true_runs
 from .dofs import DofLayout
 from .environment import ConstraintError, Environment, constraint_metrics
 from .matchers import SOLVERS, Matcher
-from .provider import SPEED_RANGE, Provider
+from .provider import SPEED_RANGE, Provider, frame_steps
 from .skeleton import Motion, Skeleton
 from .stepper import MODES, OnlineStepper
 
@@ -133,8 +133,7 @@ def online_parts(
     """
     layout = DofLayout.fit(motion, rot_bones, loc_bones)
     reference_dofs = layout.encode(motion)
-    speed = settings.speed if settings.speed_curve is None else np.asarray(settings.speed_curve, dtype=np.float64)
-    provider = Provider(reference_dofs, motion.fps, speed, frames=int(settings.extend) or None)
+    provider = Provider(reference_dofs, motion.fps, _speed(settings), frames=int(settings.extend) or None)
     dt = 1.0 / motion.fps
     bundles = DiscreteBundles.build(
         dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping)
@@ -146,6 +145,11 @@ def online_parts(
     if baseline or settings.mode == "baseline":
         steppers.append(OnlineStepper(bundles, None, "baseline"))
     return layout, provider, bundles, steppers
+
+
+def _speed(settings: BakeSettings):
+    """The constant speed, or the speed curve (one speed per output frame) if there is one."""
+    return settings.speed if settings.speed_curve is None else np.asarray(settings.speed_curve, dtype=np.float64)
 
 
 def make_environment(
@@ -233,11 +237,11 @@ def bake_iter(
             figures[name].update({metric: (depths, 0) for metric, depths in series.items()})
         scores["result"]["recovery_frames"] = env.recovery_frames()
         scores["baseline"]["recovery_frames"] = env.recovery_frames(baseline=len(steppers) > 1)
-    nearest = np.clip(np.rint(stamps).astype(np.int64), 0, motion.frame_count - 1)
+    nearest = provider.nearest_frames(stamps)
     graph_info = None
     if graph is not None:
         yield last_fraction
-        graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, named, stamps, scores)
+        graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, figures, stamps, scores)
         nearest = walk.frames[nearest]
     worst = metrics.worst_report(figures)
     t3 = time.perf_counter()
@@ -272,11 +276,7 @@ def _extend(skeleton: Skeleton, motion: Motion, rot_bones, loc_bones, settings: 
         raise SettingsError(f"the travelling root {skeleton.names[graph.root]!r} has no animated rotation, "
                             "so the motion graph cannot turn it")
     frames = int(settings.extend)
-    if settings.speed_curve is None:
-        steps = np.full(frames - 1, float(settings.speed))
-    else:
-        curve = np.asarray(settings.speed_curve, dtype=np.float64).reshape(-1)
-        steps = curve[np.minimum(np.arange(frames - 1), len(curve) - 1)]
+    steps = frame_steps(_speed(settings), frames)
     stamps = np.concatenate(([0.0], np.cumsum(steps)))
     count = max(2, int(np.ceil(stamps[-1] - 1e-9)) + 1)
     # When each walk frame is shown: the time warp's inverse (frames past the end keep the last speed).
@@ -297,8 +297,6 @@ def _walk_constraints(constraints: ConstraintSettings, frames: np.ndarray) -> Co
     """``constraints`` with contact frame ranges (frames of the capture) moved onto the walk's frames."""
     if not constraints.contact_ranges:
         return constraints
-    from dataclasses import replace
-
     ranges = {}
     for bone, spans in constraints.contact_ranges.items():
         held = np.zeros(len(frames), dtype=bool)
@@ -311,9 +309,11 @@ def _walk_constraints(constraints: ConstraintSettings, frames: np.ndarray) -> Co
 TRANSITION_SECONDS = 0.1  # output frames this close to a transition count as "at" it
 
 
-def _graph_report(skeleton, layout, graph, walk, source, poses, points, named, stamps, scores) -> dict:
+def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_frame, stamps, scores) -> dict:
     """Graph size, transitions used (with their output frames) and the figures a motion graph
-    bake is judged by; the per-track figures are added to ``scores``, the capture's returned."""
+    bake is judged by; the per-track figures are added to ``scores``, the capture's returned.
+
+    ``points`` and ``per_frame`` are the joint positions and per-frame figures ``evaluate`` made."""
     from .motion_graph import heading_rate
 
     fps, size, root = source.fps, skeleton.size(), graph.root
@@ -340,10 +340,9 @@ def _graph_report(skeleton, layout, graph, walk, source, poses, points, named, s
             "heading_rate": heading_rate(graph, motion),  # degrees per second
         }
 
-    for name, dofs in named.items():
-        pts = points[name]  # the joint positions ``evaluate`` already computed
+    for name, pts in points.items():
         fig = figures(poses[name], pts)
-        per, per_pos = metrics.discontinuity_per_frame(dofs), metrics.discontinuity_per_frame(pts)
+        per, per_pos = per_frame[name]["discontinuity"][0], per_frame[name]["position_discontinuity"][0]
         pick = near[:len(per)]
         fig["transition_discontinuity"] = float(per[pick].mean()) if pick.any() else 0.0
         fig["transition_position_discontinuity"] = float(per_pos[pick].mean()) if pick.any() else 0.0

@@ -58,16 +58,21 @@ def lag_errors(results: list[np.ndarray], reference: np.ndarray, max_lag: int) -
         # Transposed copies put time on the contiguous axis, where the FFT is fastest.
         yc = np.ascontiguousarray(y[:, start:start + DIM_CHUNK].T)
         fy = np.conj(scipy.fft.rfft(yc, size, axis=-1))
-        ey = np.concatenate((np.zeros((len(yc), 1)), np.cumsum(yc * yc, axis=1)), axis=1)
+        ey = _energy_prefix(yc)
         # lag >= 0 compares x[lag:] with y[:F-lag]; lag < 0 compares x[:F+lag] with y[-lag:].
         sy = np.where(lags >= 0, ey[:, frames - pos], ey[:, frames:frames + 1] - ey[:, pos])
         for result, err in zip(results, errs):
             xc = np.ascontiguousarray(flat(result)[:frames, start:start + DIM_CHUNK].T)
             corr = scipy.fft.irfft(scipy.fft.rfft(xc, size, axis=-1) * fy, size, axis=-1)[:, lags % size]
-            ex = np.concatenate((np.zeros((len(xc), 1)), np.cumsum(xc * xc, axis=1)), axis=1)
+            ex = _energy_prefix(xc)
             sx = np.where(lags >= 0, ex[:, frames:frames + 1] - ex[:, pos], ex[:, frames - pos])
             err[start:start + DIM_CHUNK] = np.maximum((sx + sy - 2.0 * corr) / (frames - pos), 0.0)
     return lags, errs
+
+
+def _energy_prefix(rows: np.ndarray) -> np.ndarray:
+    """``(D, F + 1)`` running sums of squares along time, from 0: any window's energy in two lookups."""
+    return np.concatenate((np.zeros((len(rows), 1)), np.cumsum(rows * rows, axis=1)), axis=1)
 
 
 def _best_lags(lags: np.ndarray, err: np.ndarray) -> np.ndarray:
@@ -124,10 +129,6 @@ def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None)
     return delays([result], reference, max_lag)[0]
 
 
-def summary(signal: np.ndarray, reference: np.ndarray) -> dict[str, float]:
-    return {"discontinuity": discontinuity(signal), "delay_frames": delay(signal, reference)}
-
-
 # -----------------------------------------------------------------------------
 # Worst frames: where a take is at its worst, for the sidebar to jump to
 
@@ -158,15 +159,14 @@ def worst_frames(values: np.ndarray, count: int = WORST_COUNT, first: int = 0,
     return first + order, v[order]
 
 
-def frame_figures(tracks: dict[str, np.ndarray], points: dict[str, np.ndarray],
-                  extra: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, dict[str, tuple[np.ndarray, int]]]:
+def frame_figures(tracks: dict[str, np.ndarray],
+                  points: dict[str, np.ndarray]) -> dict[str, dict[str, tuple[np.ndarray, int]]]:
     """Per-frame figures of every track: ``{track: {metric: (values, first frame)}}``.
 
     * ``discontinuity`` / ``position_discontinuity``: eq. 18's summand on the DOFs / on the
       joint positions (body sizes); the value at index ``i`` is that of frame ``i + 1``.
     * ``position_error``: RMS distance of the joints from the reference's (not for the
       reference itself).
-    * ``extra``: further per-frame series of a track (e.g. ground penetration), frame 0 first.
 
     ``tracks`` are ``(F, n)`` DOF tracks, ``points`` ``(F, P, 3)`` joint positions; both
     must hold ``"reference"``.
@@ -182,8 +182,6 @@ def frame_figures(tracks: dict[str, np.ndarray], points: dict[str, np.ndarray],
         if name != "reference":
             err = flat(pts - ref)
             figures["position_error"] = (np.sqrt(np.einsum("ij,ij->i", err, err) / pts.shape[1]), 0)
-        for metric, values in (extra or {}).get(name, {}).items():
-            figures[metric] = (np.asarray(values, dtype=np.float64), 0)
         out[name] = figures
     return out
 
