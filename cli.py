@@ -139,8 +139,9 @@ units and axes: for a .bvh input, every length, height, position and force
 axes (Y up), and obstacle files are read in those same coordinates, with no axis
 conversion: the placement Blender's importers give, at their default axis settings, to
 a BVH and a mesh exported by the same tool. For a .blend input, they are in Blender
-world units and axes (Z up); the obstacles are the meshes of the collection named
-'MPCM Obstacles', if there is one (--obstacle is for .bvh inputs only). A push force
+world units and axes (Z up); the obstacles are the meshes of the scene's obstacle
+collection, as in the sidebar: the chosen one, else the collection named 'MPCM
+Obstacles', if there is one (--obstacle is for .bvh inputs only). A push force
 is in (bundle weight) x (length unit) / s^2: it is spread over the pushed bone's chain
 and divided by the bundle weights, so a force of weight x body size x 10 accelerates a
 light chain by about ten body sizes per second squared (body size: the skeleton's
@@ -296,8 +297,8 @@ def _check_obstacles(args, kind: str) -> None:
     if not args.obstacle:
         return
     if kind != ".bvh":
-        raise CliError("--obstacle is for .bvh inputs; in a .blend, put the obstacle meshes in a "
-                       "collection named 'MPCM Obstacles'")
+        raise CliError("--obstacle is for .bvh inputs; in a .blend, put the obstacle meshes in the "
+                       "scene's obstacle collection (by default the one named 'MPCM Obstacles')")
     for path in args.obstacle:
         if Path(path).suffix.lower() not in OBSTACLE_SUFFIXES:
             raise CliError(f"obstacle must be a {', '.join(OBSTACLE_SUFFIXES)} file: {path}")
@@ -401,6 +402,25 @@ def _read_obstacles(paths: list[str]):
         raise CliError(f"cannot read obstacles: {message}") from None
 
 
+def _scene_obstacle_collection(scene):
+    """The scene's obstacle collection, as the sidebar has it (the chosen one, else the named one).
+
+    The chosen one is a setting saved in the file, readable only while the add-on's
+    settings are registered, which they are not when this runs as a plain script.
+    """
+    import bpy
+
+    from . import properties
+
+    if hasattr(bpy.types.Scene, "mpcm"):
+        return properties.obstacle_collection(scene)
+    properties.register()
+    try:
+        return properties.obstacle_collection(scene)
+    finally:
+        properties.unregister()
+
+
 def bake_blend(args, settings) -> dict:
     from dataclasses import replace
 
@@ -408,7 +428,7 @@ def bake_blend(args, settings) -> dict:
 
     from . import bridge
     from .mpcm_addon import SettingsError
-    from .properties import OBSTACLE_COLLECTION, localize_constraints, obstacle_objects
+    from .properties import localize_constraints, obstacle_objects
 
     t0 = time.perf_counter()
     try:
@@ -437,11 +457,11 @@ def bake_blend(args, settings) -> dict:
             local[obj.name] = replace(settings, constraints=localize_constraints(settings.constraints, obj))
         except SettingsError as exc:
             raise CliError(f"{obj.name}: {exc}") from None
+    collection = _scene_obstacle_collection(bpy.context.scene)
     baked = []
     for obj in armatures:
         try:
-            action, result = bridge.bake_object(
-                obj, local[obj.name], obstacles=obstacle_objects(bpy.data.collections.get(OBSTACLE_COLLECTION), obj))
+            action, result = bridge.bake_object(obj, local[obj.name], obstacles=obstacle_objects(collection, obj))
         except (bridge.BridgeError, SettingsError) as exc:
             raise CliError(f"{obj.name}: {exc}") from None
         _say_baked(f"{obj.name!r} -> action {action.name!r}", result)

@@ -449,3 +449,20 @@ def test_cli_blend_push_frames_are_scene_frames(tmp_path):
                            (["--push", "Chest:0:0,0,1"], "before the action's first frame 1"),
                            (["--obstacle", str(tmp_path / "wall.obj")], "--obstacle is for .bvh inputs")):
         assert message in one_error_line(run("bake", source, "-o", out, *flags))
+
+
+def test_cli_blend_uses_the_scenes_chosen_obstacle_collection(ext, tmp_path):
+    """The command line takes the same obstacles as the sidebar: the chosen collection, whatever its name."""
+    from mpcm.sample_scenes.catalog import build_kick
+
+    source, out, report = tmp_path / "kick.blend", tmp_path / "kick_baked.blend", tmp_path / "r.json"
+    build_kick(source)
+    bpy.ops.wm.open_mainfile(filepath=str(source))
+    chosen = bpy.context.scene.mpcm.obstacle_collection
+    assert chosen is not None
+    chosen.name = "Props"  # no longer the fallback name
+    bpy.ops.wm.save_as_mainfile(filepath=str(source), compress=False)
+    proc = run("bake", source, "-o", out, "--report", report)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads(report.read_text())["armatures"][0]["metrics"]
+    assert metrics["reference"]["obstacle_penetration_max"] > 0.02  # the box was there for the bake
