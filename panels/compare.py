@@ -3,14 +3,12 @@
 from bpy.types import Context, Panel
 
 from ..operators.compare import compare_pair, find_ghost
+from .sidebar import _MPCMPanel
 
 
-class VIEW3D_PT_mpcm_compare(Panel):
+class VIEW3D_PT_mpcm_compare(_MPCMPanel, Panel):
     """Compare the active armature's MPCM result with its source."""
 
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "MPCM"
     bl_label = "Compare"
     bl_parent_id = "VIEW3D_PT_mpcm"
     bl_options = {'DEFAULT_CLOSED'}
