@@ -310,7 +310,7 @@ class _PairMixin(ActiveArmatureMixin):
         return True
 
 
-class MPCM_OT_compare_ghost(ActiveArmatureMixin, Operator):
+class MPCM_OT_compare_ghost(_PairMixin, Operator):
     """Show or remove a ghost of the active armature playing the other action: the source beside the result"""
 
     bl_idname = "mpcm.compare_ghost"
@@ -319,19 +319,10 @@ class MPCM_OT_compare_ghost(ActiveArmatureMixin, Operator):
 
     @classmethod
     def poll(cls, context: Context) -> bool:
-        if not super().poll(context):
-            return False
         obj = context.active_object
-        if find_ghost(obj) is not None:
+        if obj is not None and obj.type == 'ARMATURE' and find_ghost(obj) is not None:
             return True  # removing needs no pair
-        if obj.mode == 'EDIT':
-            cls.poll_message_set("Leave Edit Mode first")
-            return False
-        _pair, why = compare_pair(obj)
-        if why:
-            cls.poll_message_set(why)
-            return False
-        return True
+        return super().poll(context)
 
     def execute(self, context: Context) -> set[str]:
         obj = context.active_object
