@@ -1,10 +1,8 @@
 """The Metrics sub-panel: every figure of the last bake for input, baseline and result, and the worst frames."""
 
-import math
-
 from bpy.types import Context, Panel, UILayout
 
-from .sidebar import _MPCMPanel, baked_metadata
+from .sidebar import _MPCMPanel, baked_metadata, metric_number, value_text
 
 COLUMNS = (("reference", "Input"), ("baseline", "Baseline"), ("result", "Result"))
 # Known scalar metrics in display order: key, label, digits. Other numbers the engine
@@ -38,25 +36,14 @@ WORST_METRICS = {
 }
 
 
-def _number(value) -> float | None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return None
-    return float(value)
-
-
 def metric_rows(metrics: dict) -> list[tuple[str, str, int]]:
     """``(key, label, digits)`` of every scalar any track reports, the known ones first."""
     tracks = [metrics[k] for k, _ in COLUMNS if isinstance(metrics.get(k), dict)]
-    present = {key for values in tracks for key, value in values.items() if _number(value) is not None}
+    present = {key for values in tracks for key, value in values.items() if metric_number(value) is not None}
     known = [(key, label, digits) for key, label, digits in METRICS if key in present]
     listed = {key for key, _, _ in known}
     others = sorted(present - listed)
     return known + [(key, key.replace("_", " ").title(), 4) for key in others]
-
-
-def value_text(value, digits: int) -> str:
-    number = _number(value)
-    return f"{number:.{digits}f}" if number is not None and math.isfinite(number) else "-"
 
 
 def draw_metric_table(layout: UILayout, metrics: dict) -> None:

@@ -39,13 +39,17 @@ def baked_metadata(context: Context) -> tuple[str, dict]:
     return action.name, meta.to_dict() if hasattr(meta, "to_dict") else {}
 
 
-def _number_text(value, digits: int = 4) -> str:
-    """A metric value for a label; "-" for anything missing or not a number."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        return "-"
-    return f"{value:.{digits}f}" if math.isfinite(value) else "-"
+def metric_number(value) -> float | None:
+    """A metric value as a float; None for anything that is not a number (a bool is not)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return float(value)
+
+
+def value_text(value, digits: int = 4) -> str:
+    """A metric value for a label; "-" for anything missing, not a number or not finite."""
+    number = metric_number(value)
+    return f"{number:.{digits}f}" if number is not None and math.isfinite(number) else "-"
 
 
 def _draw_headline(layout: UILayout, metrics: dict) -> None:
@@ -54,10 +58,10 @@ def _draw_headline(layout: UILayout, metrics: dict) -> None:
     if not isinstance(result, dict):
         return
     col = layout.column(align=True)
-    col.label(text=f"Delay {_number_text(result.get('delay_frames'), 2)} frames "
-                   f"(baseline {_number_text(baseline.get('delay_frames'), 2)})", icon='TIME')
-    col.label(text=f"Discontinuity {_number_text(result.get('discontinuity'))} "
-                   f"(input {_number_text(reference.get('discontinuity'))})", icon='IPO_EASE_IN_OUT')
+    col.label(text=f"Delay {value_text(result.get('delay_frames'), 2)} frames "
+                   f"(baseline {value_text(baseline.get('delay_frames'), 2)})", icon='TIME')
+    col.label(text=f"Discontinuity {value_text(result.get('discontinuity'))} "
+                   f"(input {value_text(reference.get('discontinuity'))})", icon='IPO_EASE_IN_OUT')
 
 
 def _draw_constraint_details(layout: UILayout, metrics: dict) -> None:
@@ -72,11 +76,11 @@ def _draw_constraint_details(layout: UILayout, metrics: dict) -> None:
         for bone, value in sorted(per_bone.items()):
             row = col.row()
             row.label(text=str(bone))
-            row.label(text=_number_text(value))
+            row.label(text=value_text(value))
     recovery = result.get("recovery_frames")
     if isinstance(recovery, (list, tuple)) and recovery:
         # A push that never recovered is stored as -1 (ID properties hold no None).
-        texts = ["never" if v is None or (isinstance(v, (int, float)) and v < 0) else _number_text(v, 0)
+        texts = ["never" if v is None or (isinstance(v, (int, float)) and v < 0) else value_text(v, 0)
                  for v in recovery]
         layout.label(text=f"Recovery (frames): {', '.join(texts)}", icon='FORCE_FORCE')
 
