@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import bpy
 from bpy.types import Action, ActionSlot, AnimData, Context, Object, Operator
 
-from .polls import ActiveArmatureMixin
+from .polls import ActiveArmatureMixin, selected_pose_bones_of
 
 COMPARE_COLLECTION = "MPCM Compare"
 # On the ghost object: the name of the armature it shadows (a marker). The armature itself
@@ -243,12 +243,6 @@ def remove_ghost(ghost: Object) -> None:
 # Motion paths
 
 
-def selected_pose_bones(obj: Object) -> list[bpy.types.PoseBone]:
-    """Selected pose bones of ``obj`` (Blender 5.0 keeps selection on pose bones, 4.5 on bones)."""
-    on_pose = "select" in bpy.types.PoseBone.bl_rna.properties
-    return [pb for pb in obj.pose.bones if (pb.select if on_pose else pb.bone.select)]
-
-
 def _in_pose_mode(context: Context, obj: Object) -> None:
     """Put ``obj`` in Pose Mode beside the active armature (paths are drawn and computed there)."""
     if obj.mode == 'POSE':
@@ -355,7 +349,7 @@ class MPCM_OT_compare_paths(_PairMixin, Operator):
         if find_ghost(obj) is None:
             cls.poll_message_set("Show the ghost first")
             return False
-        if obj.mode != 'POSE' or not selected_pose_bones(obj):
+        if obj.mode != 'POSE' or not selected_pose_bones_of(obj):
             cls.poll_message_set("Select bones in Pose Mode first")
             return False
         return True
@@ -364,7 +358,7 @@ class MPCM_OT_compare_paths(_PairMixin, Operator):
         obj = context.active_object
         ghost = find_ghost(obj)
         pair, _why = compare_pair(obj)
-        names = [pb.name for pb in selected_pose_bones(obj)]
+        names = [pb.name for pb in selected_pose_bones_of(obj)]
         frames = _frames(pair.source, pair.result)
         calculate_paths(context, obj, names, frames)
         clear_paths(context, ghost)  # the ghost's paths may be stale copies of the armature's

@@ -1,6 +1,7 @@
 """Poll mixins shared by the MPCM operators: one place says why an operator is unavailable."""
 
-from bpy.types import Context
+import bpy
+from bpy.types import Context, Object
 
 
 class ActiveArmatureMixin:
@@ -55,3 +56,9 @@ def active_pose_bone(context: Context):
         return None
     active = obj.data.bones.active
     return obj.pose.bones.get(active.name) if active is not None else None
+
+
+def selected_pose_bones_of(obj: Object) -> list:
+    """Selected pose bones of ``obj`` (Blender 5.0 keeps selection on pose bones, 4.5 on bones)."""
+    on_pose = "select" in bpy.types.PoseBone.bl_rna.properties
+    return [pb for pb in obj.pose.bones if (pb.select if on_pose else pb.bone.select)]

@@ -3,7 +3,7 @@
 from bpy.props import EnumProperty
 from bpy.types import Context, Operator
 
-from .polls import ActiveArmatureMixin
+from .polls import ActiveArmatureMixin, selected_pose_bones_of
 from ..presets import apply_preset, describe, preset_items
 
 
@@ -30,8 +30,7 @@ def selected_pose_bones(context: Context) -> list:
     chosen = getattr(context, "selected_pose_bones_from_active_object", None)
     if chosen is not None:
         return list(chosen)
-    # Outside Pose Mode: the bones' own selection (on the pose bone from Blender 5.0, on the bone before).
-    return [pb for pb in obj.pose.bones if (pb.select if hasattr(pb, "select") else pb.bone.select)]
+    return selected_pose_bones_of(obj)  # outside Pose Mode: the bones' own selection
 
 
 class MPCM_OT_contacts_mark_selected(ActiveArmatureMixin, Operator):
