@@ -4,7 +4,7 @@ import fnmatch
 import re
 
 from bpy.props import BoolProperty
-from bpy.types import Context, Panel, UIList
+from bpy.types import Context, Panel, UI_UL_list, UIList
 
 from ..presets import PRESETS
 from .sidebar import _MPCMPanel
@@ -80,10 +80,7 @@ class MPCM_UL_bones(UIList):
             shown = [s and is_overridden(b) for s, b in zip(shown, bones)]
         flags = [self.bitflag_filter_item if s else 0 for s in shown]
         if self.use_filter_sort_alpha:
-            names = sorted(range(len(bones)), key=lambda i: bones[i].name.lower())
-            order = [0] * len(bones)
-            for new, old in enumerate(names):
-                order[old] = new
+            order = UI_UL_list.sort_items_by_name(bones)
         elif self.use_hierarchy:
             order = hierarchy_order([pb.bone for pb in bones])
         else:
