@@ -4,7 +4,7 @@ From the UI it runs modally (progress bar, ESC to cancel, see ``bake_job.ModalBa
 ``execute`` bakes in one call for scripts, the command line and background runs.
 """
 
-import traceback
+import math
 
 import bpy
 from bpy.types import Context, Operator
@@ -108,7 +108,7 @@ class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
 
     def execute(self, context: Context) -> set[str]:
         """Bake in one call: headless runs, scripts, the command line and ``bpy.ops.mpcm.bake()``."""
-        from .bake_job import USER_ERRORS
+        from .bake_job import ModalBake
 
         job = self._start(context)
         if job is None:
@@ -116,18 +116,11 @@ class MPCM_OT_bake(ArmatureWithActionMixin, Operator):
         wm = context.window_manager
         wm.progress_begin(0.0, 1.0)
         try:
-            job.step(progress=wm.progress_update)
-        except USER_ERRORS as ex:
-            self.report({'ERROR'}, str(ex))
-            return {'CANCELLED'}
-        except Exception as ex:  # an engine bug: one line for the user, the trace in the console
-            traceback.print_exc()
-            self.report({'ERROR'}, f"Bake failed: {type(ex).__name__}: {ex}")
-            return {'CANCELLED'}
+            # One unbounded slice of a ModalBake that never begins (no timer, no status text).
+            outcome = ModalBake(context, job).tick(math.inf, progress=wm.progress_update)
         finally:
             wm.progress_end()
-        self.report({'INFO'}, job.finish(context.scene))
-        return {'FINISHED'}
+        return self._outcome(*outcome)
 
     def invoke(self, context: Context, event) -> set[str]:
         """From the UI: bake modally with a progress bar; ESC or right-click cancels."""

@@ -1,8 +1,8 @@
 """One bake of one armature, advanced in time slices: the state both ways of running Bake MPCM share.
 
-``MPCM_OT_bake.execute`` runs a :class:`BakeJob` to the end in one call; the modal
-operator hands one to a :class:`ModalBake`, which advances it a slice per timer tick and
-shows the progress bar and status text. Cancelling closes the bridge's generator before
+The modal operator hands a :class:`BakeJob` to a :class:`ModalBake`, which advances it
+a slice per timer tick and shows the progress bar and status text; ``MPCM_OT_bake.execute``
+runs one unbounded slice of a ModalBake that never begins, so both report alike. Cancelling closes the bridge's generator before
 anything was written, so the blend-file is left as it was. Both classes work without
 an event loop, so tests drive them directly.
 
@@ -135,10 +135,11 @@ class ModalBake:
         self.timer = self.window_manager.event_timer_add(TICK_SECONDS, window=self.window)
         self._show()
 
-    def tick(self, seconds: float = SLICE_SECONDS) -> tuple[str, str]:
-        """Advance the bake by one slice of about ``seconds``."""
+    def tick(self, seconds: float = SLICE_SECONDS,
+             progress: Callable[[float], None] | None = None) -> tuple[str, str]:
+        """Advance the bake by one slice of about ``seconds`` (``progress`` as for :meth:`BakeJob.step`)."""
         try:
-            done = self.job.step(seconds)
+            done = self.job.step(seconds, progress)
         except USER_ERRORS as ex:
             self.end()
             return 'ERROR', str(ex)
