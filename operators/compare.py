@@ -294,14 +294,21 @@ class _PairMixin(ActiveArmatureMixin):
     def poll(cls, context: Context) -> bool:
         if not super().poll(context):
             return False
-        if context.active_object.mode == 'EDIT':
+        obj = context.active_object
+        if obj.mode == 'EDIT':
             cls.poll_message_set("Leave Edit Mode first")
             return False
-        _pair, why = compare_pair(context.active_object)
+        pair, why = compare_pair(obj)
+        why = why or cls.unavailable(obj, pair)
         if why:
             cls.poll_message_set(why)
             return False
         return True
+
+    @classmethod
+    def unavailable(cls, obj: Object, pair: ComparePair) -> str:
+        """Why the operator cannot run on ``obj`` showing ``pair`` ("" when it can)."""
+        return ""
 
 
 class MPCM_OT_compare_ghost(_PairMixin, Operator):
@@ -342,17 +349,12 @@ class MPCM_OT_compare_paths(_PairMixin, Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
-    def poll(cls, context: Context) -> bool:
-        if not super().poll(context):
-            return False
-        obj = context.active_object
+    def unavailable(cls, obj: Object, pair: ComparePair) -> str:
         if find_ghost(obj) is None:
-            cls.poll_message_set("Show the ghost first")
-            return False
+            return "Show the ghost first"
         if obj.mode != 'POSE' or not selected_pose_bones_of(obj):
-            cls.poll_message_set("Select bones in Pose Mode first")
-            return False
-        return True
+            return "Select bones in Pose Mode first"
+        return ""
 
     def execute(self, context: Context) -> set[str]:
         obj = context.active_object
@@ -441,15 +443,9 @@ class MPCM_OT_compare_push_nla(_PairMixin, Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
-    def poll(cls, context: Context) -> bool:
-        if not super().poll(context):
-            return False
-        pair, _why = compare_pair(context.active_object)
-        found = _nla_strip_of(context.active_object, pair.result)
-        if found is not None:
-            cls.poll_message_set(f"'{pair.result.name}' is already on NLA track '{found[0].name}'")
-            return False
-        return True
+    def unavailable(cls, obj: Object, pair: ComparePair) -> str:
+        found = _nla_strip_of(obj, pair.result)
+        return f"'{pair.result.name}' is already on NLA track '{found[0].name}'" if found is not None else ""
 
     def execute(self, context: Context) -> set[str]:
         obj = context.active_object
