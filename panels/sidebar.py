@@ -226,9 +226,7 @@ class VIEW3D_PT_mpcm_bone(_MPCMPanel, Panel):
         return active_pose_bone(context) is not None
 
     def draw(self, context: Context) -> None:
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout, _settings = self.split_layout(context)
         bone = active_pose_bone(context)
         layout.prop(bone, "mpcm_weight", text="Weight")
         if bone.mpcm_weight == 0.0:
