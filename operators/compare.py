@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import bpy
 from bpy.types import Action, ActionSlot, AnimData, Context, Object, Operator
 
-from .polls import ActiveArmatureMixin, selected_pose_bones_of
+from .polls import SELECT_ON_POSE_BONE, ActiveArmatureMixin, selected_pose_bones_of
 
 COMPARE_COLLECTION = "MPCM Compare"
 # On the ghost object: the name of the armature it shadows (a marker). The armature itself
@@ -206,12 +206,11 @@ def create_ghost(context: Context, obj: Object, action: Action, slot: ActionSlot
         anim_data = ghost.animation_data_create()
         for track in list(anim_data.nla_tracks):
             anim_data.nla_tracks.remove(track)
-        on_pose = "select" in bpy.types.PoseBone.bl_rna.properties  # 5.0; 4.5 selects on bones
         for pose_bone in ghost.pose.bones:
             # Calculate Paths puts the ghost in Pose Mode beside the armature: unselectable
             # bones keep Select All, transforms and keying off it (and so off its action).
             pose_bone.bone.hide_select = True
-            if on_pose:
+            if SELECT_ON_POSE_BONE:
                 pose_bone.select = False
             else:
                 pose_bone.bone.select = False

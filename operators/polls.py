@@ -58,7 +58,10 @@ def active_pose_bone(context: Context):
     return obj.pose.bones.get(active.name) if active is not None else None
 
 
+# Where bone selection lives: on the pose bone from Blender 5.0, on the bone in 4.5.
+SELECT_ON_POSE_BONE = "select" in bpy.types.PoseBone.bl_rna.properties
+
+
 def selected_pose_bones_of(obj: Object) -> list:
-    """Selected pose bones of ``obj`` (Blender 5.0 keeps selection on pose bones, 4.5 on bones)."""
-    on_pose = "select" in bpy.types.PoseBone.bl_rna.properties
-    return [pb for pb in obj.pose.bones if (pb.select if on_pose else pb.bone.select)]
+    """Selected pose bones of ``obj`` (see ``SELECT_ON_POSE_BONE``)."""
+    return [pb for pb in obj.pose.bones if (pb.select if SELECT_ON_POSE_BONE else pb.bone.select)]
