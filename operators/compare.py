@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import bpy
 from bpy.types import Action, ActionSlot, AnimData, Context, Object, Operator
 
-from .polls import ActiveArmatureMixin
+from .polls import SELECT_ON_POSE_BONE, ActiveArmatureMixin, selected_pose_bones_of
 
 COMPARE_COLLECTION = "MPCM Compare"
 # On the ghost object: the name of the armature it shadows (a marker). The armature itself
@@ -206,12 +206,11 @@ def create_ghost(context: Context, obj: Object, action: Action, slot: ActionSlot
         anim_data = ghost.animation_data_create()
         for track in list(anim_data.nla_tracks):
             anim_data.nla_tracks.remove(track)
-        on_pose = "select" in bpy.types.PoseBone.bl_rna.properties  # 5.0; 4.5 selects on bones
         for pose_bone in ghost.pose.bones:
             # Calculate Paths puts the ghost in Pose Mode beside the armature: unselectable
             # bones keep Select All, transforms and keying off it (and so off its action).
             pose_bone.bone.hide_select = True
-            if on_pose:
+            if SELECT_ON_POSE_BONE:
                 pose_bone.select = False
             else:
                 pose_bone.bone.select = False
@@ -241,12 +240,6 @@ def remove_ghost(ghost: Object) -> None:
 
 # -----------------------------------------------------------------------------
 # Motion paths
-
-
-def selected_pose_bones(obj: Object) -> list[bpy.types.PoseBone]:
-    """Selected pose bones of ``obj`` (Blender 5.0 keeps selection on pose bones, 4.5 on bones)."""
-    on_pose = "select" in bpy.types.PoseBone.bl_rna.properties
-    return [pb for pb in obj.pose.bones if (pb.select if on_pose else pb.bone.select)]
 
 
 def _in_pose_mode(context: Context, obj: Object) -> None:
@@ -300,17 +293,24 @@ class _PairMixin(ActiveArmatureMixin):
     def poll(cls, context: Context) -> bool:
         if not super().poll(context):
             return False
-        if context.active_object.mode == 'EDIT':
+        obj = context.active_object
+        if obj.mode == 'EDIT':
             cls.poll_message_set("Leave Edit Mode first")
             return False
-        _pair, why = compare_pair(context.active_object)
+        pair, why = compare_pair(obj)
+        why = why or cls.unavailable(obj, pair)
         if why:
             cls.poll_message_set(why)
             return False
         return True
 
+    @classmethod
+    def unavailable(cls, obj: Object, pair: ComparePair) -> str:
+        """Why the operator cannot run on ``obj`` showing ``pair`` ("" when it can)."""
+        return ""
 
-class MPCM_OT_compare_ghost(ActiveArmatureMixin, Operator):
+
+class MPCM_OT_compare_ghost(_PairMixin, Operator):
     """Show or remove a ghost of the active armature playing the other action: the source beside the result"""
 
     bl_idname = "mpcm.compare_ghost"
@@ -319,19 +319,10 @@ class MPCM_OT_compare_ghost(ActiveArmatureMixin, Operator):
 
     @classmethod
     def poll(cls, context: Context) -> bool:
-        if not super().poll(context):
-            return False
         obj = context.active_object
-        if find_ghost(obj) is not None:
+        if obj is not None and obj.type == 'ARMATURE' and find_ghost(obj) is not None:
             return True  # removing needs no pair
-        if obj.mode == 'EDIT':
-            cls.poll_message_set("Leave Edit Mode first")
-            return False
-        _pair, why = compare_pair(obj)
-        if why:
-            cls.poll_message_set(why)
-            return False
-        return True
+        return super().poll(context)
 
     def execute(self, context: Context) -> set[str]:
         obj = context.active_object
@@ -357,23 +348,18 @@ class MPCM_OT_compare_paths(_PairMixin, Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
-    def poll(cls, context: Context) -> bool:
-        if not super().poll(context):
-            return False
-        obj = context.active_object
+    def unavailable(cls, obj: Object, pair: ComparePair) -> str:
         if find_ghost(obj) is None:
-            cls.poll_message_set("Show the ghost first")
-            return False
-        if obj.mode != 'POSE' or not selected_pose_bones(obj):
-            cls.poll_message_set("Select bones in Pose Mode first")
-            return False
-        return True
+            return "Show the ghost first"
+        if obj.mode != 'POSE' or not selected_pose_bones_of(obj):
+            return "Select bones in Pose Mode first"
+        return ""
 
     def execute(self, context: Context) -> set[str]:
         obj = context.active_object
         ghost = find_ghost(obj)
         pair, _why = compare_pair(obj)
-        names = [pb.name for pb in selected_pose_bones(obj)]
+        names = [pb.name for pb in selected_pose_bones_of(obj)]
         frames = _frames(pair.source, pair.result)
         calculate_paths(context, obj, names, frames)
         clear_paths(context, ghost)  # the ghost's paths may be stale copies of the armature's
@@ -456,15 +442,9 @@ class MPCM_OT_compare_push_nla(_PairMixin, Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
-    def poll(cls, context: Context) -> bool:
-        if not super().poll(context):
-            return False
-        pair, _why = compare_pair(context.active_object)
-        found = _nla_strip_of(context.active_object, pair.result)
-        if found is not None:
-            cls.poll_message_set(f"'{pair.result.name}' is already on NLA track '{found[0].name}'")
-            return False
-        return True
+    def unavailable(cls, obj: Object, pair: ComparePair) -> str:
+        found = _nla_strip_of(obj, pair.result)
+        return f"'{pair.result.name}' is already on NLA track '{found[0].name}'" if found is not None else ""
 
     def execute(self, context: Context) -> set[str]:
         obj = context.active_object

@@ -1,6 +1,7 @@
 """Poll mixins shared by the MPCM operators: one place says why an operator is unavailable."""
 
-from bpy.types import Context
+import bpy
+from bpy.types import Context, Object
 
 
 class ActiveArmatureMixin:
@@ -55,3 +56,12 @@ def active_pose_bone(context: Context):
         return None
     active = obj.data.bones.active
     return obj.pose.bones.get(active.name) if active is not None else None
+
+
+# Where bone selection lives: on the pose bone from Blender 5.0, on the bone in 4.5.
+SELECT_ON_POSE_BONE = "select" in bpy.types.PoseBone.bl_rna.properties
+
+
+def selected_pose_bones_of(obj: Object) -> list:
+    """Selected pose bones of ``obj`` (see ``SELECT_ON_POSE_BONE``)."""
+    return [pb for pb in obj.pose.bones if (pb.select if SELECT_ON_POSE_BONE else pb.bone.select)]
