@@ -555,13 +555,10 @@ def sample_speed(scene: bpy.types.Scene, first: int, count: int) -> list[float] 
     Frame ``first + t`` is output frame ``t`` of the baked action, so a key at a scene
     frame sets the speed where the baked action shows that frame.
     """
-    anim_data = scene.animation_data
-    action = anim_data.action if anim_data else None
-    if action is None or anim_data.action_slot is None:
-        return None
-    channelbag = anim_utils.action_get_channelbag_for_slot(action, anim_data.action_slot)
-    fcurve = channelbag.fcurves.find("mpcm.speed") if channelbag is not None else None
-    if fcurve is None or fcurve.mute:
+    from .properties import speed_fcurve
+
+    fcurve = speed_fcurve(scene)
+    if fcurve is None:
         return None
     values = _sample(fcurve, np.arange(first, first + count))
     return [float(v) for v in np.clip(values, 0.5, 2.0)]

@@ -292,6 +292,18 @@ def contact_frames_error(pose_bone: bpy.types.PoseBone) -> str:
 # Obstacles
 
 
+def speed_fcurve(scene: bpy.types.Scene) -> bpy.types.FCurve | None:
+    """The F-curve keying the scene's MPCM speed, if there is one that animates (not muted)."""
+    from bpy_extras import anim_utils
+
+    anim_data = scene.animation_data
+    if anim_data is None or anim_data.action is None or anim_data.action_slot is None:
+        return None
+    channelbag = anim_utils.action_get_channelbag_for_slot(anim_data.action, anim_data.action_slot)
+    fcurve = channelbag.fcurves.find("mpcm.speed") if channelbag is not None else None
+    return None if fcurve is None or fcurve.mute else fcurve
+
+
 def obstacle_collection(scene: bpy.types.Scene) -> Collection | None:
     """The scene's obstacle collection: the chosen one, else the one named ``MPCM Obstacles``."""
     chosen = scene.mpcm.obstacle_collection

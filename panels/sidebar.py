@@ -4,11 +4,10 @@ import math
 
 import bpy
 from bpy.types import Context, Panel, PropertyGroup, UIList, UILayout
-from bpy_extras import anim_utils
 
 from ..operators.bake import graph_summary, graph_words
 from ..operators.polls import active_pose_bone
-from ..properties import OBSTACLE_COLLECTION, contact_frames_error, obstacle_collection, obstacle_objects
+from ..properties import OBSTACLE_COLLECTION, contact_frames_error, obstacle_collection, obstacle_objects, speed_fcurve
 
 
 
@@ -110,15 +109,6 @@ class VIEW3D_PT_mpcm(_MPCMPanel, Panel):
         layout.operator("mpcm.bake", icon='ACTION')
 
 
-def _speed_keyframed(scene) -> bool:
-    """Whether the scene's MPCM speed has an F-curve (the bake then reads it per frame)."""
-    anim = scene.animation_data
-    if anim is None or anim.action is None or anim.action_slot is None:
-        return False
-    bag = anim_utils.action_get_channelbag_for_slot(anim.action, anim.action_slot)
-    return bag is not None and bag.fcurves.find("mpcm.speed") is not None
-
-
 class VIEW3D_PT_mpcm_extend(_MPCMPanel, Panel):
     """Unlimited motion from a little capture: a walk through the capture's motion graph."""
 
@@ -135,7 +125,7 @@ class VIEW3D_PT_mpcm_extend(_MPCMPanel, Panel):
         row = col.row()
         row.use_property_decorate = True  # the speed can be keyframed
         row.prop(settings, "speed")
-        if _speed_keyframed(context.scene):
+        if speed_fcurve(context.scene) is not None:
             col.label(text="Speed is keyframed: read at every baked frame", icon='KEYFRAME')
         col.prop(settings, "path_curve")
         sub = col.column()

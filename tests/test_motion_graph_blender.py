@@ -116,3 +116,17 @@ def test_extend_settings_are_registered(ext):
     assert obj.animation_data.action.name == "dataset-1_walk_normal_001"
     assert graph_words({"transitions": 26, "component_frames": 486, "longest_loop_frames": 155}) == \
         "26 transitions, largest component 486 frames, longest loop 155 frames"
+
+
+def test_a_muted_speed_curve_is_not_a_speed_curve_for_the_bake_or_the_panel(ext):
+    """The sidebar's "Speed is keyframed" and the bake read the same curve, muted or not."""
+    from mpcm import bridge, properties
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.mpcm.speed = 1.5
+    scene.keyframe_insert("mpcm.speed", frame=1)  # one key in a test set-up, not a bake
+    curve = properties.speed_fcurve(scene)
+    assert curve is not None and bridge.sample_speed(scene, 1, 3) == [1.5, 1.5, 1.5]
+    curve.mute = True
+    assert properties.speed_fcurve(scene) is None and bridge.sample_speed(scene, 1, 3) is None
