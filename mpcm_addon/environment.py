@@ -91,18 +91,13 @@ class FrameGeometry:
 
 
 def _capsules(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Capsule proxies: (bone, start point bone, end offset) for each parent->child link and tip."""
-    owner, start, end = [], [], []
-    for child, parent in enumerate(skeleton.parents):
-        if parent >= 0 and np.linalg.norm(skeleton.rest_offset[child]) > 1e-9:
-            owner.append(parent)
-            start.append(parent)
-            end.append(("head", child))
-    for bone in np.flatnonzero(~np.isnan(skeleton.tips[:, 0])):
-        owner.append(int(bone))
-        start.append(int(bone))
-        end.append(("tip", int(bone)))
-    return np.array(owner, dtype=np.int64), np.array(start, dtype=np.int64), end
+    """Capsule proxies, each from its owner bone's head: ``(owner, end bone, end is a tip)``,
+    one for each parent->child link (ending at the child's head) and one for each tip."""
+    links = np.flatnonzero((skeleton.parents >= 0) & (np.linalg.norm(skeleton.rest_offset, axis=1) > 1e-9))
+    tipped = np.flatnonzero(~np.isnan(skeleton.tips[:, 0]))
+    owner = np.concatenate((skeleton.parents[links], tipped)).astype(np.int64)
+    end = np.concatenate((links, tipped)).astype(np.int64)
+    return owner, end, np.arange(len(owner)) >= len(links)
 
 
 class Environment:
@@ -169,13 +164,10 @@ class Environment:
         self.chain_masks = np.array([self._chain_mask(int(b)) for b in self.contacts.bones]).reshape(-1, n)
 
         # Capsule proxies.
-        self.cap_owner, self.cap_start, ends = _capsules(skeleton)
-        self.cap_end_bone = np.array([b for _, b in ends], dtype=np.int64)
-        self.cap_end_is_tip = np.array([k == "tip" for k, _ in ends])
-        self.cap_tip = np.nan_to_num(skeleton.tips[self.cap_end_bone])
+        self.cap_owner, self.cap_end_bone, end_is_tip = _capsules(skeleton)
         # End points as homogeneous points in the end bone's frame: (tip, 1), or the head (0, 1).
-        self._cap_end_h = np.concatenate((np.where(self.cap_end_is_tip[:, None], self.cap_tip, 0.0),
-                                          np.ones((len(self.cap_tip), 1))), axis=1)[:, :, None]
+        self._cap_end_h = np.concatenate((np.where(end_is_tip[:, None], skeleton.tips[self.cap_end_bone], 0.0),
+                                          np.ones((len(end_is_tip), 1))), axis=1)[:, :, None]
         radii = np.full(len(self.cap_owner), CAPSULE_RADIUS * self.size)
         for name, value in settings.capsule_radii.items():
             radii[self.cap_owner == bone(name, "a capsule radius")] = value
@@ -219,7 +211,7 @@ class Environment:
     def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""
         end = (world[..., self.cap_end_bone, :3, :] @ self._cap_end_h)[..., 0]
-        return world[..., self.cap_start, :, :][..., :3, 3], end  # (two steps: mixed indices would reorder axes)
+        return world[..., self.cap_owner, :, :][..., :3, 3], end  # (two steps: mixed indices would reorder axes)
 
     def capsule_depths(self, world: np.ndarray) -> np.ndarray:
         """Penetration depth ``(F, C)`` of every capsule in every frame of ``world``."""
