@@ -27,6 +27,7 @@ the return, so the feet stay put), so drift from planted feet stays bounded over
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,14 +81,22 @@ class FrameGeometry:
     Filled in by :meth:`Environment.target`; the empty defaults are shared, never written.
     """
 
-    __slots__ = ("jac", "kinds", "normals", "depths", "falloff", "plants", "hits")
+    __slots__ = ("jac", "pushed", "normals", "depths", "falloff", "plants", "hits")
 
     def __init__(self) -> None:
         self.jac = _EMPTY_JAC  # (k, 3, n) Jacobian of the force points
-        self.kinds: list[tuple[str, int]] = []  # ("push" | "collide" | "plant", index) per point
+        self.pushed: list[int] = []  # the push of each push row
         self.normals, self.depths = _EMPTY3, _EMPTY  # per colliding point
         self.falloff = _EMPTY3  # (k, n) Jacobian-transpose weights of the points
         self.plants = self.hits = 0  # rows: plants first, then collisions, then pushes
+
+    @property
+    def rows(self) -> int:
+        return self.plants + self.hits + len(self.pushed)
+
+    def push_rows(self) -> Iterator[tuple[int, int]]:
+        """``(row, push index)`` of every push row."""
+        return zip(range(self.plants + self.hits, self.rows), self.pushed)
 
 
 def _capsules(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -349,7 +358,7 @@ class Environment:
             jac = kin.jacobian(pts, bones, axes, pivots)
             falloff = kin.falloff(bones, self.jac_mult)
         if rows_pts:
-            rows = sum(len(r) for r in rows_pts)
+            rows = len(plant_idx) + len(hit)
             masks = np.concatenate(rows_mask)
             d = (falloff[:rows] * masks).max(axis=0)
             delta += self._ik_step(jac[:rows], falloff[:rows], np.concatenate(rows_err), masks, d)
@@ -388,15 +397,11 @@ class Environment:
             # perturbation adds. Reacting to the depth the correction already removed
             # would count it twice, and the unwanted half throws the whole body (root
             # translation included) off the capture.
-            first = sum(len(r) for r in rows_pts[:-1])  # the collision rows come last
-            moved = jac[first:first + len(hit)] @ (self.offset - before)
+            moved = jac[len(plant_idx):len(plant_idx) + len(hit)] @ (self.offset - before)
             geometry.depths = geometry.depths - np.einsum("ki,ki->k", geometry.normals, moved)
         if len(pts):
             geometry.jac, geometry.falloff = jac, falloff
-            geometry.plants, geometry.hits = len(plant_idx), len(hit)
-            geometry.kinds = ([("plant", k) for k in range(len(plant_idx))]
-                              + [("collide", k) for k in range(len(hit))]
-                              + [("push", i) for i in pushed])
+            geometry.plants, geometry.hits, geometry.pushed = len(plant_idx), len(hit), pushed
         starting = self.geometry is None  # the first frame after a (re)start: the correction is where it starts
         self.geometry = geometry
         corrected = obs.copy()
@@ -418,21 +423,21 @@ class Environment:
         late, and the obstacle pushes back on what would still be inside it.
         """
         g = self.geometry
-        if g is None or not g.kinds:
+        if g is None or not g.rows:
             return [None for _ in perturbations]
         # The rows come in order: planted points, colliding capsules, pushed bones.
         plant, collide = slice(0, g.plants), slice(g.plants, g.plants + g.hits)
-        push = slice(g.plants + g.hits, len(g.kinds))
-        quiet = len(g.kinds) == g.plants
+        push = slice(g.plants + g.hits, g.rows)
+        quiet = g.rows == g.plants
         if quiet and not any(p.any() for p in perturbations):
             return [None for _ in perturbations]  # planted feet and nothing moving them
         m = self.mean_weight
         k_col, k_fs = m * (2 * np.pi * COLLISION_HZ) ** 2, m * (2 * np.pi * FOOTSKATE_HZ) ** 2
         c_fs = 2.0 * m * 2 * np.pi * FOOTSKATE_HZ
-        pushing = push.stop > push.start
+        pushing = bool(g.pushed)
         if pushing:
             push_force = np.array([self.pushes[i].force if self.pushes[i].active(t) else np.zeros(3)
-                                   for _, i in g.kinds[push]]).reshape(-1, 3)
+                                   for i in g.pushed]).reshape(-1, 3)
         out = []
         for j, pert in enumerate(perturbations):
             moved = g.jac @ pert[0]  # (k, 3) displacement of each point by the perturbation
@@ -471,9 +476,7 @@ class Environment:
         if g is None:
             return rate
         thr = self.settings.recovery_threshold * self.size
-        for row, (kind, k) in enumerate(g.kinds):
-            if kind != "push":
-                continue
+        for row, k in g.push_rows():
             push = self.pushes[k]
             if push.recovered_at is not None:
                 continue
@@ -493,9 +496,9 @@ class Environment:
         if g is None:
             return
         thr = self.settings.recovery_threshold * self.size
-        for row, (kind, k) in enumerate(g.kinds):
-            push = self.pushes[k] if kind == "push" else None
-            if push is None or push.active(t) or push.baseline_recovered_at is not None:
+        for row, k in g.push_rows():
+            push = self.pushes[k]
+            if push.active(t) or push.baseline_recovered_at is not None:
                 continue
             if np.linalg.norm(g.jac[row] @ perturbation[0]) < thr or t - push.start > self.max_frames_waited:
                 push.baseline_recovered_at = t
