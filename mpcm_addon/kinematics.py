@@ -43,7 +43,6 @@ class PoseKinematics:
         sk, lay = self.skeleton, self.layout
         rb, lb = lay.rot_bones, lay.loc_bones
         count = sk.bone_count
-        self._rest_rot = sk.rest_rotation
         local_rot = np.matmul(sk.rest_rotation, quat_to_matrix(self.quats))
         self._pre = np.matmul(sk.rest_rotation[rb], quat_to_matrix(lay.ref_quat))  # rest @ ref
         base = np.zeros((count, 4, 4))
@@ -85,7 +84,6 @@ class PoseKinematics:
         self._rest_rot_lb = sk.rest_rotation[lb]
         self._rest_off_lb = sk.rest_offset[lb]
         self._nan_pivots = np.full((3 * len(lb), 3), np.nan)
-        self._is_loc = np.arange(lay.size) >= self.split
         self._anc_dof = np.ascontiguousarray(self.ancestor[self.dof_bone])  # (n, B): DOF moves bone
         # Falloff weights per bone, before overrides: row c is the weight of each DOF for a force on c.
         da = self.depth[self.dof_bone][None, :] + 1.0
@@ -174,14 +172,9 @@ class PoseKinematics:
         tips = (world[self._tip_bones, up, :] * self._tip_h).sum(axis=1)  # row up of (tip, 1)
         return float(min(world[:, up, 3].min(), tips.min(initial=np.inf)))
 
-    def points(self, world: np.ndarray) -> np.ndarray:
-        """Heads of all bones then tips of tipped bones, ``(P, 3)`` (the metrics' points)."""
-        tips = world[self.has_tip, :3, 3] + np.einsum("bij,bj->bi", world[self.has_tip, :3, :3],
-                                                      self.skeleton.tips[self.has_tip])
-        return np.concatenate((world[:, :3, 3], tips))
-
     def points_many(self, world: np.ndarray) -> np.ndarray:
-        """:meth:`points` for world transforms of many frames ``(F, B, 4, 4)`` -> ``(F, P, 3)``."""
+        """Heads of all bones then tips of tipped bones ``(F, P, 3)`` (the metrics' points,
+        as :meth:`Skeleton.points`) for world transforms of many frames ``(F, B, 4, 4)``."""
         tipped = world[:, self.has_tip]
         tips = tipped[..., :3, 3] + np.einsum("fbij,bj->fbi", tipped[..., :3, :3], self.skeleton.tips[self.has_tip])
         return np.concatenate((world[..., :3, 3], tips), axis=1)
