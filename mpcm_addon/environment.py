@@ -148,12 +148,12 @@ class Environment:
         roots = [i for i, b in enumerate(layout.loc_bones) if skeleton.parents[b] < 0]
         if roots:
             r = roots[0]
-            self.root_cols = 3 * len(layout.rot_bones) + 3 * r + np.arange(3)
-            self._root = slice(int(self.root_cols[0]), int(self.root_cols[0]) + 3)  # the same, as a slice
+            first = 3 * len(layout.rot_bones) + 3 * r
+            self._root = slice(first, first + 3)
             self.root_frame = skeleton.rest_rotation[layout.loc_bones[r]]  # world = frame @ loc
             self.root_up = self.root_frame[self.up]  # root DOF change that lifts by one unit
         else:
-            self.root_cols, self.root_frame, self._root = None, None, None
+            self.root_frame, self._root = None, None
 
         # Contacts and ground, from the capture.
         need_contacts = settings.footskate or settings.ground == "auto"
@@ -282,7 +282,7 @@ class Environment:
         delta = np.zeros_like(pos)
 
         # Ground: lift the root so the lowest point is on the floor; release slowly.
-        if self.ground is not None and self.root_cols is not None:
+        if self.ground is not None and self._root is not None:
             lowest = kin.lowest(world, up) - self.lift
             needed = max(0.0, self.ground - lowest)
             lift = max(needed, self.lift * self.release)
@@ -293,7 +293,7 @@ class Environment:
         # returns to the capture's path; planted legs absorb the return (below), so feet
         # stay put while the body drifts back, and the drift stays bounded over a walk.
         back = np.zeros(3)
-        if self.root_cols is not None:
+        if self._root is not None:
             back = self.root_frame @ self.offset[self._root]
             back[up] = 0.0
             back *= -(1.0 - self.root_release)
@@ -313,7 +313,7 @@ class Environment:
             plant_idx = np.flatnonzero(planted)
             if len(plant_idx):
                 cp, drift = self._planted_points(world, plant_idx)
-                if self.root_cols is not None:
+                if self._root is not None:
                     # The body follows its planted feet: exact for one planted foot.
                     mean = drift.sum(axis=0) / len(drift)  # drift.mean(axis=0), without its overhead
                     delta[self._root] += self.root_frame.T @ mean
@@ -366,7 +366,7 @@ class Environment:
 
         # Corrections nobody needs any more fade out (root translation: see its return above).
         fade = ~active_dofs
-        if self.root_cols is not None:
+        if self._root is not None:
             fade[self._root] = False
         # Something still let go of (a few thousandths of a radian or length unit) may sink back.
         released = self.obstacles is not None and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
