@@ -73,6 +73,8 @@ class PushState:
 
 
 _EMPTY, _EMPTY3, _EMPTY_JAC = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 0))
+_NONE = np.zeros(0, dtype=np.int64)  # no indices
+_NO_HITS = (_NONE, _EMPTY3, _EMPTY, _EMPTY3)  # what Environment._collisions finds when nothing penetrates
 
 
 class FrameGeometry:
@@ -238,7 +240,7 @@ class Environment:
         # Only capsules whose box meets the obstacles' box are queried.
         near = np.flatnonzero(((np.minimum(a, b) <= self._near_hi) & (np.maximum(a, b) >= self._near_lo)).all(axis=1))
         if not len(near):
-            return np.zeros(0, dtype=np.int64), _EMPTY3, _EMPTY, _EMPTY3
+            return _NO_HITS
         depth, normal, point = self.obstacles.capsule_contacts(a[near], b[near], self.cap_radius[near])
         keep = depth > 1e-4 * self.size
         return near[keep], normal[keep], depth[keep], point[keep]
@@ -302,7 +304,7 @@ class Environment:
         rows_pts, rows_bones, rows_err, rows_mask = [], [], [], []
         geometry = FrameGeometry()
         # Footskate: planted contacts keep their point where the contact began.
-        plant_idx = np.zeros(0, dtype=np.int64)
+        plant_idx = _NONE
         if self.settings.footskate and self.contacts.count:
             frame = min(max(int(round(xi)), 0), len(self.contacts.planted) - 1)
             planted = self.contacts.planted[frame]
@@ -325,7 +327,7 @@ class Environment:
 
         # Obstacles: push penetrating capsules out along the contact normal.
         margin = 1e-3 * size  # aim just outside so the residual lands under tolerance
-        hit = np.zeros(0, dtype=np.int64)
+        hit = _NONE
         if self.obstacles is not None:
             hit, normal, depth, point = self._collisions(world)
             if len(hit):
@@ -351,7 +353,7 @@ class Environment:
         elif rows_pts_all:  # one kind of row: no copy
             pts, bones = rows_pts_all[0], rows_bones_all[0]
         else:
-            pts, bones = _EMPTY3, np.zeros(0, np.int64)
+            pts, bones = _EMPTY3, _NONE
         active_dofs = np.zeros(len(pos), dtype=bool)
         if len(pts):
             axes, pivots = kin.directions(world)
@@ -379,8 +381,7 @@ class Environment:
         # pose, holding the planted points, finish both within the frame.
         for _ in range(COLLISION_PASSES - 1) if len(hit) or len(plant_idx) or released else ():
             pose = kin.frame(obs[0] + self.offset, directions=False)[0]
-            extra, normal2, depth2, point2 = (self._collisions(pose) if self.obstacles is not None
-                                              else (np.zeros(0, np.int64), _EMPTY3, _EMPTY, _EMPTY3))
+            extra, normal2, depth2, point2 = self._collisions(pose) if self.obstacles is not None else _NO_HITS
             p_pts, p_err = (self._planted_points(pose, plant_idx) if len(plant_idx) else (_EMPTY3, _EMPTY3))
             if not len(extra) and (not len(p_err) or np.abs(p_err).max() < PLANT_TOLERANCE * size):
                 break
