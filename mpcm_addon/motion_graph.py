@@ -36,7 +36,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
 
 from .rotations import matrix_to_quat
-from .skeleton import Motion, Skeleton
+from .skeleton import FK_CHUNK, Motion, Skeleton
 
 WINDOW_SECONDS = 0.1  # the window of frames compared for a transition
 VELOCITY_SECONDS = 0.1  # a velocity counts like the distance it covers in this time
@@ -188,6 +188,12 @@ class MotionGraph:
         }
 
 
+def _world(skeleton: Skeleton, motion: Motion) -> np.ndarray:
+    """World transforms ``(F, B, 4, 4)`` of every frame, in chunks bounding the memory."""
+    return np.concatenate([skeleton.world_transforms(motion.quats[s:s + FK_CHUNK], motion.locs[s:s + FK_CHUNK])
+                           for s in range(0, motion.frame_count, FK_CHUNK)])
+
+
 def _concatenate(motions: list[Motion]) -> tuple[Motion, np.ndarray]:
     fps = motions[0].fps
     if any(abs(m.fps - fps) > 1e-6 * fps for m in motions):
@@ -219,8 +225,7 @@ def build(
     window = max(2, int(round(WINDOW_SECONDS * fps)))
     if np.diff(starts).max() < window + 2:
         raise MotionGraphError(f"a motion graph needs a clip of at least {window + 2} frames")
-    world = np.concatenate([skeleton.world_transforms(motion.quats[s:s + 2048], motion.locs[s:s + 2048])
-                            for s in range(0, frames, 2048)])
+    world = _world(skeleton, motion)
     root = travelling_root(skeleton, world, loc_bones)
     clip = np.searchsorted(starts, np.arange(frames), side="right") - 1
     last_of_clip = np.zeros(frames, dtype=bool)
@@ -238,10 +243,12 @@ def build(
     step[last_of_clip], turn[last_of_clip] = 0.0, 0.0
 
     # Features: subtree points and velocities in the ground frame, in body sizes.
-    has_tip = ~np.isnan(skeleton.tips[:, 0])
+    # Heads, then tips, of the bones at and below the root (Skeleton.points' order), from the FK above.
     inside = skeleton.ancestor[root]  # root and every bone below it
-    keep = np.concatenate((inside, inside[has_tip]))
-    pts = skeleton.points(motion.quats, motion.locs)[:, keep]  # (F, Q, 3)
+    tipped = inside & ~np.isnan(skeleton.tips[:, 0])
+    ends = world[:, tipped]
+    tips = ends[..., :3, 3] + np.matmul(ends[..., :3, :3], skeleton.tips[tipped, :, None])[..., 0]
+    pts = np.concatenate((world[:, inside][..., :3, 3], tips), axis=1)  # (F, Q, 3)
     vel = (pts[nxt] - pts) * (fps * VELOCITY_SECONDS)
     prev = np.flatnonzero(last_of_clip & (np.arange(frames) > 0))
     vel[prev] = vel[prev - 1]
@@ -273,11 +280,11 @@ def build(
         dist += sq[:, None] + sq[None, :] - 2.0 * (x @ x.T)
     cost = np.sqrt(np.maximum(dist, 0.0) / (len(offsets) * points))
     # Row = window after the transition's source (i + 1), column = its target j.
-    ca, cb = clip[cand], clip[cand]
-    valid = (cand[:, None] > starts[ca][:, None]) & np.ones(len(cand), dtype=bool)[None, :]
+    # Valid: the source window follows a frame of its clip, and the jump skips at least min_jump of it.
+    ca = clip[cand]
     min_jump = max(window, int(round(MIN_JUMP_SECONDS * fps)))
-    same = ca[:, None] == cb[None, :]
-    valid &= ~(same & (np.abs(cand[:, None] - cand[None, :]) < min_jump))
+    same = ca[:, None] == ca[None, :]
+    valid = (cand > starts[ca])[:, None] & ~(same & (np.abs(cand[:, None] - cand[None, :]) < min_jump))
     cost[~valid] = np.inf
     del dist
     radius = max(1, window // stride)
@@ -489,8 +496,7 @@ def _render(graph: MotionGraph, frames: np.ndarray, heading: np.ndarray, ground:
 
 def heading_rate(graph: MotionGraph, motion: Motion) -> float:
     """Mean turning of ``motion``'s travelling root, degrees per second (least squares)."""
-    world = np.concatenate([graph.skeleton.world_transforms(motion.quats[s:s + 2048], motion.locs[s:s + 2048])
-                            [:, graph.root] for s in range(0, motion.frame_count, 2048)])
-    h = headings(world[:, :3, :3], graph.skeleton.up_axis, graph.heading_axis)
+    rot = _world(graph.skeleton, motion)[:, graph.root, :3, :3]
+    h = headings(rot, graph.skeleton.up_axis, graph.heading_axis)
     t = np.arange(len(h)) / motion.fps
     return float(np.degrees(np.polyfit(t, h, 1)[0])) if len(h) > 1 else 0.0
