@@ -482,13 +482,10 @@ class Environment:
             if push.recovered_at is not None:
                 continue
             err = float(np.linalg.norm(g.jac[row] @ perturbation[0]))
-            if push.active(t):
+            if not push.active(t) and (err < thr or t - push.start > self.max_frames_waited):
+                push.recovered_at = t  # back after its end (or waited long enough)
+            else:
                 rate = min(rate, float(np.clip((2.0 * thr - err) / thr, 0.0, 1.0)))
-            elif push.recovered_at is None:
-                if err < thr or t - push.start > self.max_frames_waited:
-                    push.recovered_at = t
-                else:
-                    rate = min(rate, float(np.clip((2.0 * thr - err) / thr, 0.0, 1.0)))
         return rate
 
     def watch_baseline(self, t: int, perturbation: np.ndarray) -> None:
