@@ -721,6 +721,7 @@ class MeshObstacle:
         # tolerance: within it of the radius and of the capsule's least grid value.
         e = self.grid_tolerance
         cand = val < (rad + e)[:, None]
+        flat = np.zeros(0, dtype=np.intp)  # the samples evaluated exactly
         if cand.any():
             cand &= val <= np.minimum.reduce(val, axis=1)[:, None] + e
             flat = np.flatnonzero(cand)
@@ -734,9 +735,7 @@ class MeshObstacle:
                 keep = ~out | (np.einsum("ij,ij->i", o, o) < (rad[flat // s] + e) ** 2)
                 flat, pc = flat[keep], pc[keep]
                 uf = np.minimum(np.maximum(uf[keep], 0.0), self._umax)
-                if len(flat) == 0:
-                    jj = np.argmin(val, axis=1) + offs
-                    return np.zeros(c), np.zeros((c, 3)), u[jj] * self.cell + self._origin
+        if len(flat):
             sd, nr = self._exact_chunked(pc, uf)
             # Exact values where evaluated, elsewhere the grid value far above them: one
             # argmin picks a capsule's deepest exact sample, else its least grid value.
