@@ -10,6 +10,7 @@ never contacts.
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,7 +41,7 @@ class Contacts:
         return len(self.bones)
 
 
-def contact_bones(skeleton: Skeleton, names: list[str] | None, excluded: list[str] = ()) -> list[int]:
+def contact_bones(skeleton: Skeleton, names: list[str] | None, excluded: Iterable[str] = ()) -> list[int]:
     """Bones used as contacts: ``names`` if given, else bones named like feet and toes."""
     if names is not None:
         unknown = [n for n in names if n not in skeleton.names]
@@ -49,7 +50,8 @@ def contact_bones(skeleton: Skeleton, names: list[str] | None, excluded: list[st
         chosen = [skeleton.index(n) for n in names]
     else:
         chosen = [i for i, n in enumerate(skeleton.names) if CONTACT_NAMES.search(n)]
-    return [b for b in chosen if skeleton.names[b] not in set(excluded)]
+    excluded = set(excluded)  # once, not per bone
+    return [b for b in chosen if skeleton.names[b] not in excluded]
 
 
 def contact_points(skeleton: Skeleton, bones: list[int]) -> np.ndarray:

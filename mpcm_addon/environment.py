@@ -159,8 +159,7 @@ class Environment:
 
         # Contacts and ground, from the capture.
         need_contacts = settings.footskate or settings.ground == "auto"
-        excluded = list(settings.excluded_contacts)
-        bones = contact_bones(skeleton, settings.contacts, excluded) if need_contacts else []
+        bones = contact_bones(skeleton, settings.contacts, settings.excluded_contacts) if need_contacts else []
         world_ref = self._capture_world(motion) if (bones or settings.ground == "auto") else None
         self.contacts = detect(skeleton, world_ref, bones, motion.fps, settings.contact_ranges) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
