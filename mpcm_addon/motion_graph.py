@@ -62,17 +62,17 @@ def travelling_root(skeleton: Skeleton, world: np.ndarray, loc_bones) -> int:
     the root. For a CMU clip that is ``Hips`` (the BVH root); for Bandai's, whose
     ``joint_Root`` stays at the origin, it is ``Hips`` too.
     """
-    loc_bones = [int(b) for b in np.asarray(loc_bones).reshape(-1)]
-    if not loc_bones:
+    loc_bones = np.asarray(loc_bones, dtype=np.int64).reshape(-1)
+    if not len(loc_bones):
         raise MotionGraphError("a motion graph needs a bone with animated location (the body's travel)")
     up = skeleton.up_axis
     flat = [a for a in range(3) if a != up]
     pos = world[:, :, :3, 3][..., flat]
     travel = np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum(axis=0)  # (B,)
-    own = np.array([travel[b] - (travel[skeleton.parents[b]] if skeleton.parents[b] >= 0 else 0.0)
-                    for b in loc_bones])
+    parents = skeleton.parents[loc_bones]
+    own = travel[loc_bones] - np.where(parents >= 0, travel[np.maximum(parents, 0)], 0.0)
     best = own.max()
-    return loc_bones[int(np.flatnonzero(own >= best - 1e-9 * max(best, 1.0))[0])]
+    return int(loc_bones[np.flatnonzero(own >= best - 1e-9 * max(best, 1.0))[0]])
 
 
 def _plane(up: int) -> tuple[int, int]:
