@@ -27,6 +27,7 @@ the return, so the feet stay put), so drift from planted feet stays bounded over
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,6 +73,8 @@ class PushState:
 
 
 _EMPTY, _EMPTY3, _EMPTY_JAC = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 0))
+_NONE = np.zeros(0, dtype=np.int64)  # no indices
+_NO_HITS = (_NONE, _EMPTY3, _EMPTY, _EMPTY3)  # what Environment._collisions finds when nothing penetrates
 
 
 class FrameGeometry:
@@ -80,29 +83,32 @@ class FrameGeometry:
     Filled in by :meth:`Environment.target`; the empty defaults are shared, never written.
     """
 
-    __slots__ = ("jac", "kinds", "normals", "depths", "falloff", "plants", "hits")
+    __slots__ = ("jac", "pushed", "normals", "depths", "falloff", "plants", "hits")
 
     def __init__(self) -> None:
         self.jac = _EMPTY_JAC  # (k, 3, n) Jacobian of the force points
-        self.kinds: list[tuple[str, int]] = []  # ("push" | "collide" | "plant", index) per point
+        self.pushed: list[int] = []  # the push of each push row
         self.normals, self.depths = _EMPTY3, _EMPTY  # per colliding point
         self.falloff = _EMPTY3  # (k, n) Jacobian-transpose weights of the points
         self.plants = self.hits = 0  # rows: plants first, then collisions, then pushes
 
+    @property
+    def rows(self) -> int:
+        return self.plants + self.hits + len(self.pushed)
+
+    def push_rows(self) -> Iterator[tuple[int, int]]:
+        """``(row, push index)`` of every push row."""
+        return zip(range(self.plants + self.hits, self.rows), self.pushed)
+
 
 def _capsules(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Capsule proxies: (bone, start point bone, end offset) for each parent->child link and tip."""
-    owner, start, end = [], [], []
-    for child, parent in enumerate(skeleton.parents):
-        if parent >= 0 and np.linalg.norm(skeleton.rest_offset[child]) > 1e-9:
-            owner.append(parent)
-            start.append(parent)
-            end.append(("head", child))
-    for bone in np.flatnonzero(~np.isnan(skeleton.tips[:, 0])):
-        owner.append(int(bone))
-        start.append(int(bone))
-        end.append(("tip", int(bone)))
-    return np.array(owner, dtype=np.int64), np.array(start, dtype=np.int64), end
+    """Capsule proxies, each from its owner bone's head: ``(owner, end bone, end is a tip)``,
+    one for each parent->child link (ending at the child's head) and one for each tip."""
+    links = np.flatnonzero((skeleton.parents >= 0) & (np.linalg.norm(skeleton.rest_offset, axis=1) > 1e-9))
+    tipped = np.flatnonzero(~np.isnan(skeleton.tips[:, 0]))
+    owner = np.concatenate((skeleton.parents[links], tipped)).astype(np.int64)
+    end = np.concatenate((links, tipped)).astype(np.int64)
+    return owner, end, np.arange(len(owner)) >= len(links)
 
 
 class Environment:
@@ -144,17 +150,16 @@ class Environment:
         roots = [i for i, b in enumerate(layout.loc_bones) if skeleton.parents[b] < 0]
         if roots:
             r = roots[0]
-            self.root_cols = 3 * len(layout.rot_bones) + 3 * r + np.arange(3)
-            self._root = slice(int(self.root_cols[0]), int(self.root_cols[0]) + 3)  # the same, as a slice
+            first = 3 * len(layout.rot_bones) + 3 * r
+            self._root = slice(first, first + 3)
             self.root_frame = skeleton.rest_rotation[layout.loc_bones[r]]  # world = frame @ loc
             self.root_up = self.root_frame[self.up]  # root DOF change that lifts by one unit
         else:
-            self.root_cols, self.root_frame, self._root = None, None, None
+            self.root_frame, self._root = None, None
 
         # Contacts and ground, from the capture.
         need_contacts = settings.footskate or settings.ground == "auto"
-        excluded = list(settings.excluded_contacts)
-        bones = contact_bones(skeleton, settings.contacts, excluded) if need_contacts else []
+        bones = contact_bones(skeleton, settings.contacts, settings.excluded_contacts) if need_contacts else []
         world_ref = self._capture_world(motion) if (bones or settings.ground == "auto") else None
         self.contacts = detect(skeleton, world_ref, bones, motion.fps, settings.contact_ranges) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
@@ -169,13 +174,10 @@ class Environment:
         self.chain_masks = np.array([self._chain_mask(int(b)) for b in self.contacts.bones]).reshape(-1, n)
 
         # Capsule proxies.
-        self.cap_owner, self.cap_start, ends = _capsules(skeleton)
-        self.cap_end_bone = np.array([b for _, b in ends], dtype=np.int64)
-        self.cap_end_is_tip = np.array([k == "tip" for k, _ in ends])
-        self.cap_tip = np.nan_to_num(skeleton.tips[self.cap_end_bone])
+        self.cap_owner, self.cap_end_bone, end_is_tip = _capsules(skeleton)
         # End points as homogeneous points in the end bone's frame: (tip, 1), or the head (0, 1).
-        self._cap_end_h = np.concatenate((np.where(self.cap_end_is_tip[:, None], self.cap_tip, 0.0),
-                                          np.ones((len(self.cap_tip), 1))), axis=1)[:, :, None]
+        self._cap_end_h = np.concatenate((np.where(end_is_tip[:, None], skeleton.tips[self.cap_end_bone], 0.0),
+                                          np.ones((len(end_is_tip), 1))), axis=1)[:, :, None]
         radii = np.full(len(self.cap_owner), CAPSULE_RADIUS * self.size)
         for name, value in settings.capsule_radii.items():
             radii[self.cap_owner == bone(name, "a capsule radius")] = value
@@ -219,7 +221,7 @@ class Environment:
     def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""
         end = (world[..., self.cap_end_bone, :3, :] @ self._cap_end_h)[..., 0]
-        return world[..., self.cap_start, :, :][..., :3, 3], end  # (two steps: mixed indices would reorder axes)
+        return world[..., self.cap_owner, :, :][..., :3, 3], end  # (two steps: mixed indices would reorder axes)
 
     def capsule_depths(self, world: np.ndarray) -> np.ndarray:
         """Penetration depth ``(F, C)`` of every capsule in every frame of ``world``."""
@@ -237,7 +239,7 @@ class Environment:
         # Only capsules whose box meets the obstacles' box are queried.
         near = np.flatnonzero(((np.minimum(a, b) <= self._near_hi) & (np.maximum(a, b) >= self._near_lo)).all(axis=1))
         if not len(near):
-            return np.zeros(0, dtype=np.int64), _EMPTY3, _EMPTY, _EMPTY3
+            return _NO_HITS
         depth, normal, point = self.obstacles.capsule_contacts(a[near], b[near], self.cap_radius[near])
         keep = depth > 1e-4 * self.size
         return near[keep], normal[keep], depth[keep], point[keep]
@@ -281,7 +283,7 @@ class Environment:
         delta = np.zeros_like(pos)
 
         # Ground: lift the root so the lowest point is on the floor; release slowly.
-        if self.ground is not None and self.root_cols is not None:
+        if self.ground is not None and self._root is not None:
             lowest = kin.lowest(world, up) - self.lift
             needed = max(0.0, self.ground - lowest)
             lift = max(needed, self.lift * self.release)
@@ -292,7 +294,7 @@ class Environment:
         # returns to the capture's path; planted legs absorb the return (below), so feet
         # stay put while the body drifts back, and the drift stays bounded over a walk.
         back = np.zeros(3)
-        if self.root_cols is not None:
+        if self._root is not None:
             back = self.root_frame @ self.offset[self._root]
             back[up] = 0.0
             back *= -(1.0 - self.root_release)
@@ -301,7 +303,7 @@ class Environment:
         rows_pts, rows_bones, rows_err, rows_mask = [], [], [], []
         geometry = FrameGeometry()
         # Footskate: planted contacts keep their point where the contact began.
-        plant_idx = np.zeros(0, dtype=np.int64)
+        plant_idx = _NONE
         if self.settings.footskate and self.contacts.count:
             frame = min(max(int(round(xi)), 0), len(self.contacts.planted) - 1)
             planted = self.contacts.planted[frame]
@@ -312,7 +314,7 @@ class Environment:
             plant_idx = np.flatnonzero(planted)
             if len(plant_idx):
                 cp, drift = self._planted_points(world, plant_idx)
-                if self.root_cols is not None:
+                if self._root is not None:
                     # The body follows its planted feet: exact for one planted foot.
                     mean = drift.sum(axis=0) / len(drift)  # drift.mean(axis=0), without its overhead
                     delta[self._root] += self.root_frame.T @ mean
@@ -324,7 +326,7 @@ class Environment:
 
         # Obstacles: push penetrating capsules out along the contact normal.
         margin = 1e-3 * size  # aim just outside so the residual lands under tolerance
-        hit = np.zeros(0, dtype=np.int64)
+        hit = _NONE
         if self.obstacles is not None:
             hit, normal, depth, point = self._collisions(world)
             if len(hit):
@@ -350,14 +352,14 @@ class Environment:
         elif rows_pts_all:  # one kind of row: no copy
             pts, bones = rows_pts_all[0], rows_bones_all[0]
         else:
-            pts, bones = _EMPTY3, np.zeros(0, np.int64)
+            pts, bones = _EMPTY3, _NONE
         active_dofs = np.zeros(len(pos), dtype=bool)
         if len(pts):
             axes, pivots = kin.directions(world)
             jac = kin.jacobian(pts, bones, axes, pivots)
             falloff = kin.falloff(bones, self.jac_mult)
         if rows_pts:
-            rows = sum(len(r) for r in rows_pts)
+            rows = len(plant_idx) + len(hit)
             masks = np.concatenate(rows_mask)
             d = (falloff[:rows] * masks).max(axis=0)
             delta += self._ik_step(jac[:rows], falloff[:rows], np.concatenate(rows_err), masks, d)
@@ -365,7 +367,7 @@ class Environment:
 
         # Corrections nobody needs any more fade out (root translation: see its return above).
         fade = ~active_dofs
-        if self.root_cols is not None:
+        if self._root is not None:
             fade[self._root] = False
         # Something still let go of (a few thousandths of a radian or length unit) may sink back.
         released = self.obstacles is not None and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
@@ -378,8 +380,7 @@ class Environment:
         # pose, holding the planted points, finish both within the frame.
         for _ in range(COLLISION_PASSES - 1) if len(hit) or len(plant_idx) or released else ():
             pose = kin.frame(obs[0] + self.offset, directions=False)[0]
-            extra, normal2, depth2, point2 = (self._collisions(pose) if self.obstacles is not None
-                                              else (np.zeros(0, np.int64), _EMPTY3, _EMPTY, _EMPTY3))
+            extra, normal2, depth2, point2 = self._collisions(pose) if self.obstacles is not None else _NO_HITS
             p_pts, p_err = (self._planted_points(pose, plant_idx) if len(plant_idx) else (_EMPTY3, _EMPTY3))
             if not len(extra) and (not len(p_err) or np.abs(p_err).max() < PLANT_TOLERANCE * size):
                 break
@@ -396,15 +397,11 @@ class Environment:
             # perturbation adds. Reacting to the depth the correction already removed
             # would count it twice, and the unwanted half throws the whole body (root
             # translation included) off the capture.
-            first = sum(len(r) for r in rows_pts[:-1])  # the collision rows come last
-            moved = jac[first:first + len(hit)] @ (self.offset - before)
+            moved = jac[len(plant_idx):len(plant_idx) + len(hit)] @ (self.offset - before)
             geometry.depths = geometry.depths - np.einsum("ki,ki->k", geometry.normals, moved)
         if len(pts):
             geometry.jac, geometry.falloff = jac, falloff
-            geometry.plants, geometry.hits = len(plant_idx), len(hit)
-            geometry.kinds = ([("plant", k) for k in range(len(plant_idx))]
-                              + [("collide", k) for k in range(len(hit))]
-                              + [("push", i) for i in pushed])
+            geometry.plants, geometry.hits, geometry.pushed = len(plant_idx), len(hit), pushed
         starting = self.geometry is None  # the first frame after a (re)start: the correction is where it starts
         self.geometry = geometry
         corrected = obs.copy()
@@ -426,21 +423,21 @@ class Environment:
         late, and the obstacle pushes back on what would still be inside it.
         """
         g = self.geometry
-        if g is None or not g.kinds:
+        if g is None or not g.rows:
             return [None for _ in perturbations]
         # The rows come in order: planted points, colliding capsules, pushed bones.
         plant, collide = slice(0, g.plants), slice(g.plants, g.plants + g.hits)
-        push = slice(g.plants + g.hits, len(g.kinds))
-        quiet = len(g.kinds) == g.plants
+        push = slice(g.plants + g.hits, g.rows)
+        quiet = g.rows == g.plants
         if quiet and not any(p.any() for p in perturbations):
             return [None for _ in perturbations]  # planted feet and nothing moving them
         m = self.mean_weight
         k_col, k_fs = m * (2 * np.pi * COLLISION_HZ) ** 2, m * (2 * np.pi * FOOTSKATE_HZ) ** 2
         c_fs = 2.0 * m * 2 * np.pi * FOOTSKATE_HZ
-        pushing = push.stop > push.start
+        pushing = bool(g.pushed)
         if pushing:
             push_force = np.array([self.pushes[i].force if self.pushes[i].active(t) else np.zeros(3)
-                                   for _, i in g.kinds[push]]).reshape(-1, 3)
+                                   for i in g.pushed]).reshape(-1, 3)
         out = []
         for j, pert in enumerate(perturbations):
             moved = g.jac @ pert[0]  # (k, 3) displacement of each point by the perturbation
@@ -479,20 +476,15 @@ class Environment:
         if g is None:
             return rate
         thr = self.settings.recovery_threshold * self.size
-        for row, (kind, k) in enumerate(g.kinds):
-            if kind != "push":
-                continue
+        for row, k in g.push_rows():
             push = self.pushes[k]
             if push.recovered_at is not None:
                 continue
             err = float(np.linalg.norm(g.jac[row] @ perturbation[0]))
-            if push.active(t):
+            if not push.active(t) and (err < thr or t - push.start > self.max_frames_waited):
+                push.recovered_at = t  # back after its end (or waited long enough)
+            else:
                 rate = min(rate, float(np.clip((2.0 * thr - err) / thr, 0.0, 1.0)))
-            elif push.recovered_at is None:
-                if err < thr or t - push.start > self.max_frames_waited:
-                    push.recovered_at = t
-                else:
-                    rate = min(rate, float(np.clip((2.0 * thr - err) / thr, 0.0, 1.0)))
         return rate
 
     def watch_baseline(self, t: int, perturbation: np.ndarray) -> None:
@@ -501,9 +493,9 @@ class Environment:
         if g is None:
             return
         thr = self.settings.recovery_threshold * self.size
-        for row, (kind, k) in enumerate(g.kinds):
-            push = self.pushes[k] if kind == "push" else None
-            if push is None or push.active(t) or push.baseline_recovered_at is not None:
+        for row, k in g.push_rows():
+            push = self.pushes[k]
+            if push.active(t) or push.baseline_recovered_at is not None:
                 continue
             if np.linalg.norm(g.jac[row] @ perturbation[0]) < thr or t - push.start > self.max_frames_waited:
                 push.baseline_recovered_at = t
