@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 MOCAP = Path(os.environ.get("MPCM_MOCAP", ROOT.parent / "shared" / "mocap"))
+CLI_ENTRY = ROOT / "mpcm_cli.py"
 
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -27,6 +29,18 @@ def mocap_path(relative: str) -> Path:
     if not path.exists():
         pytest.skip(f"real mocap not available: {path} (the shared/mocap folder is absent)")
     return path
+
+
+def run_cli(*args) -> subprocess.CompletedProcess:
+    """Run the batch CLI (``mpcm_cli.py``) in a fresh interpreter; arguments may be paths."""
+    return subprocess.run([sys.executable, str(CLI_ENTRY), *map(str, args)], capture_output=True, text=True,
+                          timeout=600)
+
+
+def bvh_points(bvh):
+    """World joint positions ``(T, J, 3)`` of every frame of a parsed BVH."""
+    motion = bvh.motion()
+    return bvh.skeleton().points(motion.quats, motion.locs)
 
 
 def punch_box(skeleton, motion, depth: float = 0.10):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import bvh_points
 from mpcm_addon import BvhError, read_bvh, write_bvh
 
 CLIPS = [
@@ -13,11 +14,6 @@ CLIPS = [
     "bandai-namco/dataset-1_walk_normal_001.bvh", "bandai-namco/dataset-2_run_normal_001.bvh",
     "pfnn/LocomotionFlat09_000.bvh", "leap-hand/clenching.bvh", "leap-hand/gesture-pointing.bvh",
 ]
-
-
-def _points(bvh):
-    motion = bvh.motion()
-    return bvh.skeleton().points(motion.quats, motion.locs)
 
 
 @pytest.mark.parametrize("clip", CLIPS)
@@ -33,7 +29,7 @@ def test_pass_through_reproduces_every_pose(mocap, clip, tmp_path):
     assert copy.frame_time_text == source.frame_time_text
     assert len(copy.values) == len(source.values)
     size = source.skeleton().size()
-    err = np.abs(_points(copy) - _points(source)).max() / size
+    err = np.abs(bvh_points(copy) - bvh_points(source)).max() / size
     assert err < 1e-4, f"pass-through moved a joint by {err:.2e} body heights"
     # Nearest-triple writing keeps even the file's own wrap-arounds.
     assert np.abs(copy.values - source.values).max() < 1e-5

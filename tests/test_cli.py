@@ -11,24 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import ROOT, load_extension
+from conftest import CLI_ENTRY, ROOT, bvh_points, load_extension
+from conftest import run_cli as run
 from mpcm_addon import read_bvh
-
-ENTRY = ROOT / "mpcm_cli.py"
-
-
-def run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ENTRY), *map(str, args)], capture_output=True, text=True,
-                          timeout=600)
-
 
 def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _points(bvh):
-    motion = bvh.motion()
-    return bvh.skeleton().points(motion.quats, motion.locs)
 
 
 def test_bvh_round_trip_is_a_drop_in_replacement(mocap, tmp_path):
@@ -45,7 +33,7 @@ def test_bvh_round_trip_is_a_drop_in_replacement(mocap, tmp_path):
     assert b.frame_time_text == a.frame_time_text and len(b.values) == len(a.values)
     assert not np.allclose(a.values, b.values)  # the motion really was baked
     # Frame 0 is the cgspeed T-pose; from a second on, the bake stays on the capture.
-    err = np.linalg.norm(_points(a) - _points(b), axis=-1)[120:].max() / a.skeleton().size()
+    err = np.linalg.norm(bvh_points(a) - bvh_points(b), axis=-1)[120:].max() / a.skeleton().size()
     assert err < 0.02, f"baked joints stray {err:.3f} body heights from the capture"
     data = json.loads(report.read_text())
     assert set(data["metrics"]) == {"result", "baseline", "reference"}
@@ -67,7 +55,7 @@ def test_baseline_mode_and_options_reach_the_engine(mocap, tmp_path):
 
 def test_blender_style_argv_after_double_dash(mocap, tmp_path):
     out = tmp_path / "kick.bvh"
-    proc = subprocess.run([sys.executable, str(ENTRY), "--background", "--", "bake",
+    proc = subprocess.run([sys.executable, str(CLI_ENTRY), "--background", "--", "bake",
                            str(mocap("bandai-namco/dataset-1_kick_normal_001.bvh")), "-o", str(out)],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr

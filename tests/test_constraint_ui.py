@@ -10,17 +10,16 @@ import json
 import math
 import re
 import subprocess
-import sys
 
 import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from conftest import ROOT, load_extension, mocap_path  # noqa: E402
+from conftest import load_extension, mocap_path  # noqa: E402
+from conftest import run_cli as run  # noqa: E402
 
 CMU_WALK = "cmu/12_01_walk.bvh"
 BANDAI_RUN = "bandai-namco/dataset-2_run_normal_001.bvh"  # 68 frames: quick bakes
-ENTRY = ROOT / "mpcm_cli.py"
 # Operators, lists and panels appear in bpy.types; property groups only say is_registered.
 TYPES = ("MPCM_OT_bake", "MPCM_OT_push_add", "MPCM_OT_push_remove", "MPCM_UL_pushes", "VIEW3D_PT_mpcm",
          "VIEW3D_PT_mpcm_environment", "VIEW3D_PT_mpcm_pushes", "VIEW3D_PT_mpcm_bone", "VIEW3D_PT_mpcm_results")
@@ -50,11 +49,6 @@ def plain(settings) -> None:
     """Keep a bake to the environment under test (the ground defaults to auto)."""
     settings.ground = 'off'
     settings.footskate = False
-
-
-def run(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ENTRY), *map(str, args)], capture_output=True, text=True,
-                          timeout=600)
 
 
 def one_error_line(proc: subprocess.CompletedProcess) -> str:

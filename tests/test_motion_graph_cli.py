@@ -7,13 +7,9 @@ import json
 import numpy as np
 import pytest
 
+from conftest import bvh_points
+from conftest import run_cli as run
 from mpcm_addon import read_bvh
-from test_cli import run
-
-
-def _points(bvh):
-    motion = bvh.motion()
-    return bvh.skeleton().points(motion.quats, motion.locs)
 
 
 def test_extend_writes_the_longer_motion_and_reports_the_graph(mocap, tmp_path):
@@ -28,8 +24,8 @@ def test_extend_writes_the_longer_motion_and_reports_the_graph(mocap, tmp_path):
     assert [j.channels for j in b.joints] == [j.channels for j in a.joints]
     # The written file is the smooth, turning walk: joints move continuously and the
     # root's angles never wrap by a full turn between frames.
-    step = np.linalg.norm(np.diff(_points(b), axis=0), axis=-1).max()
-    own = np.linalg.norm(np.diff(_points(a)[1:], axis=0), axis=-1).max()  # T-pose frame 0 left out
+    step = np.linalg.norm(np.diff(bvh_points(b), axis=0), axis=-1).max()
+    own = np.linalg.norm(np.diff(bvh_points(a)[1:], axis=0), axis=-1).max()  # T-pose frame 0 left out
     assert step <= 1.5 * own
     root_angles = b.values[:, 3:6]
     assert np.abs(np.diff(root_angles, axis=0)).max() < 30.0
