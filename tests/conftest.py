@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -41,6 +42,23 @@ def bvh_points(bvh):
     """World joint positions ``(T, J, 3)`` of every frame of a parsed BVH."""
     motion = bvh.motion()
     return bvh.skeleton().points(motion.quats, motion.locs)
+
+
+def import_demo_walk(**options):
+    """The demo walk (``sample_scenes.generated``), written as BVH by the engine and brought in
+    with Blender's BVH importer (scene fps updated, ``options`` passed on); the new armature."""
+    import bpy
+
+    load_extension()
+    from mpcm.mpcm_addon.bvh import write_bvh
+    from mpcm.sample_scenes.generated import demo_bvh
+
+    bvh, values = demo_bvh()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "DemoWalk.bvh"
+        write_bvh(str(path), bvh, values)
+        assert bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True, **options) == {'FINISHED'}
+    return bpy.context.active_object
 
 
 def punch_box(skeleton, motion, depth: float = 0.10):

@@ -15,7 +15,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from conftest import load_extension  # noqa: E402
+from conftest import import_demo_walk, load_extension  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("empty_scene")
 
@@ -29,16 +29,7 @@ PACKAGE = "mpcm"
 
 def demo_rig(rotate_mode: str = 'NATIVE') -> bpy.types.Object:
     """The demo walk imported with Blender's BVH importer, active and at frame 1."""
-    from mpcm.mpcm_addon.bvh import write_bvh
-    from mpcm.sample_scenes.generated import demo_bvh
-
-    bvh, values = demo_bvh()
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "DemoWalk.bvh"
-        write_bvh(str(path), bvh, values)
-        assert bpy.ops.import_anim.bvh(filepath=str(path), use_fps_scale=False, update_scene_fps=True,
-                                       update_scene_duration=True, rotate_mode=rotate_mode) == {'FINISHED'}
-    rig = bpy.context.active_object
+    rig = import_demo_walk(use_fps_scale=False, update_scene_duration=True, rotate_mode=rotate_mode)
     assert rig.type == 'ARMATURE'
     bpy.context.scene.frame_set(1)
     return rig

@@ -7,13 +7,12 @@ no event loop, so the modal operator's timer never fires: tests drive its ``Bake
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
+
+from conftest import import_demo_walk  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("empty_scene")
 
@@ -28,15 +27,7 @@ BONES = ("LeftFoot", "Head")
 @pytest.fixture
 def rig(ext):
     """The demo walk armature, active, with its action 'DemoWalk'."""
-    from mpcm.mpcm_addon.bvh import write_bvh
-    from mpcm.sample_scenes.generated import demo_bvh
-
-    bvh, values = demo_bvh()
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "DemoWalk.bvh"
-        write_bvh(str(path), bvh, values)
-        assert bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True, rotate_mode='NATIVE') == {'FINISHED'}
-    obj = bpy.context.active_object
+    obj = import_demo_walk(rotate_mode='NATIVE')
     obj.name = "DemoRig"
     return obj
 
@@ -490,7 +481,7 @@ def test_poll_messages_when_there_is_nothing_to_compare(rig):
     for name in COMPARE_OPS:
         assert "Action 'DemoWalk' was never baked with MPCM" in poll_message(getattr(bpy.ops.mpcm, name)), name
 
-    result = bake(rig)
+    bake(rig)
     bpy.data.actions.remove(bpy.data.actions["DemoWalk"])  # a rename would keep the pair: delete it
     assert "Source action 'DemoWalk' of 'DemoWalk.mpcm' no longer exists" in poll_message(bpy.ops.mpcm.compare_switch)
 

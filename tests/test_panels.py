@@ -17,7 +17,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from conftest import mocap_path  # noqa: E402
+from conftest import import_demo_walk, mocap_path  # noqa: E402
 
 CMU_WALK = "cmu/12_01_walk.bvh"
 CMU_DAZ = "cmu/02_05_punch_strike.bvh"
@@ -210,15 +210,9 @@ def import_bvh(path) -> bpy.types.Object:
     return bpy.context.active_object
 
 
-def demo_rig(tmp_path) -> bpy.types.Object:
+def demo_rig() -> bpy.types.Object:
     """The demo biped (procedural walk with tracker jitter and one pop), through Blender's BVH importer."""
-    from mpcm.mpcm_addon.bvh import write_bvh
-    from mpcm.sample_scenes.generated import demo_bvh
-
-    bvh, values = demo_bvh()
-    path = tmp_path / "DemoWalk.bvh"
-    write_bvh(str(path), bvh, values)
-    return import_bvh(path)
+    return import_demo_walk(update_scene_duration=True)
 
 
 def quadruped_rig(leg_names: str) -> bpy.types.Object:
@@ -345,8 +339,8 @@ def _classes(kind) -> set[str]:
 
 
 @pytest.mark.parametrize("key", PRESET_KEYS)
-def test_every_panel_draws_for_each_preset_before_and_after_a_bake(ext, tmp_path, key):
-    obj = demo_rig(tmp_path)
+def test_every_panel_draws_for_each_preset_before_and_after_a_bake(ext, key):
+    obj = demo_rig()
     assert bpy.ops.mpcm.apply_preset(preset=key) == {'FINISHED'}
     bpy.ops.mpcm.push_add()  # the pushes list has a row to draw
     settings = bpy.context.scene.mpcm
@@ -483,10 +477,10 @@ def test_quadruped_preset_picks_the_four_feet(ext, legs, contacts):
     assert "neck" not in weights
 
 
-def test_preset_replaces_the_previous_one_and_skips_control_bones(ext, tmp_path):
+def test_preset_replaces_the_previous_one_and_skips_control_bones(ext):
     from mpcm.presets import apply_preset
 
-    obj = demo_rig(tmp_path)
+    obj = demo_rig()
     scene = bpy.context.scene
     first = apply_preset(scene, obj, 'HUMAN')
     assert first["contacts"] == ["LeftFoot", "RightFoot"]
@@ -504,10 +498,10 @@ def test_preset_replaces_the_previous_one_and_skips_control_bones(ext, tmp_path)
     assert not is_helper("mixamorig:LeftFoot") and not is_helper("DEF-toe.L") and not is_helper("Thigh")
 
 
-def test_apply_preset_reports_what_it_set(ext, tmp_path):
+def test_apply_preset_reports_what_it_set(ext):
     from mpcm.presets import apply_preset, describe
 
-    obj = demo_rig(tmp_path)
+    obj = demo_rig()
     line = describe(apply_preset(bpy.context.scene, obj, 'HUMAN'))
     assert line == "Human preset: 2 contact bones (LeftFoot, RightFoot), 3 weight overrides"
     empty = bpy.data.objects.new("Empty", None)
@@ -520,8 +514,8 @@ def test_apply_preset_reports_what_it_set(ext, tmp_path):
 # Contact picking and the bone list
 
 
-def test_mark_selected_and_clear_contacts(ext, tmp_path):
-    obj = demo_rig(tmp_path)
+def test_mark_selected_and_clear_contacts(ext):
+    obj = demo_rig()
     bones = obj.pose.bones
     with bpy.context.temp_override(active_object=obj, selected_pose_bones_from_active_object=[]):
         assert not bpy.ops.mpcm.contacts_mark_selected.poll()
@@ -545,10 +539,10 @@ def test_mark_selected_and_clear_contacts(ext, tmp_path):
     assert _always(obj) == ["Head"]
 
 
-def test_bone_list_filters_and_sorts(ext, tmp_path):
+def test_bone_list_filters_and_sorts(ext):
     from mpcm.panels.bones import MPCM_UL_bones
 
-    obj = demo_rig(tmp_path)
+    obj = demo_rig()
     bones = obj.pose.bones
     ui_list = StandInInstance(MPCM_UL_bones, StandInLayout())
     on = ui_list.bitflag_filter_item
@@ -580,8 +574,8 @@ def test_bone_list_filters_and_sorts(ext, tmp_path):
     assert [pb.name for pb in by_position] == sorted((pb.name for pb in bones), key=str.lower)
 
 
-def test_picking_a_row_makes_the_bone_active(ext, tmp_path):
-    obj = demo_rig(tmp_path)
+def test_picking_a_row_makes_the_bone_active(ext):
+    obj = demo_rig()
     settings = bpy.context.scene.mpcm
     settings.bone_index = obj.pose.bones.find("RightLeg")
     assert obj.data.bones.active.name == "RightLeg"
@@ -647,10 +641,10 @@ def test_worst_frames_engine_peaks():
     assert worst_frames(np.zeros(10))[0].size == 0
 
 
-def test_metrics_table_lists_every_reported_metric(ext, tmp_path):
+def test_metrics_table_lists_every_reported_metric(ext):
     from mpcm.panels.metrics import metric_rows
 
-    obj = demo_rig(tmp_path)
+    obj = demo_rig()
     bpy.ops.mpcm.apply_preset(preset='HUMAN')
     assert bpy.ops.mpcm.bake() == {'FINISHED'}
     metrics = obj.animation_data.action["mpcm"].to_dict()["metrics"]
@@ -693,10 +687,10 @@ def test_jump_needs_a_scene(ext):
     assert bpy.ops.mpcm.jump_to_frame.poll()
 
 
-def test_last_bake_says_never_for_a_push_that_did_not_recover(ext, tmp_path):
+def test_last_bake_says_never_for_a_push_that_did_not_recover(ext):
     from mpcm.panels.sidebar import VIEW3D_PT_mpcm_results
 
-    obj = demo_rig(tmp_path)
+    obj = demo_rig()
     assert bpy.ops.mpcm.bake() == {'FINISHED'}
     meta = obj.animation_data.action["mpcm"]
     meta["metrics"]["result"]["recovery_frames"] = [12, -1]  # -1: how a bake stores "never"
