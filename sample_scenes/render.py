@@ -22,16 +22,6 @@ GAP = 4  # pixels between panes
 BACKGROUND = (0.93, 0.93, 0.93)
 
 
-def _assign(obj, action) -> None:
-    """Show ``action`` on ``obj`` with its first slot (assigning only a slot that differs)."""
-    anim_data = obj.animation_data
-    if anim_data.action != action:
-        anim_data.action = action
-    slot = action.slots[0]
-    if anim_data.action_slot != slot:
-        anim_data.action_slot = slot
-
-
 def _label(scene, camera, text: str, color):
     """A text object in the top-left corner of the camera's view, as a child of the camera."""
     import bpy
@@ -124,6 +114,8 @@ def render_comparison(scene, png_path: Path) -> Path:
     """
     import bpy
 
+    from ..operators.compare import assign
+
     info = scene[INFO_KEY]
     rig = scene.objects[info["rig"]]
     baked = rig.animation_data.action
@@ -142,7 +134,7 @@ def render_comparison(scene, png_path: Path) -> Path:
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for name, action, color in (("reference", source, GHOST), ("result", baked, RESULT)):
-                _assign(rig, action)
+                assign(rig.animation_data, action, action.slots[0])
                 body.diffuse_color = color
                 body.surface_render_method = 'BLENDED' if color[3] < 1.0 else 'DITHERED'
                 for key, label in labels.items():
@@ -154,7 +146,7 @@ def render_comparison(scene, png_path: Path) -> Path:
                     panes.append(_render_pixels(scene, Path(tmp) / f"{name}_{frame}.png"))
                 columns[name] = panes
     finally:
-        _assign(rig, baked)
+        assign(rig.animation_data, baked, baked.slots[0])
         for label in labels.values():
             curve = label.data
             mats = list(curve.materials)
