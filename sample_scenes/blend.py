@@ -10,6 +10,7 @@ saved ready to bake (armature active and selected with its action).
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
 from pathlib import Path
 
@@ -263,3 +264,14 @@ def ensure_registered():
 
     register()
     return unregister
+
+
+@contextlib.contextmanager
+def sample_scene():
+    """An empty factory scene to build a sample scene in, the extension registered for the block."""
+    undo = ensure_registered()
+    try:
+        new_scene()
+        yield
+    finally:
+        undo()

@@ -78,9 +78,7 @@ def author(seed: int = 3):
 
 def build(path: Path) -> Path:
     """Write the ready-to-bake grasp scene to ``path``."""
-    undo = blend.ensure_registered()
-    try:
-        blend.new_scene()
+    with blend.sample_scene():
         rig, closed = author()
         obj = blend.import_rig(rig, "Hand", "Grasp")
         blend.add_body(obj, RADII)
@@ -91,5 +89,3 @@ def build(path: Path) -> Path:
         blend.add_camera((0.8, float(centre[1]) + 0.35, 0.35), (0.0, float(centre[1]), 0.07), ortho_scale=0.36)
         blend.apply_settings(obj, SETTINGS)
         return blend.finish(obj, path, {"title": TITLE, "key_frames": [closed - 12, closed, closed + 12]})
-    finally:
-        undo()

@@ -100,9 +100,7 @@ def settings(plants_by_side: dict) -> dict:
 
 def build(path: Path) -> Path:
     """Write the ready-to-bake walk scene to ``path``."""
-    undo = blend.ensure_registered()
-    try:
-        blend.new_scene()
+    with blend.sample_scene():
         rig, plants, deepest = author()
         obj = blend.import_rig(rig, "Walker", "Walk")
         blend.add_body(obj, biped.RADII)
@@ -113,5 +111,3 @@ def build(path: Path) -> Path:
         blend.apply_settings(obj, settings(plants))
         shove = SETTINGS["pushes"][0]["frame"] - blend.FIRST_FRAME + 8
         return blend.finish(obj, path, {"title": TITLE, "key_frames": sorted(deepest.values()) + [shove]})
-    finally:
-        undo()

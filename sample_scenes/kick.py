@@ -60,9 +60,7 @@ def author(seed: int = 23):
 
 def build(path: Path) -> Path:
     """Write the ready-to-bake kick scene to ``path``."""
-    undo = blend.ensure_registered()
-    try:
-        blend.new_scene()
+    with blend.sample_scene():
         rig, deepest = author()
         obj = blend.import_rig(rig, "Kicker", "Kick")
         blend.add_body(obj, biped.RADII)
@@ -75,5 +73,3 @@ def build(path: Path) -> Path:
         blend.add_camera((5.0, 1.5, 1.8), (0.0, -0.3, 1.0), ortho_scale=3.2)
         blend.apply_settings(obj, SETTINGS)
         return blend.finish(obj, path, {"title": TITLE, "key_frames": [deepest - 8, deepest, deepest + 10]})
-    finally:
-        undo()

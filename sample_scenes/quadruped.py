@@ -136,9 +136,7 @@ def author(seed: int = 5):
 
 def build(path: Path) -> Path:
     """Write the ready-to-bake quadruped scene to ``path``."""
-    undo = blend.ensure_registered()
-    try:
-        blend.new_scene()
+    with blend.sample_scene():
         rig, _, crossings = author()
         obj = blend.import_rig(rig, "Quadruped", "TrotJump")
         blend.add_body(obj, RADII)
@@ -155,5 +153,3 @@ def build(path: Path) -> Path:
         hind = max(crossings["LeftHind"], crossings["RightHind"])
         front = min(crossings["LeftFront"], crossings["RightFront"])
         return blend.finish(obj, path, {"title": TITLE, "key_frames": [front, hind, hind + 8]})
-    finally:
-        undo()
