@@ -98,18 +98,20 @@ class Rig:
                                    channels, end))
         return BvhFile(joints, f"{1.0 / self.fps:.6f}", self.values.copy(), self.frames)
 
-    def joint_positions(self) -> np.ndarray:
-        """World positions ``(frames, bones, 3)`` of every joint, BVH axes."""
+    def world_transforms(self) -> np.ndarray:
+        """World transforms ``(frames, bones, 4, 4)`` of every joint, BVH axes."""
         bvh = self.bvh()
         motion = bvh.motion()
-        return bvh.skeleton().world_transforms(motion.quats, motion.locs)[..., :3, 3]
+        return bvh.skeleton().world_transforms(motion.quats, motion.locs)
+
+    def joint_positions(self) -> np.ndarray:
+        """World positions ``(frames, bones, 3)`` of every joint, BVH axes."""
+        return self.world_transforms()[..., :3, 3]
 
     def tip_positions(self, name: str) -> np.ndarray:
         """World positions ``(frames, 3)`` of ``name``'s end site, BVH axes."""
-        bvh = self.bvh()
-        motion = bvh.motion()
         i = self.names.index(name)
-        world = bvh.skeleton().world_transforms(motion.quats, motion.locs)[:, i]
+        world = self.world_transforms()[:, i]
         end = np.asarray(self.bones[i].end, dtype=np.float64)
         return world[:, :3, 3] + np.einsum("fij,j->fi", world[:, :3, :3], end)
 
