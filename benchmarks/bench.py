@@ -389,11 +389,11 @@ def _live_rigs(tmp: Path):
     """(label, build) of the rigs the live section times; each build returns the armature."""
     import bpy
 
-    from mpcm.sample_scenes.catalog import build_human_walk
+    from mpcm.sample_scenes import human_walk
 
     def sample_human():
         # The sample human with its whole environment: ground, footskate, the log, a shove.
-        build_human_walk(tmp / "human_walk.blend")
+        human_walk.build(tmp / "human_walk.blend")
         return bpy.data.objects["Walker"]
 
     rigs = [("sample human (walk over a log), sample_scenes.human_walk", sample_human)]

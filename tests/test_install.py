@@ -70,9 +70,9 @@ def sample_blend(tmp_path_factory) -> Path:
     from conftest import load_extension
 
     load_extension()
-    from mpcm.sample_scenes.catalog import build_human_walk
+    from mpcm.sample_scenes import human_walk
 
-    return build_human_walk(tmp_path_factory.mktemp("scene") / "human_walk.blend")
+    return human_walk.build(tmp_path_factory.mktemp("scene") / "human_walk.blend")
 
 
 @pytest.fixture(scope="session")
