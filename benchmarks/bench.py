@@ -226,7 +226,7 @@ def constraints() -> None:
               f"{r.get('ground_penetration_max', 0):10.4f} | {r.get('obstacle_penetration_max', 0):12.4f} | "
               f"{r.get('recovery_frames', '-')}")
     full = per_frame["ground + footskate + 5,120-tri obstacle"]
-    print(f"  (ms/frame covers both steppers, MPCM and the baseline, and the environment)")
+    print("  (ms/frame covers both steppers, MPCM and the baseline, and the environment)")
     print(f"  target <= 0.5 ms per frame with ground, footskate and one 5,000-triangle obstacle: "
           f"{full:.3f} ms: {verdict(full <= 0.5)}")
 
@@ -390,6 +390,7 @@ def _live_rigs(tmp: Path):
     import bpy
 
     from mpcm.sample_scenes import human_walk
+    from mpcm.sample_scenes.blend import new_scene
 
     def sample_human():
         # The sample human with its whole environment: ground, footskate, the log, a shove.
@@ -400,10 +401,7 @@ def _live_rigs(tmp: Path):
     walk = MOCAP / "cmu" / "12_01_walk.bvh"
     if walk.exists():
         def human():
-            import addon_utils
-
-            bpy.ops.wm.read_factory_settings(use_empty=True)
-            addon_utils.enable("io_anim_bvh", default_set=False)
+            new_scene()
             bpy.ops.import_anim.bvh(filepath=str(walk), update_scene_fps=True, update_scene_duration=True)
             return bpy.context.active_object
 
