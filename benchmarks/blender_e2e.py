@@ -16,6 +16,7 @@ import numpy as np
 
 from .. import bridge
 from ..mpcm_addon import BakeResult, BakeSettings
+from ..operators.compare import assign
 
 REPEATS = 5
 
@@ -52,8 +53,7 @@ def _io_floor(rig: bpy.types.Object) -> float:
                                {}, {}, {}, 0)
         action = bridge.write_action(clip, unchanged, {})
         best = min(best, time.perf_counter() - start)
-        rig.animation_data.action = source
-        rig.animation_data.action_slot = slot
+        assign(rig.animation_data, source, slot)
         bpy.data.actions.remove(action)
     return best
 
@@ -70,8 +70,7 @@ def compare_with_butterworth(path: str) -> tuple[float, float, float, str]:
         start = time.perf_counter()
         action, result = bridge.bake_object(rig, BakeSettings())
         ours = min(ours, time.perf_counter() - start)
-        rig.animation_data.action = source
-        rig.animation_data.action_slot = slot
+        assign(rig.animation_data, source, slot)
         bpy.data.actions.remove(action)
     t = result.timings
     detail = (f"engine setup {t['setup'] * 1000:.1f} ms, steps {t['steps'] * 1000:.1f} ms, "

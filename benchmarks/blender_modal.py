@@ -14,8 +14,8 @@ import numpy as np
 
 from .. import bridge
 from ..mpcm_addon import BakeSettings
-from ..operators.bake_job import SLICE_SECONDS
-from ..operators.bake_job import BakeJob
+from ..operators.bake_job import SLICE_SECONDS, BakeJob
+from ..operators.compare import assign
 
 
 def _import(path: str) -> bpy.types.Object:
@@ -26,9 +26,7 @@ def _import(path: str) -> bpy.types.Object:
 
 
 def _restore(rig: bpy.types.Object, source, slot, action) -> None:
-    rig.animation_data.action = source
-    if rig.animation_data.action_slot != slot:
-        rig.animation_data.action_slot = slot
+    assign(rig.animation_data, source, slot)
     if action is not None:
         bpy.data.actions.remove(action)
 
