@@ -52,8 +52,9 @@ FORBIDDEN_FOLDERS = (
     ".venv", ".git", ".ci/",
 )
 FORBIDDEN_FILE = re.compile(r"^(mpcm|pytest\.ini|requirements-dev.*\.txt)$")
-# Folders whose Python files are not part of the runtime (so need not be in the archive).
-DEV_FOLDERS = {"tests", "sample_scenes", "benchmarks", "tools", "build", "dist", "out"}
+# Folders whose Python files are not part of the runtime (so need not be in the archive);
+# hidden ones (.venv, .git, .ci) are skipped as hidden.
+DEV_FOLDERS = {folder.rstrip("/") for folder in FORBIDDEN_FOLDERS if not folder.startswith(".")}
 # Top-level entries not even copied to the staging folder (big, or build output).
 STAGING_SKIP = {".git", "build", "dist", "out", ".pytest_cache"}
 
