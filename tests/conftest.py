@@ -61,6 +61,23 @@ def import_demo_walk(**options):
     return bpy.context.active_object
 
 
+def fcurve_keys(fc):
+    """An F-curve's keyframe points ``(K, 2)`` (frame, value) as Blender stores them (float32)."""
+    import numpy as np
+
+    co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+    fc.keyframe_points.foreach_get("co", co)
+    return co.reshape(-1, 2)
+
+
+def action_keys(action, slot=None) -> dict:
+    """``{(data_path, array_index): fcurve_keys}`` of ``action``'s F-curves for ``slot`` (default: its first)."""
+    from bpy_extras import anim_utils
+
+    bag = anim_utils.action_get_channelbag_for_slot(action, slot or action.slots[0])
+    return {(fc.data_path, fc.array_index): fcurve_keys(fc) for fc in bag.fcurves}
+
+
 def punch_box(skeleton, motion, depth: float = 0.10):
     """A box in the way of the right hand's furthest reach, entered by ``depth`` body sizes.
 

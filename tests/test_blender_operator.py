@@ -15,7 +15,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from conftest import ROOT, load_extension, mocap_path  # noqa: E402
+from conftest import ROOT, fcurve_keys, load_extension, mocap_path  # noqa: E402
 
 CMU_WALK = "cmu/12_01_walk.bvh"
 BANDAI_KICK = "bandai-namco/dataset-1_kick_normal_001.bvh"
@@ -115,12 +115,6 @@ def unchanged_result(clip):
     return BakeResult(motion=clip.motion, dofs=np.zeros((frames, 0)),
                       time_stamps=np.arange(frames, dtype=np.float64), metrics={}, timings={},
                       settings={}, dof_count=0)
-
-
-def fcurve_values(fc) -> np.ndarray:
-    co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
-    fc.keyframe_points.foreach_get("co", co)
-    return co.reshape(-1, 2)
 
 
 def bake_with_operator(obj, **settings) -> dict:
@@ -355,7 +349,7 @@ def test_bake_cmu_walk_euler(ext):
         [(f.data_path, f.array_index, f.group.name) for f in src_bag.fcurves]
     assert len(new_bag.groups) == len(obj.pose.bones)
     for fc in new_bag.fcurves:
-        co = fcurve_values(fc)
+        co = fcurve_keys(fc)
         np.testing.assert_array_equal(co[:, 0], np.arange(1, len(co) + 1))
         assert fc.data_path.startswith(f'pose.bones["{fc.group.name}"].')
         assert {k.interpolation for k in fc.keyframe_points[:3]} == {'LINEAR'}
@@ -397,7 +391,7 @@ def test_bake_bandai_kick_copies_unbaked_curves(ext):
     # The travelling hips were baked, not copied.
     hips = new_bag.fcurves.find('pose.bones["Hips"].location', index=2)
     src_hips = src_bag.fcurves.find('pose.bones["Hips"].location', index=2)
-    assert not np.array_equal(fcurve_values(hips), fcurve_values(src_hips))
+    assert not np.array_equal(fcurve_keys(hips), fcurve_keys(src_hips))
 
 
 def test_unbaked_curves_are_copied_verbatim(bridge):
@@ -446,7 +440,7 @@ def test_bake_quaternion_take(ext):
     assert not [fc for fc in bag.fcurves if "rotation_euler" in fc.data_path]
     for pb in obj.pose.bones:
         path = f'pose.bones["{pb.name}"].rotation_quaternion'
-        quat = np.stack([fcurve_values(bag.fcurves.find(path, index=i))[:, 1] for i in range(4)], axis=1)
+        quat = np.stack([fcurve_keys(bag.fcurves.find(path, index=i))[:, 1] for i in range(4)], axis=1)
         dots = np.einsum("ti,ti->t", quat[1:], quat[:-1])
         assert dots.min() > 0.0, pb.name  # continuous sign
         np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-5)
@@ -463,7 +457,7 @@ def _convert_bones(obj, names, mode: str) -> None:
         pb = obj.pose.bones[name]
         path = f'pose.bones["{name}"].rotation_euler'
         curves = [bag.fcurves.find(path, index=i) for i in range(3)]
-        co = np.stack([fcurve_values(fc) for fc in curves])
+        co = np.stack([fcurve_keys(fc) for fc in curves])
         old_mode = pb.rotation_mode
         quats = [Euler(co[:, f, 1], old_mode).to_quaternion() for f in range(co.shape[1])]
         if mode == 'QUATERNION':
@@ -573,14 +567,14 @@ def test_round_trip_unwraps_euler_jumps(bridge):
     obj = import_bvh(BANDAI_KICK)
     bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
     fc = bag.fcurves.find('pose.bones["Hips"].rotation_euler', index=2)
-    original = fcurve_values(fc)
+    original = fcurve_keys(fc)
     co = original.copy()
     co[200:, 1] += 2.0 * math.pi
     fc.keyframe_points.foreach_set("co", co.ravel())
     source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
     clip = bridge.read_armature(obj)
     new = bridge.write_action(clip, unchanged_result(clip), {})
-    out = fcurve_values(channelbag_of(new, new.slots[0]).fcurves.find(fc.data_path, index=2))
+    out = fcurve_keys(channelbag_of(new, new.slots[0]).fcurves.find(fc.data_path, index=2))
     # The written curve is the continuous one the jump was added to.
     np.testing.assert_allclose(out, original, atol=1e-5)
     frames = [190, 200, 201, 202, 250]
@@ -710,6 +704,6 @@ def test_speed_retimes_the_bake_and_copied_curves(bridge):
     assert frames == (end - start) // 2 + 1
     bag = channelbag_of(new, new.slots[0])
     for fc in bag.fcurves:
-        co = fcurve_values(fc)
+        co = fcurve_keys(fc)
         assert co[0, 0] == start and co[-1, 0] == pytest.approx(start + frames - 1, abs=0.5), fc.data_path
     assert tuple(new.frame_range) == pytest.approx((start, start + frames - 1), abs=0.5)

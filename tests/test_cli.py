@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import CLI_ENTRY, ROOT, bvh_points, load_extension
+from conftest import CLI_ENTRY, ROOT, action_keys, bvh_points, load_extension
 from conftest import run_cli as run
 from mpcm_addon import read_bvh
 
@@ -107,25 +107,12 @@ def _blend_with_clip(path: Path, clip: Path) -> None:
     bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=False)
 
 
-def _keys(action) -> dict:
-    from bpy_extras import anim_utils
-
-    slot = action.slots[0]
-    bag = anim_utils.action_get_channelbag_for_slot(action, slot)
-    out = {}
-    for fc in bag.fcurves:
-        co = np.zeros(2 * len(fc.keyframe_points))
-        fc.keyframe_points.foreach_get("co", co)
-        out[(fc.data_path, fc.array_index)] = co
-    return out
-
-
 def test_blend_round_trip(mocap, tmp_path):
     import bpy
 
     source, out = tmp_path / "take.blend", tmp_path / "take_baked.blend"
     _blend_with_clip(source, mocap("bandai-namco/dataset-1_walk_normal_001.bvh"))
-    original = _keys(bpy.data.objects["Performer"].animation_data.action)
+    original = action_keys(bpy.data.objects["Performer"].animation_data.action)
     before = digest(source)
     proc = run("bake", source, "-o", out, "--report", tmp_path / "r.json")
     assert proc.returncode == 0, proc.stderr
@@ -136,7 +123,7 @@ def test_blend_round_trip(mocap, tmp_path):
     assert rig.animation_data.action_slot is not None
     src = bpy.data.actions[rig.animation_data.action.name[: -len(".mpcm")]]
     assert src.use_fake_user
-    kept = _keys(src)
+    kept = action_keys(src)
     assert kept.keys() == original.keys()
     assert all(np.array_equal(kept[k], original[k]) for k in kept)
     assert "result" in rig.animation_data.action["mpcm"]["metrics"]

@@ -12,7 +12,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from conftest import import_demo_walk  # noqa: E402
+from conftest import action_keys, import_demo_walk  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("empty_scene")
 
@@ -40,18 +40,6 @@ def ids() -> set[tuple[str, str]]:
 def state(obj) -> tuple:
     anim = obj.animation_data
     return (ids(), anim.action, anim.action_slot, anim.action.use_fake_user, bpy.context.scene.mpcm.last_report)
-
-
-def keys_of(action) -> dict:
-    from bpy_extras import anim_utils
-
-    bag = anim_utils.action_get_channelbag_for_slot(action, action.slots[0])
-    out = {}
-    for fc in bag.fcurves:
-        co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
-        fc.keyframe_points.foreach_get("co", co)
-        out[(fc.data_path, fc.array_index)] = co
-    return out
 
 
 def world_poses(obj, frame: int) -> np.ndarray:
@@ -147,7 +135,7 @@ def test_job_in_slices_gives_the_same_action_as_execute(rig):
     rig.animation_data.action_slot = slot
     executed = bake(rig)
     assert executed != sliced
-    a, b = keys_of(sliced), keys_of(executed)
+    a, b = action_keys(sliced), action_keys(executed)
     assert a.keys() == b.keys()
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=str(key))

@@ -15,7 +15,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from conftest import load_extension  # noqa: E402
+from conftest import action_keys, load_extension  # noqa: E402
 
 load_extension()
 
@@ -29,18 +29,9 @@ CONTACT_SCENES = ("human_walk", "kick", "quadruped")
 
 def fcurve_values(path) -> dict:
     """Every F-curve's keys of every action in the .blend at ``path``."""
-    from bpy_extras import anim_utils
-
     bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
-    out = {}
-    for action in bpy.data.actions:
-        for slot in action.slots:
-            bag = anim_utils.action_get_channelbag_for_slot(action, slot)
-            for fc in bag.fcurves:
-                co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
-                fc.keyframe_points.foreach_get("co", co)
-                out[(action.name, fc.data_path, fc.array_index)] = co
-    return out
+    return {(action.name, *key): keys for action in bpy.data.actions for slot in action.slots
+            for key, keys in action_keys(action, slot).items()}
 
 
 @pytest.fixture(scope="module")
