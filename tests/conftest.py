@@ -32,6 +32,17 @@ def mocap_path(relative: str) -> Path:
     return path
 
 
+def read_mocap(relative: str, drop_tpose: bool = False):
+    """A real clip as the engine's BVH reader parses it (skips when absent); ``drop_tpose``
+    leaves out frame 0, cgspeed's synthetic T-pose of the CMU conversions (cmu/SOURCE.md)."""
+    from mpcm_addon import read_bvh
+
+    bvh = read_bvh(str(mocap_path(relative)))
+    if drop_tpose:
+        bvh.values = bvh.values[1:].copy()
+    return bvh
+
+
 def run_cli(*args) -> subprocess.CompletedProcess:
     """Run the batch CLI (``mpcm_cli.py``) in a fresh interpreter; arguments may be paths."""
     return subprocess.run([sys.executable, str(CLI_ENTRY), *map(str, args)], capture_output=True, text=True,

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.ndimage import binary_dilation
 
-from conftest import punch_box
-from mpcm_addon import BakeSettings, DofLayout, SettingsError, bake, read_bvh
+from conftest import punch_box, read_mocap
+from mpcm_addon import BakeSettings, DofLayout, SettingsError, bake
 from mpcm_addon import metrics
 from mpcm_addon.constraints import ConstraintSettings, Push
 from mpcm_addon.contacts import contact_bones, detect
@@ -17,19 +17,12 @@ from mpcm_addon.obstacles import MeshObstacle, ObstacleSet
 from sample_scenes.shapes import box_mesh
 
 
-def _clip(mocap, name, drop_tpose=False):
-    bvh = read_bvh(str(mocap(name)))
-    if drop_tpose:
-        bvh.values = bvh.values[1:].copy()  # cgspeed's synthetic T-pose (SOURCE.md)
-    return bvh
-
-
 def _box(lo, hi) -> MeshObstacle:
     return MeshObstacle(*box_mesh(lo, hi), "box")
 
 
-def test_single_pose_kinematics_match_fk_and_finite_differences(mocap):
-    bvh = _clip(mocap, "bandai-namco/dataset-1_kick_normal_001.bvh")
+def test_single_pose_kinematics_match_fk_and_finite_differences():
+    bvh = read_mocap("bandai-namco/dataset-1_kick_normal_001.bvh")
     sk, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
     layout = DofLayout.fit(motion, rot, loc)
@@ -50,8 +43,8 @@ def test_single_pose_kinematics_match_fk_and_finite_differences(mocap):
         np.testing.assert_allclose(jac[:, :, k], moved, atol=1e-4 * sk.size())
 
 
-def test_contacts_detected_on_a_walk(mocap):
-    bvh = _clip(mocap, "cmu/12_01_walk.bvh", drop_tpose=True)
+def test_contacts_detected_on_a_walk():
+    bvh = read_mocap("cmu/12_01_walk.bvh", drop_tpose=True)
     sk, motion = bvh.skeleton(), bvh.motion()
     world = sk.world_transforms(motion.quats, motion.locs)
     bones = contact_bones(sk, None)
@@ -64,8 +57,8 @@ def test_contacts_detected_on_a_walk(mocap):
         contact_bones(sk, ["Tail"])
 
 
-def test_footskate_clears_slide_of_a_walk_with_shortened_travel(mocap):
-    bvh = _clip(mocap, "cmu/12_01_walk.bvh", drop_tpose=True)
+def test_footskate_clears_slide_of_a_walk_with_shortened_travel():
+    bvh = read_mocap("cmu/12_01_walk.bvh", drop_tpose=True)
     v = bvh.values  # root travel (Hips X and Z position channels) scaled to 60%
     for col in (0, 2):
         v[:, col] = v[0, col] + 0.6 * (v[:, col] - v[0, col])
@@ -78,8 +71,8 @@ def test_footskate_clears_slide_of_a_walk_with_shortened_travel(mocap):
     assert m["result"]["ground_penetration_max"] <= 0.005
 
 
-def test_raised_ground_lifts_a_cartwheel(mocap):
-    bvh = _clip(mocap, "cmu/05_06_dance_cartwheel_jete.bvh")
+def test_raised_ground_lifts_a_cartwheel():
+    bvh = read_mocap("cmu/05_06_dance_cartwheel_jete.bvh")
     sk, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
     lowest = sk.points(motion.quats, motion.locs)[..., 1].min()
@@ -90,8 +83,8 @@ def test_raised_ground_lifts_a_cartwheel(mocap):
     assert m["result"]["ground_penetration_max"] <= 0.005
 
 
-def test_box_stops_a_punch_and_leaves_other_frames_alone(mocap):
-    bvh = _clip(mocap, "cmu/02_05_punch_strike.bvh", drop_tpose=True)
+def test_box_stops_a_punch_and_leaves_other_frames_alone():
+    bvh = read_mocap("cmu/02_05_punch_strike.bvh", drop_tpose=True)
     sk, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
     size = sk.size()
@@ -110,8 +103,8 @@ def test_box_stops_a_punch_and_leaves_other_frames_alone(mocap):
     assert np.linalg.norm(a - b, axis=-1).max(axis=1)[~near].max() < 0.005
 
 
-def test_push_on_the_chest_recovers_smoothly(mocap):
-    bvh = _clip(mocap, "cmu/12_01_walk.bvh", drop_tpose=True)
+def test_push_on_the_chest_recovers_smoothly():
+    bvh = read_mocap("cmu/12_01_walk.bvh", drop_tpose=True)
     sk, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
     size = sk.size()
@@ -128,8 +121,8 @@ def test_push_on_the_chest_recovers_smoothly(mocap):
     assert deviation[150 + frames + 30:].max() < 0.02  # and the rest tracks the capture
 
 
-def test_unknown_bones_in_constraints_are_settings_errors(mocap):
-    bvh = _clip(mocap, "bandai-namco/dataset-2_run_normal_001.bvh")
+def test_unknown_bones_in_constraints_are_settings_errors():
+    bvh = read_mocap("bandai-namco/dataset-2_run_normal_001.bvh")
     rot, loc = bvh.animated_bones()
     for bad in (ConstraintSettings(pushes=[Push("Tail", 3, (1.0, 0.0, 0.0))]),
                 ConstraintSettings(footskate=True, contacts=["Tail"])):

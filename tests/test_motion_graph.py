@@ -11,7 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from mpcm_addon import BakeSettings, Provider, SettingsError, bake, read_bvh
+from conftest import read_mocap
+from mpcm_addon import BakeSettings, Provider, SettingsError, bake
 from mpcm_addon import motion_graph as mg
 from mpcm_addon.constraints import ConstraintSettings
 
@@ -21,10 +22,8 @@ WALKS = (CMU_WALK, BANDAI_WALK)
 FRAMES = 3000
 
 
-def load(mocap, relative: str):
-    bvh = read_bvh(str(mocap(relative)))
-    if relative.startswith("cmu/"):
-        bvh.values = bvh.values[1:].copy()  # the cgspeed synthetic T-pose
+def load(relative: str):
+    bvh = read_mocap(relative, drop_tpose=relative.startswith("cmu/"))
     rot, loc = bvh.animated_bones()
     return bvh.skeleton(), bvh.motion(), rot, loc
 
@@ -32,11 +31,11 @@ def load(mocap, relative: str):
 _CACHE: dict = {}
 
 
-def extended(mocap, relative: str, **settings):
+def extended(relative: str, **settings):
     """One bake per clip and settings for the whole module (they take about a second each)."""
     key = (relative, tuple(sorted((k, repr(v)) for k, v in settings.items())))
     if key not in _CACHE:
-        skeleton, motion, rot, loc = load(mocap, relative)
+        skeleton, motion, rot, loc = load(relative)
         _CACHE[key] = (skeleton, motion, bake(skeleton, motion, rot, loc, BakeSettings(extend=FRAMES, **settings)))
     return _CACHE[key]
 
@@ -46,8 +45,8 @@ def extended(mocap, relative: str, **settings):
 
 
 @pytest.mark.parametrize("clip", WALKS)
-def test_graph_is_strongly_connected_with_transitions(mocap, clip):
-    skeleton, motion, _, loc = load(mocap, clip)
+def test_graph_is_strongly_connected_with_transitions(clip):
+    skeleton, motion, _, loc = load(clip)
     graph = mg.build(skeleton, motion, loc)
     assert skeleton.names[graph.root] == "Hips"  # Bandai's static joint_Root is not the travelling root
     assert len(graph.transitions) >= 5
@@ -64,8 +63,8 @@ def test_graph_is_strongly_connected_with_transitions(mocap, clip):
     assert np.all(graph.loop_frames >= mg.MIN_JUMP_SECONDS * motion.fps)
 
 
-def test_graph_of_several_clips_and_a_threshold_too_tight(mocap):
-    skeleton, motion, _, loc = load(mocap, CMU_WALK)
+def test_graph_of_several_clips_and_a_threshold_too_tight():
+    skeleton, motion, _, loc = load(CMU_WALK)
     half = motion.frame_count // 2
     from mpcm_addon import Motion
 
@@ -81,9 +80,9 @@ def test_graph_of_several_clips_and_a_threshold_too_tight(mocap):
         mg.build(skeleton, motion, loc, threshold=1e-4)
 
 
-def test_graph_build_is_fast(mocap):
+def test_graph_build_is_fast():
     """The 2,751-frame CMU jumps clip (the benchmark times 3,000 frames)."""
-    skeleton, motion, _, loc = load(mocap, "cmu/01_01_forward_jumps.bvh")
+    skeleton, motion, _, loc = load("cmu/01_01_forward_jumps.bvh")
     start = time.perf_counter()
     graph = mg.build(skeleton, motion, loc)
     assert time.perf_counter() - start < 2.0
@@ -100,8 +99,8 @@ def _root_ground(skeleton, motion):
 
 
 @pytest.mark.parametrize("clip", WALKS)
-def test_extend_to_3000_frames_keeps_walking_smoothly(mocap, clip):
-    skeleton, motion, result = extended(mocap, clip)
+def test_extend_to_3000_frames_keeps_walking_smoothly(clip):
+    skeleton, motion, result = extended(clip)
     info, m = result.motion_graph, result.metrics
     assert len(result.time_stamps) == result.motion.frame_count == FRAMES
     assert len(result.source_frames) == FRAMES and result.source_frames.max() < motion.frame_count
@@ -125,9 +124,9 @@ def test_extend_to_3000_frames_keeps_walking_smoothly(mocap, clip):
 
 @pytest.mark.parametrize("clip", WALKS)
 @pytest.mark.parametrize("speed", [0.5, 2.0])
-def test_speed_scales_travel_per_second(mocap, clip, speed):
-    _, _, normal = extended(mocap, clip)
-    _, _, warped = extended(mocap, clip, speed=speed)
+def test_speed_scales_travel_per_second(clip, speed):
+    _, _, normal = extended(clip)
+    _, _, warped = extended(clip, speed=speed)
     assert warped.motion.frame_count == FRAMES
     ratio = warped.metrics["result"]["travel_per_second"] / normal.metrics["result"]["travel_per_second"]
     assert abs(ratio / speed - 1.0) < 0.15
@@ -135,15 +134,15 @@ def test_speed_scales_travel_per_second(mocap, clip, speed):
 
 
 @pytest.mark.parametrize("clip", WALKS)
-def test_turn_30_with_footskate_keeps_the_capture_foot_slide(mocap, clip):
+def test_turn_30_with_footskate_keeps_the_capture_foot_slide(clip):
     constraints = ConstraintSettings(ground="auto", footskate=True)
-    skeleton, motion, result = extended(mocap, clip, turn=30.0, constraints=constraints)
-    _, _, straight = extended(mocap, clip)
+    skeleton, motion, result = extended(clip, turn=30.0, constraints=constraints)
+    _, _, straight = extended(clip)
     rate = result.metrics["result"]["heading_rate"]
     own = straight.metrics["result"]["heading_rate"]  # the capture's own slow drift
     assert abs(rate - own - 30.0) < 0.15 * 30.0
     # The capture's own foot slide per second, against the turned, extended bake's.
-    _, _, rot, loc = load(mocap, clip)
+    _, _, rot, loc = load(clip)
     plain = bake(skeleton, motion, rot, loc, BakeSettings(constraints=constraints))
     capture = plain.metrics["reference"]["foot_slide"] / ((motion.frame_count - 1) / motion.fps)
     slide = result.metrics["result"]["foot_slide"] / ((FRAMES - 1) / motion.fps)
@@ -152,8 +151,8 @@ def test_turn_30_with_footskate_keeps_the_capture_foot_slide(mocap, clip):
     assert slide < turned  # the turn made the plain graph slide; the footskate force cleared it
 
 
-def test_the_walk_is_deterministic_per_seed(mocap):
-    skeleton, motion, _, loc = load(mocap, BANDAI_WALK)
+def test_the_walk_is_deterministic_per_seed():
+    skeleton, motion, _, loc = load(BANDAI_WALK)
     graph = mg.build(skeleton, motion, loc)
     a, b = mg.synthesize(graph, 600, seed=3), mg.synthesize(graph, 600, seed=3)
     c = mg.synthesize(graph, 600, seed=4)
@@ -166,8 +165,8 @@ def test_the_walk_is_deterministic_per_seed(mocap):
         assert steps.max() < 2.0 * np.linalg.norm(np.diff(_root_ground(skeleton, motion), axis=0), axis=1).max()
 
 
-def test_walk_along_a_path(mocap):
-    skeleton, motion, rot, loc = load(mocap, BANDAI_WALK)
+def test_walk_along_a_path():
+    skeleton, motion, rot, loc = load(BANDAI_WALK)
     size = skeleton.size()
     angle = np.linspace(0.0, 1.5 * np.pi, 49)
     radius = 3.0 * size  # three quarters of a circle on the ground (Y up)
@@ -184,12 +183,12 @@ def test_walk_along_a_path(mocap):
     assert np.min(np.linalg.norm(ground - flat[-1], axis=1)) < 0.3 * size  # it gets to the end
 
 
-def test_speed_curve_feeds_the_time_stamps(mocap):
+def test_speed_curve_feeds_the_time_stamps():
     curve = np.linspace(1.0, 2.0, 600)
     provider = Provider(np.zeros((2000, 3)), 30.0, curve, frames=600)
     stamps = provider.time_stamps()
     assert len(stamps) == 600 and np.allclose(np.diff(stamps), curve[:-1])
-    skeleton, motion, rot, loc = load(mocap, BANDAI_WALK)
+    skeleton, motion, rot, loc = load(BANDAI_WALK)
     result = bake(skeleton, motion, rot, loc, BakeSettings(extend=600, speed_curve=curve.tolist()))
     ground = _root_ground(skeleton, result.motion)
     early = np.linalg.norm(ground[60] - ground[0])
@@ -210,8 +209,8 @@ def test_settings_errors():
         BakeSettings(extend=10, graph_threshold=0.0).validate()
 
 
-def test_plain_bake_is_unchanged(mocap):
-    skeleton, motion, rot, loc = load(mocap, BANDAI_WALK)
+def test_plain_bake_is_unchanged():
+    skeleton, motion, rot, loc = load(BANDAI_WALK)
     result = bake(skeleton, motion, rot, loc, BakeSettings(speed=2.0))
     assert result.motion_graph is None
     assert np.array_equal(result.source_frames, np.rint(result.time_stamps).astype(int))

@@ -10,19 +10,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import punch_box
-from mpcm_addon import BakeSettings, DofLayout, bake, read_bvh
+from conftest import punch_box, read_mocap
+from mpcm_addon import BakeSettings, DofLayout, bake
 from mpcm_addon.constraints import ConstraintSettings
 from mpcm_addon.environment import Environment
 from mpcm_addon.obstacles import ObstacleSet
 from mpcm_addon.provider import Provider
 
 
-def _clip(mocap, name):
-    bvh = read_bvh(str(mocap(name)))
-    if name.startswith("cmu/"):
-        bvh.values = bvh.values[1:].copy()  # cgspeed's synthetic T-pose (SOURCE.md)
-    return bvh
+def _clip(name):
+    return read_mocap(name, drop_tpose=name.startswith("cmu/"))
 
 
 def _root_paths(sk, motion, rot, loc, result, travelling: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -45,8 +42,8 @@ def _root_offset(sk, motion, rot, loc, result) -> np.ndarray:
 
 
 @pytest.mark.parametrize("clip", ["cmu/12_01_walk.bvh", "bandai-namco/dataset-1_walk_normal_001.bvh"])
-def test_planted_feet_do_not_drag_the_root_off_a_walk(mocap, clip):
-    bvh = _clip(mocap, clip)
+def test_planted_feet_do_not_drag_the_root_off_a_walk(clip):
+    bvh = _clip(clip)
     sk, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
     r = bake(sk, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(ground="auto", footskate=True)))
@@ -63,8 +60,8 @@ def test_planted_feet_do_not_drag_the_root_off_a_walk(mocap, clip):
     assert np.abs(np.diff(baked, 2, axis=0)).max() <= 2.0 * np.abs(np.diff(capture, 2, axis=0)).max()
 
 
-def test_drift_stays_bounded_when_the_capture_skates_all_the_way(mocap):
-    bvh = _clip(mocap, "cmu/12_01_walk.bvh")
+def test_drift_stays_bounded_when_the_capture_skates_all_the_way():
+    bvh = _clip("cmu/12_01_walk.bvh")
     v = bvh.values  # root travel scaled to 60%: every planted foot slides back
     for col in (0, 2):
         v[:, col] = v[0, col] + 0.6 * (v[:, col] - v[0, col])
@@ -76,8 +73,8 @@ def test_drift_stays_bounded_when_the_capture_skates_all_the_way(mocap):
     assert r.metrics["result"]["foot_slide"] <= 0.12 * r.metrics["reference"]["foot_slide"]
 
 
-def test_a_box_that_stops_a_punch_does_not_shove_the_body(mocap):
-    bvh = _clip(mocap, "cmu/02_05_punch_strike.bvh")
+def test_a_box_that_stops_a_punch_does_not_shove_the_body():
+    bvh = _clip("cmu/02_05_punch_strike.bvh")
     sk, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
     box, world = punch_box(sk, motion)  # the hand enters the box by 10% of body size
@@ -115,9 +112,9 @@ def test_quadruped_clears_the_hurdle_without_being_thrown_ahead(tmp_path):
     assert offset[:shove].max() < 0.1, offset[:shove].max()
 
 
-def test_a_body_lifted_from_the_first_frame_does_not_jump_at_the_start(mocap):
+def test_a_body_lifted_from_the_first_frame_does_not_jump_at_the_start():
     clip = "bandai-namco/dataset-1_walk_normal_001.bvh"  # its first frame is below the estimated ground
-    bvh = _clip(mocap, clip)
+    bvh = _clip(clip)
     sk, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
     r = bake(sk, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(ground="auto")))
