@@ -55,6 +55,18 @@ def bvh_points(bvh):
     return bvh.skeleton().points(motion.quats, motion.locs)
 
 
+def import_mocap(relative: str, **options):
+    """Real mocap imported as Blender's BVH importer does for a user (scene fps updated,
+    ``options`` passed on); the new armature, with its action."""
+    import bpy
+
+    options.setdefault("update_scene_fps", True)
+    assert bpy.ops.import_anim.bvh(filepath=str(mocap_path(relative)), **options) == {'FINISHED'}
+    obj = bpy.context.active_object
+    assert obj.type == 'ARMATURE' and obj.animation_data.action is not None
+    return obj
+
+
 def import_demo_walk(**options):
     """The demo walk (``sample_scenes.generated``), written as BVH by the engine and brought in
     with Blender's BVH importer (scene fps updated, ``options`` passed on); the new armature."""

@@ -15,7 +15,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from conftest import ROOT, fcurve_keys, load_extension, mocap_path  # noqa: E402
+from conftest import ROOT, fcurve_keys, import_mocap, load_extension  # noqa: E402
 
 CMU_WALK = "cmu/12_01_walk.bvh"
 BANDAI_KICK = "bandai-namco/dataset-1_kick_normal_001.bvh"
@@ -33,16 +33,6 @@ def bridge(ext):
     from mpcm import bridge as module
 
     return module
-
-
-def import_bvh(relative: str, **options) -> bpy.types.Object:
-    """Import real mocap as Blender's importer does for a user; returns the armature."""
-    path = mocap_path(relative)
-    options.setdefault("update_scene_fps", True)
-    assert bpy.ops.import_anim.bvh(filepath=str(path), **options) == {'FINISHED'}
-    obj = bpy.context.active_object
-    assert obj.type == 'ARMATURE' and obj.animation_data.action is not None
-    return obj
 
 
 def channelbag_of(action, slot):
@@ -233,7 +223,7 @@ def test_poll_fails_with_a_message(ext):
 
 
 def test_poll_passes_for_an_imported_take_outside_edit_mode(ext):
-    import_bvh(CMU_WALK)
+    import_mocap(CMU_WALK)
     assert bpy.ops.mpcm.bake.poll()
     bpy.ops.object.mode_set(mode='EDIT')
     try:
@@ -257,7 +247,7 @@ def test_poll_passes_for_an_imported_take_outside_edit_mode(ext):
     (BANDAI_KICK, 'YZX'),
 ])
 def test_read_armature_matches_blender_pose(bridge, relative, rotate_mode):
-    obj = import_bvh(relative, rotate_mode=rotate_mode)
+    obj = import_mocap(relative, rotate_mode=rotate_mode)
     clip = bridge.read_armature(obj)
     action = obj.animation_data.action
     first, last = (int(round(f)) for f in action.frame_range)
@@ -277,7 +267,7 @@ def test_read_armature_matches_blender_pose(bridge, relative, rotate_mode):
 
 def test_read_armature_evaluates_sparse_and_modified_curves(bridge):
     """Curves without a key on every frame (or with modifiers) are evaluated, not copied."""
-    obj = import_bvh(CMU_WALK)
+    obj = import_mocap(CMU_WALK)
     bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
     path = 'pose.bones["LeftForeArm"].rotation_euler'
     bag.fcurves.remove(bag.fcurves.find(path, index=1))
@@ -296,7 +286,7 @@ def test_read_armature_evaluates_sparse_and_modified_curves(bridge):
 
 
 def test_dof_bones_of_bandai_kick(bridge):
-    obj = import_bvh(BANDAI_KICK)
+    obj = import_mocap(BANDAI_KICK)
     clip = bridge.read_armature(obj)
     names = clip.skeleton.names
     # Every joint has position channels; only the root and the travelling hips move.
@@ -315,7 +305,7 @@ def test_read_armature_errors(bridge):
     with pytest.raises(bridge.BridgeError, match="no bone animation"):
         bridge.read_armature(rig)
 
-    obj = import_bvh(CMU_WALK)
+    obj = import_mocap(CMU_WALK)
     bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
     bag.fcurves[5].keyframe_points[10].co.y = float("nan")
     with pytest.raises(bridge.BridgeError, match="non-finite"):
@@ -327,7 +317,7 @@ def test_read_armature_errors(bridge):
 
 
 def test_bake_cmu_walk_euler(ext):
-    obj = import_bvh(CMU_WALK)
+    obj = import_mocap(CMU_WALK)
     source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
     before = snapshot(source)
     summary = bake_with_operator(obj, weight=4.0, mode='mpcm')
@@ -365,7 +355,7 @@ def test_bake_cmu_walk_euler(ext):
 
 
 def test_bake_bandai_kick_copies_unbaked_curves(ext):
-    obj = import_bvh(BANDAI_KICK)
+    obj = import_mocap(BANDAI_KICK)
     source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
     before = snapshot(source)
     summary = bake_with_operator(obj, weight=4.0)
@@ -398,7 +388,7 @@ def test_unbaked_curves_are_copied_verbatim(bridge):
     """Scale, custom properties, object curves: Bezier keys, handles and modifiers survive."""
     from mpcm.mpcm_addon import BakeSettings
 
-    obj = import_bvh(CMU_WALK)
+    obj = import_mocap(CMU_WALK)
     obj.pose.bones["Hips"]["tracking"] = 0.0
     bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
     extra = [('pose.bones["LeftFoot"].scale', 1), ('pose.bones["Hips"]["tracking"]', 0), ("location", 2)]
@@ -430,7 +420,7 @@ def test_unbaked_curves_are_copied_verbatim(bridge):
 
 
 def test_bake_quaternion_take(ext):
-    obj = import_bvh(CMU_WALK, rotate_mode='QUATERNION')
+    obj = import_mocap(CMU_WALK, rotate_mode='QUATERNION')
     assert {pb.rotation_mode for pb in obj.pose.bones} == {'QUATERNION'}
     source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
     before = snapshot(source)
@@ -479,7 +469,7 @@ def _convert_bones(obj, names, mode: str) -> None:
 
 
 def test_bake_mixed_rotation_modes(ext, bridge):
-    obj = import_bvh(BANDAI_KICK)
+    obj = import_mocap(BANDAI_KICK)
     _convert_bones(obj, ["Spine", "LowerLeg_L", "Hand_R"], 'QUATERNION')
     _convert_bones(obj, ["Chest", "UpperArm_L"], 'AXIS_ANGLE')
     clip = bridge.read_armature(obj)
@@ -506,7 +496,7 @@ def test_bake_mixed_rotation_modes(ext, bridge):
     (BANDAI_KICK, 'XYZ'),
 ])
 def test_round_trip_reproduces_source_poses(bridge, relative, rotate_mode):
-    obj = import_bvh(relative, rotate_mode=rotate_mode)
+    obj = import_mocap(relative, rotate_mode=rotate_mode)
     source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
     before = snapshot(source)
     clip = bridge.read_armature(obj)
@@ -526,7 +516,7 @@ def test_round_trip_reproduces_source_poses(bridge, relative, rotate_mode):
 
 
 def test_round_trip_mixed_rotation_modes(bridge):
-    obj = import_bvh(BANDAI_KICK)
+    obj = import_mocap(BANDAI_KICK)
     _convert_bones(obj, ["Hips", "LowerLeg_L", "Hand_R"], 'QUATERNION')
     _convert_bones(obj, ["Chest", "UpperArm_L", "Foot_R"], 'AXIS_ANGLE')
     clip = bridge.read_armature(obj)
@@ -541,7 +531,7 @@ def test_round_trip_mixed_rotation_modes(bridge):
 
 def test_round_trip_with_some_bones_unanimated(bridge):
     """Bones without rotation curves are no DOFs; the others still land on their own curves."""
-    obj = import_bvh(BANDAI_KICK)
+    obj = import_mocap(BANDAI_KICK)
     source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
     bag = channelbag_of(source, source_slot)
     still = ["Hips", "Spine", "UpperLeg_L", "Toes_R"]
@@ -564,7 +554,7 @@ def test_round_trip_with_some_bones_unanimated(bridge):
 
 def test_round_trip_unwraps_euler_jumps(bridge):
     """A source curve with a 360 degree jump gives a continuous curve, same poses."""
-    obj = import_bvh(BANDAI_KICK)
+    obj = import_mocap(BANDAI_KICK)
     bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
     fc = bag.fcurves.find('pose.bones["Hips"].rotation_euler', index=2)
     original = fcurve_keys(fc)
@@ -593,7 +583,7 @@ def _state(obj):
 
 
 def test_nan_result_writes_nothing(bridge, monkeypatch):
-    obj = import_bvh(CMU_WALK)
+    obj = import_mocap(CMU_WALK)
     state = _state(obj)
     before = snapshot(obj.animation_data.action)
     real = bridge.bake_iter
@@ -614,7 +604,7 @@ def test_nan_result_writes_nothing(bridge, monkeypatch):
 
 @pytest.mark.parametrize("step", ["_write_keys", "_idprop", "_copy_fcurve"])
 def test_failure_while_writing_removes_the_new_action(bridge, monkeypatch, step):
-    obj = import_bvh(BANDAI_KICK)  # has both baked and copied curves
+    obj = import_mocap(BANDAI_KICK)  # has both baked and copied curves
     state = _state(obj)
     before = snapshot(obj.animation_data.action)
     real = getattr(bridge, step)
@@ -643,7 +633,7 @@ def test_failure_while_writing_removes_the_new_action(bridge, monkeypatch, step)
 def test_bad_settings_are_reported_not_raised(ext, bridge):
     from mpcm.mpcm_addon import BakeSettings
 
-    obj = import_bvh(CMU_WALK)
+    obj = import_mocap(CMU_WALK)
     state = _state(obj)
     with pytest.raises(bridge.BridgeError, match="speed must be between"):
         bridge.bake_object(obj, BakeSettings(speed=3.0))
@@ -675,7 +665,7 @@ def test_operator_reports_an_action_without_bone_curves(ext):
 def test_to_settings_collects_bone_weights(ext):
     from mpcm.properties import to_settings
 
-    obj = import_bvh(CMU_WALK)
+    obj = import_mocap(CMU_WALK)
     obj.pose.bones["LeftFoot"].mpcm_weight = 0.5
     pg = bpy.context.scene.mpcm
     pg.mode, pg.solver, pg.iterations, pg.speed = 'baseline', 'cg', 3, 1.5
@@ -694,7 +684,7 @@ def test_to_settings_collects_bone_weights(ext):
 def test_speed_retimes_the_bake_and_copied_curves(bridge):
     from mpcm.mpcm_addon import BakeSettings
 
-    obj = import_bvh(BANDAI_KICK)
+    obj = import_mocap(BANDAI_KICK)
     source = obj.animation_data.action
     start, end = (int(f) for f in source.frame_range)
     fractions = []

@@ -15,7 +15,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from conftest import load_extension, mocap_path  # noqa: E402
+from conftest import import_mocap, load_extension, mocap_path  # noqa: E402
 from conftest import run_cli as run  # noqa: E402
 
 CMU_WALK = "cmu/12_01_walk.bvh"
@@ -37,12 +37,6 @@ def props(ext):
     from mpcm import properties
 
     return properties
-
-
-def import_bvh(relative: str) -> bpy.types.Object:
-    path = mocap_path(relative)
-    assert bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True) == {'FINISHED'}
-    return bpy.context.active_object
 
 
 def plain(settings) -> None:
@@ -108,7 +102,7 @@ def test_push_add_and_remove_with_poll_messages(ext):
     with pytest.raises(RuntimeError, match="not an armature"):
         bpy.ops.mpcm.push_add()
 
-    rig = import_bvh(BANDAI_RUN)
+    rig = import_mocap(BANDAI_RUN)
     bpy.ops.object.mode_set(mode='POSE')
     rig.data.bones.active = rig.data.bones["Hand_L"]
     scene.frame_set(12)
@@ -170,7 +164,7 @@ def test_to_settings_with_contacts_ranges_pushes_and_radii(props):
     from mpcm import bridge
     from mpcm.mpcm_addon.constraints import ConstraintSettings, Push
 
-    rig = import_bvh(CMU_WALK)
+    rig = import_mocap(CMU_WALK)
     frame_start = bridge.read_armature(rig).frame_start
     assert frame_start == 1
     bones = rig.pose.bones
@@ -213,7 +207,7 @@ def test_to_settings_with_contacts_ranges_pushes_and_radii(props):
 def test_to_settings_goes_from_world_to_armature_space(props):
     from mathutils import Euler
 
-    rig = import_bvh(BANDAI_RUN)
+    rig = import_mocap(BANDAI_RUN)
     settings = bpy.context.scene.mpcm
     settings.ground, settings.ground_height = 'height', 0.5
     _add_push(settings, "Hips", 10, (100.0, 0.0, 40.0))
@@ -244,7 +238,7 @@ def test_to_settings_goes_from_world_to_armature_space(props):
     ("push_no_bone", "push 1 (frame 5) has no bone"),
 ])
 def test_bad_settings_are_reported_and_nothing_is_baked(ext, case, message):
-    rig = import_bvh(CMU_WALK)
+    rig = import_mocap(CMU_WALK)
     source = rig.animation_data.action
     settings = bpy.context.scene.mpcm
     foot = rig.pose.bones["LeftFoot"]
@@ -284,7 +278,7 @@ def test_obstacle_collection_falls_back_to_the_named_one(props):
 
 
 def test_bake_with_pushes_and_contacts_stores_them_and_the_metrics(ext):
-    rig = import_bvh(BANDAI_RUN)
+    rig = import_mocap(BANDAI_RUN)
     settings = bpy.context.scene.mpcm
     plain(settings)
     settings.footskate = True
@@ -310,7 +304,7 @@ def test_bake_with_an_obstacle_collection(ext):
 
     if not hasattr(bridge, "obstacles_from_objects"):
         pytest.skip("bridge.obstacles_from_objects is not written yet (obstacle geometry lands separately)")
-    rig = import_bvh(BANDAI_RUN)
+    rig = import_mocap(BANDAI_RUN)
     settings = bpy.context.scene.mpcm
     plain(settings)
     walls = bpy.data.collections.new("MPCM Obstacles")

@@ -11,8 +11,9 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from test_blender_operator import (  # noqa: E402  (helpers of the operator tests)
-    bake_with_operator, check_bake, import_bvh, snapshot,
+    bake_with_operator, check_bake, snapshot,
 )
+from conftest import import_mocap  # noqa: E402
 
 BANDAI_WALK = "bandai-namco/dataset-1_walk_normal_001.bvh"
 pytestmark = pytest.mark.usefixtures("empty_scene")
@@ -40,7 +41,7 @@ def _poly_curve(name: str, points) -> bpy.types.Object:
 
 
 def test_extend_along_a_curve_with_keyframed_speed(ext):
-    obj = import_bvh(BANDAI_WALK)
+    obj = import_mocap(BANDAI_WALK)
     source = obj.animation_data.action
     before = snapshot(source)
     scene = bpy.context.scene
@@ -74,7 +75,7 @@ def test_extend_along_a_curve_with_keyframed_speed(ext):
 
 
 def test_extend_with_turn_and_footskate(ext):
-    obj = import_bvh(BANDAI_WALK)
+    obj = import_mocap(BANDAI_WALK)
     source = obj.animation_data.action
     before = snapshot(source)
     summary = bake_with_operator(obj, extend=600, turn=30.0, footskate=True)
@@ -89,7 +90,7 @@ def test_extend_with_turn_and_footskate(ext):
 
 
 def test_extend_off_bakes_the_capture_as_it_is(ext):
-    obj = import_bvh(BANDAI_WALK)
+    obj = import_mocap(BANDAI_WALK)
     summary = bake_with_operator(obj, extend=0, turn=30.0)  # the turn rate needs Extend; ignored
     assert summary["frames"] == 195 and summary["motion_graph"] == {}
     assert "Motion graph" not in summary["message"]
@@ -106,7 +107,7 @@ def test_extend_settings_are_registered(ext):
     assert {"extend", "turn", "seed", "graph_threshold", "path_curve"} <= set(props.keys())
     assert hasattr(bpy.types, "VIEW3D_PT_mpcm_extend")
     # The panel offers curve objects only; one set from Python that is not a curve is refused.
-    obj = import_bvh(BANDAI_WALK)
+    obj = import_mocap(BANDAI_WALK)
     mesh = bpy.data.objects.new("NotACurve", bpy.data.meshes.new("m"))
     bpy.context.scene.mpcm.path_curve = mesh
     bpy.context.scene.mpcm.extend = 100

@@ -17,7 +17,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from conftest import import_demo_walk, mocap_path  # noqa: E402
+from conftest import import_demo_walk, import_mocap  # noqa: E402
 
 CMU_WALK = "cmu/12_01_walk.bvh"
 CMU_DAZ = "cmu/02_05_punch_strike.bvh"
@@ -203,11 +203,6 @@ class StandInInstance:
 
 # -----------------------------------------------------------------------------
 # Scenes
-
-
-def import_bvh(path) -> bpy.types.Object:
-    assert bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True, update_scene_duration=True) == {'FINISHED'}
-    return bpy.context.active_object
 
 
 def demo_rig() -> bpy.types.Object:
@@ -427,7 +422,7 @@ def _weights(obj) -> dict[str, float]:
     (BANDAI_RUN, {"Foot_L", "Toes_L", "Foot_R", "Toes_R"}, {"Hips", "Chest"}, {"Hand_L"}),
 ])
 def test_human_preset_picks_feet_of_real_skeletons(ext, relative, contacts, heavy, light):
-    obj = import_bvh(mocap_path(relative))
+    obj = import_mocap(relative, update_scene_duration=True)
     assert bpy.ops.mpcm.apply_preset(preset='HUMAN') == {'FINISHED'}
     assert set(_always(obj)) == contacts
     weights = _weights(obj)
@@ -448,7 +443,7 @@ def test_human_preset_picks_feet_of_real_skeletons(ext, relative, contacts, heav
 
 
 def test_hand_preset_on_leap_motion_hand(ext):
-    obj = import_bvh(mocap_path(LEAP_HAND))
+    obj = import_mocap(LEAP_HAND, update_scene_duration=True)
     assert bpy.ops.mpcm.apply_preset(preset='HAND') == {'FINISHED'}
     tips = {f"r{finger}3" for finger in ("Thumb", "Index", "Mid", "Ring", "Pinky")}
     assert set(_always(obj)) == tips
@@ -586,7 +581,7 @@ def test_picking_a_row_makes_the_bone_active(ext):
 
 
 def test_injected_pop_is_among_the_worst_frames_and_jump_goes_there(ext):
-    obj = import_bvh(mocap_path(BANDAI_RUN))
+    obj = import_mocap(BANDAI_RUN, update_scene_duration=True)
     pop = 40
     for bone in ("UpperLeg_L", "LowerLeg_L", "Spine"):  # a dropped marker pops a few joints at once
         _pop_fcurve(obj, bone, pop, 0.8)
