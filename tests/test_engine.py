@@ -4,21 +4,19 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
+from conftest import ROOT
 from mpcm_addon import (
     BakeSettings, BundleParams, DiscreteBundles, DofLayout, Matcher, Motion, OnlineStepper,
     Provider, SettingsError, bake, lqr_gain, read_bvh,
 )
 from mpcm_addon import metrics
 from mpcm_addon.rotations import euler_nearest, quat_continuous, quat_from_euler
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 # --- bundles ---------------------------------------------------------------------------

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import ROOT, load_extension
+
 BUILD = ROOT / "tools" / "build_extension.py"
 PROBE = Path(__file__).with_name("install_probe.py")
 DOWNLOAD_FAILED = 3  # build_extension.py's exit code when a wheel cannot be fetched
@@ -67,8 +68,6 @@ def linux_zip(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def sample_blend(tmp_path_factory) -> Path:
     """The sample human walk (obstacle collection, contacts, a push), built from the source tree."""
-    from conftest import load_extension
-
     load_extension()
     from mpcm.sample_scenes import human_walk
 
