@@ -55,6 +55,25 @@ def bvh_points(bvh):
     return bvh.skeleton().points(motion.quats, motion.locs)
 
 
+def new_empty_scene() -> None:
+    """Reset Blender to an empty factory scene, with Blender's BVH importer available."""
+    import addon_utils
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if not hasattr(bpy.types, "IMPORT_ANIM_OT_bvh"):
+        addon_utils.enable("io_anim_bvh", default_set=False)
+
+
+def save_mocap_blend(path, relative: str, name: str, **options) -> None:
+    """A .blend at ``path`` holding only real mocap imported as armature ``name`` (``options``: the importer's)."""
+    import bpy
+
+    new_empty_scene()
+    import_mocap(relative, **options).name = name
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=False)
+
+
 def import_mocap(relative: str, **options):
     """Real mocap imported as Blender's BVH importer does for a user (scene fps updated,
     ``options`` passed on); the new armature, with its action."""
@@ -142,10 +161,5 @@ def ext():
 @pytest.fixture
 def empty_scene():
     """An empty factory scene with Blender's BVH importer available."""
-    import addon_utils
-    import bpy
-
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    if not hasattr(bpy.types, "IMPORT_ANIM_OT_bvh"):
-        addon_utils.enable("io_anim_bvh", default_set=False)
+    new_empty_scene()
     yield

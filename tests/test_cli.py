@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import CLI_ENTRY, ROOT, action_keys, bvh_points, load_extension
+from conftest import CLI_ENTRY, ROOT, action_keys, bvh_points, load_extension, save_mocap_blend
 from conftest import run_cli as run
 from mpcm_addon import read_bvh
 
@@ -96,22 +96,11 @@ def test_bad_input_gives_one_line_and_exit_2(mocap, tmp_path, case):
     assert not out.exists()
 
 
-def _blend_with_clip(path: Path, clip: Path) -> None:
-    import addon_utils
-    import bpy
-
-    addon_utils.enable("io_anim_bvh", default_set=False)
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(filepath=str(clip), update_scene_fps=True, update_scene_duration=True)
-    bpy.context.active_object.name = "Performer"
-    bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=False)
-
-
-def test_blend_round_trip(mocap, tmp_path):
+def test_blend_round_trip(tmp_path):
     import bpy
 
     source, out = tmp_path / "take.blend", tmp_path / "take_baked.blend"
-    _blend_with_clip(source, mocap("bandai-namco/dataset-1_walk_normal_001.bvh"))
+    save_mocap_blend(source, "bandai-namco/dataset-1_walk_normal_001.bvh", "Performer", update_scene_duration=True)
     original = action_keys(bpy.data.objects["Performer"].animation_data.action)
     before = digest(source)
     proc = run("bake", source, "-o", out, "--report", tmp_path / "r.json")

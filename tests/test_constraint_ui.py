@@ -15,7 +15,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from conftest import import_mocap, load_extension, mocap_path  # noqa: E402
+from conftest import import_mocap, load_extension, save_mocap_blend  # noqa: E402
 from conftest import run_cli as run  # noqa: E402
 
 CMU_WALK = "cmu/12_01_walk.bvh"
@@ -416,16 +416,9 @@ def test_cli_obstacle_file(mocap, tmp_path):
     assert "obstacle_penetration_max" in json.loads(report.read_text())["metrics"]["result"]
 
 
-def _blend_with_run(path) -> None:
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(filepath=str(mocap_path(BANDAI_RUN)), update_scene_fps=True)
-    bpy.context.active_object.name = "Runner"
-    bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=False)
-
-
 def test_cli_blend_push_frames_are_scene_frames(tmp_path):
     source, out, report = tmp_path / "run.blend", tmp_path / "run_baked.blend", tmp_path / "r.json"
-    _blend_with_run(source)
+    save_mocap_blend(source, BANDAI_RUN, "Runner")
     proc = run("bake", source, "-o", out, "--report", report, "--ground", "off", "--no-footskate",
                "--push", "Chest:11:0,0,300:2")
     assert proc.returncode == 0, proc.stderr
