@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import time
 
-import addon_utils
 import bpy
 import numpy as np
 
@@ -16,11 +15,11 @@ from .. import bridge
 from ..mpcm_addon import BakeSettings
 from ..operators.bake_job import SLICE_SECONDS, BakeJob
 from ..operators.compare import assign
+from ..sample_scenes.blend import new_scene
 
 
 def _import(path: str) -> bpy.types.Object:
-    addon_utils.enable("io_anim_bvh", default_set=False)
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    new_scene()
     bpy.ops.import_anim.bvh(filepath=path, update_scene_fps=True, update_scene_duration=True)
     return bpy.context.active_object
 
