@@ -422,7 +422,7 @@ def test_unbaked_curves_are_copied_verbatim(bridge):
 def test_bake_quaternion_take(ext):
     obj = import_mocap(CMU_WALK, rotate_mode='QUATERNION')
     assert {pb.rotation_mode for pb in obj.pose.bones} == {'QUATERNION'}
-    source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
+    source = obj.animation_data.action
     before = snapshot(source)
     summary = bake_with_operator(obj)
     new = check_bake(obj, source, before, summary)
@@ -475,7 +475,7 @@ def test_bake_mixed_rotation_modes(ext, bridge):
     clip = bridge.read_armature(obj)
     modes = dict(zip(clip.skeleton.names, clip.rotation_modes))
     assert modes["Spine"] == 'QUATERNION' and modes["Chest"] == 'AXIS_ANGLE' and modes["Hips"] == 'ZXY'
-    source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
+    source = obj.animation_data.action
     before = snapshot(source)
     summary = bake_with_operator(obj)
     new = check_bake(obj, source, before, summary)
