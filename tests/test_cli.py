@@ -11,24 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import ROOT, load_extension
+from conftest import CLI_ENTRY, ROOT, action_keys, bvh_points, load_extension, save_mocap_blend
+from conftest import run_cli as run
 from mpcm_addon import read_bvh
-
-ENTRY = ROOT / "mpcm_cli.py"
-
-
-def run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ENTRY), *map(str, args)], capture_output=True, text=True,
-                          timeout=600)
-
 
 def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _points(bvh):
-    motion = bvh.motion()
-    return bvh.skeleton().points(motion.quats, motion.locs)
 
 
 def test_bvh_round_trip_is_a_drop_in_replacement(mocap, tmp_path):
@@ -45,7 +33,7 @@ def test_bvh_round_trip_is_a_drop_in_replacement(mocap, tmp_path):
     assert b.frame_time_text == a.frame_time_text and len(b.values) == len(a.values)
     assert not np.allclose(a.values, b.values)  # the motion really was baked
     # Frame 0 is the cgspeed T-pose; from a second on, the bake stays on the capture.
-    err = np.linalg.norm(_points(a) - _points(b), axis=-1)[120:].max() / a.skeleton().size()
+    err = np.linalg.norm(bvh_points(a) - bvh_points(b), axis=-1)[120:].max() / a.skeleton().size()
     assert err < 0.02, f"baked joints stray {err:.3f} body heights from the capture"
     data = json.loads(report.read_text())
     assert set(data["metrics"]) == {"result", "baseline", "reference"}
@@ -67,7 +55,7 @@ def test_baseline_mode_and_options_reach_the_engine(mocap, tmp_path):
 
 def test_blender_style_argv_after_double_dash(mocap, tmp_path):
     out = tmp_path / "kick.bvh"
-    proc = subprocess.run([sys.executable, str(ENTRY), "--background", "--", "bake",
+    proc = subprocess.run([sys.executable, str(CLI_ENTRY), "--background", "--", "bake",
                            str(mocap("bandai-namco/dataset-1_kick_normal_001.bvh")), "-o", str(out)],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
@@ -108,36 +96,12 @@ def test_bad_input_gives_one_line_and_exit_2(mocap, tmp_path, case):
     assert not out.exists()
 
 
-def _blend_with_clip(path: Path, clip: Path) -> None:
-    import addon_utils
-    import bpy
-
-    addon_utils.enable("io_anim_bvh", default_set=False)
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(filepath=str(clip), update_scene_fps=True, update_scene_duration=True)
-    bpy.context.active_object.name = "Performer"
-    bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=False)
-
-
-def _keys(action) -> dict:
-    from bpy_extras import anim_utils
-
-    slot = action.slots[0]
-    bag = anim_utils.action_get_channelbag_for_slot(action, slot)
-    out = {}
-    for fc in bag.fcurves:
-        co = np.zeros(2 * len(fc.keyframe_points))
-        fc.keyframe_points.foreach_get("co", co)
-        out[(fc.data_path, fc.array_index)] = co
-    return out
-
-
-def test_blend_round_trip(mocap, tmp_path):
+def test_blend_round_trip(tmp_path):
     import bpy
 
     source, out = tmp_path / "take.blend", tmp_path / "take_baked.blend"
-    _blend_with_clip(source, mocap("bandai-namco/dataset-1_walk_normal_001.bvh"))
-    original = _keys(bpy.data.objects["Performer"].animation_data.action)
+    save_mocap_blend(source, "bandai-namco/dataset-1_walk_normal_001.bvh", "Performer", update_scene_duration=True)
+    original = action_keys(bpy.data.objects["Performer"].animation_data.action)
     before = digest(source)
     proc = run("bake", source, "-o", out, "--report", tmp_path / "r.json")
     assert proc.returncode == 0, proc.stderr
@@ -148,7 +112,7 @@ def test_blend_round_trip(mocap, tmp_path):
     assert rig.animation_data.action_slot is not None
     src = bpy.data.actions[rig.animation_data.action.name[: -len(".mpcm")]]
     assert src.use_fake_user
-    kept = _keys(src)
+    kept = action_keys(src)
     assert kept.keys() == original.keys()
     assert all(np.array_equal(kept[k], original[k]) for k in kept)
     assert "result" in rig.animation_data.action["mpcm"]["metrics"]

@@ -10,17 +10,16 @@ import json
 import math
 import re
 import subprocess
-import sys
 
 import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from conftest import ROOT, load_extension, mocap_path  # noqa: E402
+from conftest import import_mocap, load_extension, save_mocap_blend  # noqa: E402
+from conftest import run_cli as run  # noqa: E402
 
 CMU_WALK = "cmu/12_01_walk.bvh"
 BANDAI_RUN = "bandai-namco/dataset-2_run_normal_001.bvh"  # 68 frames: quick bakes
-ENTRY = ROOT / "mpcm_cli.py"
 # Operators, lists and panels appear in bpy.types; property groups only say is_registered.
 TYPES = ("MPCM_OT_bake", "MPCM_OT_push_add", "MPCM_OT_push_remove", "MPCM_UL_pushes", "VIEW3D_PT_mpcm",
          "VIEW3D_PT_mpcm_environment", "VIEW3D_PT_mpcm_pushes", "VIEW3D_PT_mpcm_bone", "VIEW3D_PT_mpcm_results")
@@ -40,21 +39,10 @@ def props(ext):
     return properties
 
 
-def import_bvh(relative: str) -> bpy.types.Object:
-    path = mocap_path(relative)
-    assert bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True) == {'FINISHED'}
-    return bpy.context.active_object
-
-
 def plain(settings) -> None:
     """Keep a bake to the environment under test (the ground defaults to auto)."""
     settings.ground = 'off'
     settings.footskate = False
-
-
-def run(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ENTRY), *map(str, args)], capture_output=True, text=True,
-                          timeout=600)
 
 
 def one_error_line(proc: subprocess.CompletedProcess) -> str:
@@ -114,7 +102,7 @@ def test_push_add_and_remove_with_poll_messages(ext):
     with pytest.raises(RuntimeError, match="not an armature"):
         bpy.ops.mpcm.push_add()
 
-    rig = import_bvh(BANDAI_RUN)
+    rig = import_mocap(BANDAI_RUN)
     bpy.ops.object.mode_set(mode='POSE')
     rig.data.bones.active = rig.data.bones["Hand_L"]
     scene.frame_set(12)
@@ -176,7 +164,7 @@ def test_to_settings_with_contacts_ranges_pushes_and_radii(props):
     from mpcm import bridge
     from mpcm.mpcm_addon.constraints import ConstraintSettings, Push
 
-    rig = import_bvh(CMU_WALK)
+    rig = import_mocap(CMU_WALK)
     frame_start = bridge.read_armature(rig).frame_start
     assert frame_start == 1
     bones = rig.pose.bones
@@ -219,7 +207,7 @@ def test_to_settings_with_contacts_ranges_pushes_and_radii(props):
 def test_to_settings_goes_from_world_to_armature_space(props):
     from mathutils import Euler
 
-    rig = import_bvh(BANDAI_RUN)
+    rig = import_mocap(BANDAI_RUN)
     settings = bpy.context.scene.mpcm
     settings.ground, settings.ground_height = 'height', 0.5
     _add_push(settings, "Hips", 10, (100.0, 0.0, 40.0))
@@ -250,7 +238,7 @@ def test_to_settings_goes_from_world_to_armature_space(props):
     ("push_no_bone", "push 1 (frame 5) has no bone"),
 ])
 def test_bad_settings_are_reported_and_nothing_is_baked(ext, case, message):
-    rig = import_bvh(CMU_WALK)
+    rig = import_mocap(CMU_WALK)
     source = rig.animation_data.action
     settings = bpy.context.scene.mpcm
     foot = rig.pose.bones["LeftFoot"]
@@ -290,7 +278,7 @@ def test_obstacle_collection_falls_back_to_the_named_one(props):
 
 
 def test_bake_with_pushes_and_contacts_stores_them_and_the_metrics(ext):
-    rig = import_bvh(BANDAI_RUN)
+    rig = import_mocap(BANDAI_RUN)
     settings = bpy.context.scene.mpcm
     plain(settings)
     settings.footskate = True
@@ -316,7 +304,7 @@ def test_bake_with_an_obstacle_collection(ext):
 
     if not hasattr(bridge, "obstacles_from_objects"):
         pytest.skip("bridge.obstacles_from_objects is not written yet (obstacle geometry lands separately)")
-    rig = import_bvh(BANDAI_RUN)
+    rig = import_mocap(BANDAI_RUN)
     settings = bpy.context.scene.mpcm
     plain(settings)
     walls = bpy.data.collections.new("MPCM Obstacles")
@@ -428,16 +416,9 @@ def test_cli_obstacle_file(mocap, tmp_path):
     assert "obstacle_penetration_max" in json.loads(report.read_text())["metrics"]["result"]
 
 
-def _blend_with_run(path) -> None:
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(filepath=str(mocap_path(BANDAI_RUN)), update_scene_fps=True)
-    bpy.context.active_object.name = "Runner"
-    bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=False)
-
-
 def test_cli_blend_push_frames_are_scene_frames(tmp_path):
     source, out, report = tmp_path / "run.blend", tmp_path / "run_baked.blend", tmp_path / "r.json"
-    _blend_with_run(source)
+    save_mocap_blend(source, BANDAI_RUN, "Runner")
     proc = run("bake", source, "-o", out, "--report", report, "--ground", "off", "--no-footskate",
                "--push", "Chest:11:0,0,300:2")
     assert proc.returncode == 0, proc.stderr

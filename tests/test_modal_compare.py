@@ -7,13 +7,12 @@ no event loop, so the modal operator's timer never fires: tests drive its ``Bake
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
+
+from conftest import action_keys, import_demo_walk  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("empty_scene")
 
@@ -28,15 +27,7 @@ BONES = ("LeftFoot", "Head")
 @pytest.fixture
 def rig(ext):
     """The demo walk armature, active, with its action 'DemoWalk'."""
-    from mpcm.mpcm_addon.bvh import write_bvh
-    from mpcm.sample_scenes.generated import demo_bvh
-
-    bvh, values = demo_bvh()
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "DemoWalk.bvh"
-        write_bvh(str(path), bvh, values)
-        assert bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True, rotate_mode='NATIVE') == {'FINISHED'}
-    obj = bpy.context.active_object
+    obj = import_demo_walk(rotate_mode='NATIVE')
     obj.name = "DemoRig"
     return obj
 
@@ -49,18 +40,6 @@ def ids() -> set[tuple[str, str]]:
 def state(obj) -> tuple:
     anim = obj.animation_data
     return (ids(), anim.action, anim.action_slot, anim.action.use_fake_user, bpy.context.scene.mpcm.last_report)
-
-
-def keys_of(action) -> dict:
-    from bpy_extras import anim_utils
-
-    bag = anim_utils.action_get_channelbag_for_slot(action, action.slots[0])
-    out = {}
-    for fc in bag.fcurves:
-        co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
-        fc.keyframe_points.foreach_get("co", co)
-        out[(fc.data_path, fc.array_index)] = co
-    return out
 
 
 def world_poses(obj, frame: int) -> np.ndarray:
@@ -156,7 +135,7 @@ def test_job_in_slices_gives_the_same_action_as_execute(rig):
     rig.animation_data.action_slot = slot
     executed = bake(rig)
     assert executed != sliced
-    a, b = keys_of(sliced), keys_of(executed)
+    a, b = action_keys(sliced), action_keys(executed)
     assert a.keys() == b.keys()
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=str(key))
@@ -490,7 +469,7 @@ def test_poll_messages_when_there_is_nothing_to_compare(rig):
     for name in COMPARE_OPS:
         assert "Action 'DemoWalk' was never baked with MPCM" in poll_message(getattr(bpy.ops.mpcm, name)), name
 
-    result = bake(rig)
+    bake(rig)
     bpy.data.actions.remove(bpy.data.actions["DemoWalk"])  # a rename would keep the pair: delete it
     assert "Source action 'DemoWalk' of 'DemoWalk.mpcm' no longer exists" in poll_message(bpy.ops.mpcm.compare_switch)
 
