@@ -434,10 +434,10 @@ def test_cli_blend_push_frames_are_scene_frames(tmp_path):
 
 def test_cli_blend_uses_the_scenes_chosen_obstacle_collection(ext, tmp_path):
     """The command line takes the same obstacles as the sidebar: the chosen collection, whatever its name."""
-    from mpcm.sample_scenes.catalog import build_kick
+    from mpcm.sample_scenes import kick
 
     source, out, report = tmp_path / "kick.blend", tmp_path / "kick_baked.blend", tmp_path / "r.json"
-    build_kick(source)
+    kick.build(source)
     bpy.ops.wm.open_mainfile(filepath=str(source))
     chosen = bpy.context.scene.mpcm.obstacle_collection
     assert chosen is not None
