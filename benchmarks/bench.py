@@ -236,6 +236,7 @@ def motion_graph() -> None:
     from mpcm_addon import Motion
     from mpcm_addon import motion_graph as mg
     from mpcm_addon.constraints import ConstraintSettings
+    from mpcm_addon.bake import transition_half_width
 
     bvh = load_clip("cmu/01_01_forward_jumps.bvh")
     if bvh is not None:
@@ -294,7 +295,7 @@ def motion_graph() -> None:
         print(f"  discontinuity: capture {cap['discontinuity']:.4f}, "
               f"plain graph {m['reference']['discontinuity']:.4f}, MPCM {m['result']['discontinuity']:.4f} (<= capture: "
               f"{verdict(m['result']['discontinuity'] <= cap['discontinuity'])})")
-        print(f"  at transitions (+-{mg_transition_frames(motion.fps)} frames): plain motion graph "
+        print(f"  at transitions (+-{transition_half_width(motion.fps)} frames): plain motion graph "
               f"{m['reference']['transition_discontinuity']:.4f}, MPCM {m['result']['transition_discontinuity']:.4f}, "
               f"baseline {m['baseline']['transition_discontinuity']:.4f} (DOFs); positions "
               f"{m['reference']['transition_position_discontinuity']:.5f} -> "
@@ -348,12 +349,6 @@ def samples() -> None:
         print(f"{row['name']:<12} {sec['build']:8.2f} {sec['bake']:7.2f} {sec['render']:9.2f} "
               f"{m['reference']['obstacle_penetration_max']:>30.4f} -> {m['result']['obstacle_penetration_max']:.4f}")
     print(f"whole demo (4 scenes, 6 renders each): {total:.1f} s; target < 60 s: {verdict(total < 60)}")
-
-
-def mg_transition_frames(fps: float) -> int:
-    from mpcm_addon.bake import TRANSITION_SECONDS
-
-    return max(2, int(round(TRANSITION_SECONDS * fps)))
 
 
 def worst_frames() -> None:

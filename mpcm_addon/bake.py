@@ -309,6 +309,11 @@ def _walk_constraints(constraints: ConstraintSettings, frames: np.ndarray) -> Co
 TRANSITION_SECONDS = 0.1  # output frames this close to a transition count as "at" it
 
 
+def transition_half_width(fps: float) -> int:
+    """Frames either side of a transition that count as "at" it (at least 2)."""
+    return max(2, int(round(TRANSITION_SECONDS * fps)))
+
+
 def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_frame, stamps, scores) -> dict:
     """Graph size, transitions used (with their output frames) and the figures a motion graph
     bake is judged by; the per-track figures are added to ``scores``, the capture's returned.
@@ -325,7 +330,7 @@ def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_fram
         if out < frames:
             used.append(dict(t, output_frame=out))
     near = np.zeros(frames, dtype=bool)
-    half = max(2, int(round(TRANSITION_SECONDS * fps)))
+    half = transition_half_width(fps)
     for t in used:
         near[max(0, t["output_frame"] - half):t["output_frame"] + half + 1] = True
     near = near[1:-1]  # the per-frame discontinuity of frame t sits at index t - 1

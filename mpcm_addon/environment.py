@@ -160,7 +160,8 @@ class Environment:
         # Contacts and ground, from the capture.
         need_contacts = settings.footskate or settings.ground == "auto"
         bones = contact_bones(skeleton, settings.contacts, settings.excluded_contacts) if need_contacts else []
-        world_ref = self._capture_world(motion) if (bones or settings.ground == "auto") else None
+        need_world = bones or settings.ground == "auto"
+        world_ref = skeleton.world_transforms_chunked(motion.quats, motion.locs) if need_world else None
         self.contacts = detect(skeleton, world_ref, bones, motion.fps, settings.contact_ranges) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
         if settings.ground == "auto":
@@ -205,11 +206,6 @@ class Environment:
         self.geometry = None
 
     # --- setup helpers -------------------------------------------------------------
-    def _capture_world(self, motion: Motion) -> np.ndarray:
-        parts = [self.sk.world_transforms(motion.quats[s:s + FK_CHUNK], motion.locs[s:s + FK_CHUNK])
-                 for s in range(0, motion.frame_count, FK_CHUNK)]
-        return np.concatenate(parts)
-
     def _chain_mask(self, bone: int) -> np.ndarray:
         """DOFs an IK step may move for a constraint on ``bone``: its own and a few parents', not the root's."""
         chain, b = [], bone

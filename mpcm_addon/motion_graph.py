@@ -36,7 +36,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
 
 from .rotations import matrix_to_quat
-from .skeleton import FK_CHUNK, Motion, Skeleton
+from .skeleton import Motion, Skeleton
 
 WINDOW_SECONDS = 0.1  # the window of frames compared for a transition
 VELOCITY_SECONDS = 0.1  # a velocity counts like the distance it covers in this time
@@ -188,12 +188,6 @@ class MotionGraph:
         }
 
 
-def _world(skeleton: Skeleton, motion: Motion) -> np.ndarray:
-    """World transforms ``(F, B, 4, 4)`` of every frame, in chunks bounding the memory."""
-    return np.concatenate([skeleton.world_transforms(motion.quats[s:s + FK_CHUNK], motion.locs[s:s + FK_CHUNK])
-                           for s in range(0, motion.frame_count, FK_CHUNK)])
-
-
 def _concatenate(motions: list[Motion]) -> tuple[Motion, np.ndarray]:
     fps = motions[0].fps
     if any(abs(m.fps - fps) > 1e-6 * fps for m in motions):
@@ -225,7 +219,7 @@ def build(
     window = max(2, int(round(WINDOW_SECONDS * fps)))
     if np.diff(starts).max() < window + 2:
         raise MotionGraphError(f"a motion graph needs a clip of at least {window + 2} frames")
-    world = _world(skeleton, motion)
+    world = skeleton.world_transforms_chunked(motion.quats, motion.locs)
     root = travelling_root(skeleton, world, loc_bones)
     clip = np.searchsorted(starts, np.arange(frames), side="right") - 1
     last_of_clip = np.zeros(frames, dtype=bool)
@@ -496,7 +490,7 @@ def _render(graph: MotionGraph, frames: np.ndarray, heading: np.ndarray, ground:
 
 def heading_rate(graph: MotionGraph, motion: Motion) -> float:
     """Mean turning of ``motion``'s travelling root, degrees per second (least squares)."""
-    rot = _world(graph.skeleton, motion)[:, graph.root, :3, :3]
+    rot = graph.skeleton.world_transforms_chunked(motion.quats, motion.locs)[:, graph.root, :3, :3]
     h = headings(rot, graph.skeleton.up_axis, graph.heading_axis)
     t = np.arange(len(h)) / motion.fps
     return float(np.degrees(np.polyfit(t, h, 1)[0])) if len(h) > 1 else 0.0

@@ -70,6 +70,13 @@ class Skeleton:
             world[:, level] = np.matmul(world[:, self.parents[level]], local[:, level])
         return world
 
+    def world_transforms_chunked(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
+        """:meth:`world_transforms` of a whole take, computed ``FK_CHUNK`` frames at a time
+        so the temporaries stay bounded."""
+        parts = [self.world_transforms(quats[s:s + FK_CHUNK], locs[s:s + FK_CHUNK])
+                 for s in range(0, len(quats), FK_CHUNK)]
+        return np.concatenate(parts) if parts else np.zeros((0, len(self.parents), 4, 4))
+
     def points(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
         """World positions ``(F, P, 3)`` of every bone head and every bone tip."""
         has_tip = ~np.isnan(self.tips[:, 0])
