@@ -533,7 +533,25 @@ def _metadata(clip: SourceClip, result: BakeResult, settings: BakeSettings) -> d
         "timings": result.timings,
         "motion_graph": result.motion_graph or {},
         "worst_frames": worst_frames_in_action(result, clip.frame_start),
+        "capture": capture_in_action(result, clip.frame_start, np.array(clip.obj.matrix_world)),
     }
+
+
+def capture_in_action(result: BakeResult, frame_start: int, matrix_world: np.ndarray | None = None) -> dict:
+    """The bake's capture report with its frames numbered as the baked action's frames and,
+    with the armature's ``matrix_world``, the ground's world height (``height_world``)."""
+    capture = dict(result.capture or {})
+    if not capture:
+        return {}
+    capture["cuts"] = [int(c) + frame_start for c in capture["cuts"]]
+    for key in ("tracking_pops", "tracking_loss"):
+        capture[key] = [[int(a) + frame_start, int(b) + frame_start] for a, b in capture[key]]
+    # ID properties hold no None: a ground without a height has no "height" key.
+    ground = {k: v for k, v in capture["ground"].items() if v is not None}
+    if "height" in ground and matrix_world is not None:
+        ground["height_world"] = float((matrix_world @ np.array([0.0, 0.0, ground["height"], 1.0]))[2])
+    capture["ground"] = ground
+    return capture
 
 
 def worst_frames_in_action(result: BakeResult, frame_start: int) -> dict:

@@ -71,6 +71,7 @@ def _bone_list(text: str) -> list[str]:
 
 
 PUSH_FORM = "BONE:FRAME:FX,FY,FZ[:FRAMES]"
+PRESET_CHOICES = ("auto", "human", "quadruped", "hand", "none")
 
 
 def _bone_weight(text: str) -> tuple[str, float]:
@@ -127,12 +128,27 @@ def _push(text: str):
 OBSTACLE_SUFFIXES = (".obj", ".ply", ".stl")
 
 UNITS_HELP = """\
-environment (paper IV-D): by default the ground is estimated from the planted feet
-(--ground auto) and nothing goes below it; --ground off gives the plain bake.
---footskate holds planted feet in place; it is opt-in because the root then follows
-the planted feet, so the body travels as its legs walk rather than as the capture's
-root moved. Contacts are detected from bone names (foot, toe, ankle, heel, ...) unless
---contacts names them.
+skeleton kinds and presets: a .bvh input is looked at first: its helper bones (a static
+or floor-level bone that is no body part, such as Bandai Namco's joint_Root or 3ds Max's
+Bip01_Footsteps), its kind (human, quadruped or hand) and its cuts. --preset auto (the
+default for a .bvh) applies the preset of that kind, as the sidebar's preset buttons do:
+weights, damping, ground and the contact bones; a flag given on the command line wins
+over the preset. --preset none bakes with the paper's values and name-detected contacts.
+A .blend input bakes with its scene's settings (--preset is for .bvh inputs).
+
+cuts: where the capture jumps and stays (a rest pose in frame 0, a splice, a tracker
+re-acquiring) the bake jumps at the same frame; a one- or two-frame tracking pop that
+returns is smoothed away; tracking loss (jump after jump) is followed as captured. The
+report lists all three.
+
+environment (paper IV-D): by default (--ground auto) the ground is the capture's own
+floor, the lowest its body reaches; a capture that stands on its floor is never lifted,
+and corrections never take the body below it. A skeleton without contact bones (a hand)
+has no ground unless --ground HEIGHT is given; --ground off gives the plain bake.
+--footskate (off by default) holds planted feet in place; it is opt-in because the root
+then follows the planted feet, so the body travels as its legs walk rather than as the
+capture's root moved. Contacts are detected from bone names (foot, toe, ankle, heel,
+...) unless --contacts or the preset names them.
 
 units and axes: for a .bvh input, every length, height, position and force
 (--ground HEIGHT, --push forces, obstacle files) is in the BVH file's own units and
@@ -176,16 +192,20 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("input", help="a .bvh or .blend file")
     bake.add_argument("-o", "--output", required=True, help="output file, same type as the input")
     bake.add_argument("--report", help="write settings, metrics and timings as JSON here")
+    bake.add_argument("--preset", choices=PRESET_CHOICES, default=None,
+                      help="auto (default for a .bvh): the preset of the detected skeleton kind; human, "
+                           "quadruped or hand; none: no preset (.bvh only: a .blend bakes with its scene's settings)")
     bake.add_argument("--mode", choices=MODES, default="mpcm",
                       help="mpcm (matchers + bundles, default) or baseline (bundles chase the capture)")
-    bake.add_argument("--weight", type=_positive_float, default=4.0, help="bundle weight M (default 4.0)")
-    bake.add_argument("--spring", type=float, default=1.0, help="spring constant k (default 1.0)")
-    bake.add_argument("--damping", type=float, default=0.3, help="damping c (default 0.3)")
+    bake.add_argument("--weight", type=_positive_float, default=None,
+                      help="bundle weight M (default 4.0, or the preset's)")
+    bake.add_argument("--spring", type=float, default=None, help="spring constant k (default 1.0, or the preset's)")
+    bake.add_argument("--damping", type=float, default=None, help="damping c (default 0.3, or the preset's)")
     bake.add_argument("--solver", choices=SOLVERS, default="exact", help="matcher solver (default exact)")
     bake.add_argument("--iterations", type=_positive_int, default=10, help="gd/cg iterations per frame (default 10)")
     bake.add_argument("--speed", type=_positive_float, default=1.0, help="capture playback speed, 0.5-2.0 (default 1.0)")
-    bake.add_argument("--velocity-weight", type=float, default=1.0,
-                      help="matcher weight of velocity against position error (default 1.0)")
+    bake.add_argument("--velocity-weight", type=float, default=None,
+                      help="matcher weight of velocity against position error (default 1.0, or the preset's)")
     bake.add_argument("--armature", action="append", default=[],
                       help=".blend only: bake this armature object (repeatable; default: every armature with an action)")
     graph = bake.add_argument_group("motion graph (unlimited motion from a little capture)")
@@ -201,11 +221,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="with --extend: largest transition distance, in body sizes (default "
                             f"{DEFAULT_THRESHOLD}); higher finds more transitions")
     env = bake.add_argument_group("environment (units and axes: see below)")
-    env.add_argument("--ground", type=_ground, default=("auto", 0.0), metavar="auto|off|HEIGHT",
-                     help="auto: estimated from the planted contacts (default); off; or a level ground at "
-                          "HEIGHT along the up axis (BVH: Y, file units; .blend: world Z, Blender units)")
-    env.add_argument("--footskate", action=argparse.BooleanOptionalAction, default=False,
-                     help="hold planted contacts in place so the feet do not slide (default: on)")
+    env.add_argument("--ground", type=_ground, default=None, metavar="auto|off|HEIGHT",
+                     help="auto: the capture's own floor (default; none for a hand preset); off; or a level "
+                          "ground at HEIGHT along the up axis (BVH: Y, file units; .blend: world Z, Blender units)")
+    env.add_argument("--footskate", action=argparse.BooleanOptionalAction, default=None,
+                     help="hold planted contacts in place so the feet do not slide (default: off)")
     env.add_argument("--contacts", type=_bone_list, action="extend", default=None, metavar="BONE,BONE",
                      help="the contact bones (repeatable; default: detected from bone names)")
     env.add_argument("--push", type=_push, action="append", default=[], metavar=PUSH_FORM,
@@ -227,35 +247,49 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _constraints(args):
-    """The environment settings as given: file space (BVH) or world space and scene frames (.blend)."""
+def _given(value, default):
+    """A flag's value if it was given on the command line, else ``default``."""
+    return default if value is None else value
+
+
+def _constraints(args, preset: dict | None = None):
+    """The environment settings as given: file space (BVH) or world space and scene frames
+    (.blend); what a flag leaves unsaid comes from ``preset`` (``presets.preset_settings``)."""
     from .mpcm_addon.constraints import ConstraintSettings
 
-    ground, height = args.ground
+    chosen = (preset or {}).get("settings", {})
+    ground, height = _given(args.ground, (chosen.get("ground", "auto"), 0.0))
+    contacts = list(dict.fromkeys(args.contacts)) if args.contacts is not None else None
+    if contacts is None and preset and preset["contacts"]:
+        contacts = list(preset["contacts"])
     return ConstraintSettings(
         ground=ground,
         ground_height=height,
-        footskate=args.footskate,
-        contacts=list(dict.fromkeys(args.contacts)) if args.contacts is not None else None,
+        footskate=bool(_given(args.footskate, chosen.get("footskate", False))),
+        contacts=contacts,
         pushes=list(args.push),
+        capsule_radii=dict((preset or {}).get("capsule_radii", {})),
         jacobian_weights=dict(args.jacobian_weight),
         recovery_threshold=args.recovery_threshold,
     )
 
 
-def _settings(args):
+def _settings(args, preset: dict | None = None):
+    """Bake settings from the flags; ``preset`` fills in what the flags leave unsaid."""
     from .mpcm_addon import BakeSettings
 
+    chosen = (preset or {}).get("settings", {})
     return BakeSettings(
         mode=args.mode,
         solver=args.solver,
         iterations=args.iterations,
-        weight=args.weight,
-        spring=args.spring,
-        damping=args.damping,
+        weight=_given(args.weight, chosen.get("weight", 4.0)),
+        spring=_given(args.spring, chosen.get("spring", 1.0)),
+        damping=_given(args.damping, chosen.get("damping", 0.3)),
         speed=args.speed,
-        velocity_weight=args.velocity_weight,
-        constraints=_constraints(args),
+        velocity_weight=_given(args.velocity_weight, chosen.get("velocity_weight", 1.0)),
+        bone_weights=dict((preset or {}).get("bone_weights", {})),
+        constraints=_constraints(args, preset),
         extend=args.extend,
         turn=args.turn or 0.0,
         seed=args.seed or 0,
@@ -344,6 +378,19 @@ def _metric_line(metrics: dict) -> str:
     )
 
 
+def _preset_for(choice: str | None, skeleton, motion) -> tuple[str | None, dict | None]:
+    """The preset key ``--preset`` picks for this skeleton (``auto``: by the detected kind)
+    and what it sets (``presets.preset_settings``); ``(None, None)`` for none."""
+    from .mpcm_addon.capture import analyse
+    from .mpcm_addon.presets import KIND_PRESETS, preset_settings
+
+    if choice in (None, "none"):
+        return None, None
+    info = analyse(skeleton, motion)
+    key = KIND_PRESETS.get(info.kind) if choice == "auto" else choice.upper()
+    return (key, preset_settings(key, skeleton, info.helpers)) if key else (None, None)
+
+
 def bake_bvh(args, settings) -> dict:
     from .mpcm_addon import bake, read_bvh, write_bvh
 
@@ -351,6 +398,10 @@ def bake_bvh(args, settings) -> dict:
     bvh = read_bvh(args.input)
     skeleton, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
+    key, preset = _preset_for(_given(args.preset, "auto"), skeleton, motion)
+    if preset is not None:
+        settings = _settings(args, preset)
+        settings.validate()
     _check_bones(settings.constraints, skeleton.names, args.input)
     for push in settings.constraints.pushes:
         if push.frame < 0:
@@ -365,7 +416,7 @@ def bake_bvh(args, settings) -> dict:
     write_bvh(args.output, bvh, bvh.values_for(result.motion, near, continuous=free))
     t3 = time.perf_counter()
     timings = dict(result.timings, read=t1 - t0, bake=t2 - t1, write=t3 - t2, total=t3 - t0)
-    _say_baked(f"{args.input} -> {args.output}", result)
+    _say_baked(f"{args.input} -> {args.output}", result, key)
     for note in bvh.notes:
         print(f"mpcm: note: {note}", file=sys.stderr)
     return {
@@ -373,6 +424,8 @@ def bake_bvh(args, settings) -> dict:
         "output": str(args.output),
         "frames": len(result.time_stamps),
         "dofs": result.dof_count,
+        "preset": key,
+        "capture": result.capture,
         "settings": result.settings,
         "metrics": result.metrics,
         "timings": timings,
@@ -381,10 +434,35 @@ def bake_bvh(args, settings) -> dict:
     }
 
 
-def _say_baked(what: str, result) -> None:
-    """The summary lines of one bake on stdout."""
+def capture_line(capture: dict | None, first_frame: int = 0) -> str:
+    """What the bake found in the capture, in one line: kind, helper bones, ground and jumps
+    (frames numbered from ``first_frame``)."""
+    if not capture:
+        return ""
+    ground = capture["ground"]
+    if ground["height"] is not None:
+        where = f"ground {ground['mode']} at {ground['height']:.4g}"
+    else:
+        where = f"ground {ground['mode']}" + (f" ({ground['note']})" if ground.get("note") else "")
+    spans = lambda runs: ", ".join(f"{a + first_frame}-{b + first_frame}" for a, b in runs)  # noqa: E731
+    parts = [f"skeleton {capture['skeleton_kind']}", where]
+    if capture["helper_bones"]:
+        parts.append("helper bones " + ", ".join(capture["helper_bones"]))
+    parts.append("cuts at " + ", ".join(str(c + first_frame) for c in capture["cuts"]) if capture["cuts"] else "no cuts")
+    if capture["tracking_pops"]:
+        parts.append("tracking pops " + spans(capture["tracking_pops"]))
+    if capture["tracking_loss"]:
+        parts.append("tracking loss " + spans(capture["tracking_loss"]))
+    return "; ".join(parts)
+
+
+def _say_baked(what: str, result, preset: str | None = None, first_frame: int = 0) -> None:
+    """The summary lines of one bake on stdout (frames numbered from ``first_frame``)."""
     print(f"mpcm: baked {what}: {len(result.time_stamps)} frames, "
           f"{result.dof_count} DOFs; {_metric_line(result.metrics)}")
+    found = capture_line(result.capture, first_frame)
+    if found:
+        print(f"mpcm: {found}" + (f"; {preset.lower()} preset" if preset else ""))
     for line in _graph_lines(result.motion_graph, result.metrics):
         print(f"mpcm: {line}")
 
@@ -464,9 +542,10 @@ def bake_blend(args, settings) -> dict:
             action, result = bridge.bake_object(obj, local[obj.name], obstacles=obstacle_objects(collection, obj))
         except (bridge.BridgeError, SettingsError) as exc:
             raise CliError(f"{obj.name}: {exc}") from None
-        _say_baked(f"{obj.name!r} -> action {action.name!r}", result)
+        _say_baked(f"{obj.name!r} -> action {action.name!r}", result, first_frame=int(action["mpcm"]["frame_start"]))
         baked.append({"armature": obj.name, "action": action.name, "frames": len(result.time_stamps),
-                      "dofs": result.dof_count, "metrics": result.metrics, "timings": result.timings,
+                      "dofs": result.dof_count, "capture": action["mpcm"]["capture"].to_dict(),
+                      "metrics": result.metrics, "timings": result.timings,
                       "settings": result.settings, "motion_graph": result.motion_graph})
     out = Path(args.output).resolve()
     tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}.blend")
@@ -481,6 +560,9 @@ def run_bake(args) -> int:
     from .mpcm_addon import BvhError, SettingsError
 
     kind = _check_paths(args.input, args.output)
+    if kind == ".blend" and args.preset not in (None, "none"):
+        raise CliError("--preset is for .bvh inputs; a .blend bakes with its scene's settings "
+                       "(apply a preset with the sidebar's preset buttons and save the file)")
     _check_obstacles(args, kind)
     _check_graph_flags(args)
     try:

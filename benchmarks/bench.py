@@ -11,6 +11,7 @@ import os
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -530,7 +531,50 @@ def extension_build() -> None:
           f"(wheels cached beforehand: {', '.join(cached) or 'none, so this includes the downloads'})")
 
 
-SECTIONS = {"table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
+def sources() -> None:
+    """Issue 9: the default command-line bake of every shared clip against its capture."""
+    from mpcm_addon.cuts import Breaks
+    from mpcm_addon.metrics import fidelity
+
+    clips = sorted(MOCAP.glob("*/*.bvh")) if MOCAP.is_dir() else []
+    print("\n== Every capture source, default ./mpcm bake IN -o OUT (issue 9) ==")
+    if not clips:
+        print(f"skipped ({MOCAP} absent)")
+        return
+    print(f"{'clip':<42} {'kind':<9} {'RMS err':>8} {'worst frame':>16} {'disc ratio':>10}  ground / helpers / cuts")
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        for clip in clips:
+            out, report = Path(tmp) / "out.bvh", Path(tmp) / "report.json"
+            done = subprocess.run([sys.executable, str(ROOT / "mpcm_cli.py"), "bake", str(clip), "-o", str(out),
+                                   "--report", str(report)], capture_output=True, text=True)
+            name = str(clip.relative_to(MOCAP))
+            if done.returncode:
+                print(f"{name:<42} FAILED: {done.stderr.strip().splitlines()[-1]}")
+                ok = False
+                continue
+            data = json.loads(report.read_text())
+            cap, m = data["capture"], data["metrics"]
+            source, baked = read_bvh(str(clip)), read_bvh(str(out))
+            sk, a, b = source.skeleton(), source.motion(), baked.motion()
+            excused = Breaks(len(source.values), pops=cap["tracking_pops"], lost=cap["tracking_loss"]).excused()
+            fit = fidelity(sk.points(a.quats, a.locs), sk.points(b.quats, b.locs), sk.size(), excused)
+            ratio = m["result"]["discontinuity"] / m["reference"]["discontinuity"]
+            good = fit["rms_error"] <= 0.01 and fit["worst_frame_error"] <= 0.03 and ratio <= 1.0
+            ok &= good
+            ground = cap["ground"]
+            where = f"{ground['mode']} {ground['height']:.4g}" if ground["height"] is not None else f"{ground['mode']} (none)"
+            jumps = [f"cuts {cap['cuts']}" if cap["cuts"] else "no cuts"]
+            jumps += [f"loss {cap['tracking_loss']}"] if cap["tracking_loss"] else []
+            jumps += [f"pops {cap['tracking_pops']}"] if cap["tracking_pops"] else []
+            print(f"{name:<42} {cap['skeleton_kind']:<9} {100 * fit['rms_error']:7.2f}% "
+                  f"{100 * fit['worst_frame_error']:7.2f}% @{fit['worst_frame']:>5} {ratio:10.2f}  "
+                  f"{where}; {', '.join(cap['helper_bones']) or '-'}; {'; '.join(jumps)}")
+    print(f"targets: RMS <= 1%, worst frame <= 3% (listed pops and loss excepted), discontinuity ratio <= 1: "
+          f"{verdict(ok)}")
+
+
+SECTIONS = {"sources": sources, "table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
             "motion_graph": motion_graph, "live": live, "extension_build": extension_build,
             "modal": modal, "worst_frames": worst_frames, "samples": samples}
 

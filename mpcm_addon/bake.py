@@ -15,6 +15,7 @@ import numpy as np
 
 from . import metrics
 from .bundles import BundleParams, DiscreteBundles
+from .capture import CaptureInfo, analyse
 from .constraints import ConstraintSettings
 from .contacts import ContactError, true_runs
 from .dofs import DofLayout
@@ -107,6 +108,9 @@ class BakeResult:
     motion_graph: dict | None = None
     # The worst frames of every track: {track: {metric: {"frames": [0-based output frames], "values": [...]}}}.
     worst_frames: dict | None = None
+    # What the capture is: skeleton_kind, helper_bones, the ground used (mode, height in the
+    # skeleton's space, note), and cuts / tracking_pops / tracking_loss in 0-based output frames.
+    capture: dict | None = None
 
 
 def dof_weights(skeleton: Skeleton, layout: DofLayout, settings: BakeSettings) -> np.ndarray:
@@ -123,9 +127,13 @@ def online_parts(
     loc_bones,
     settings: BakeSettings,
     baseline: bool = True,
+    restarts: np.ndarray | None = None,
+    sheets: bool = False,
 ) -> tuple[DofLayout, Provider, DiscreteBundles, list[OnlineStepper]]:
     """The online loop's pieces for ``motion`` (already validated settings): the DOF
     layout, the provider of the capture's DOFs, the bundles and the steppers.
+    ``restarts``: the capture's jumps (``cuts.Breaks.restarts``), for the provider;
+    with ``sheets`` the provider also knows the DOFs' sheet switches (``provider.sheets``).
 
     The steppers are the result's first (MPCM or baseline, per ``settings.mode``) and,
     with ``baseline`` in MPCM mode, the baseline last. The batch bake and the live
@@ -133,7 +141,8 @@ def online_parts(
     """
     layout = DofLayout.fit(motion, rot_bones, loc_bones)
     reference_dofs = layout.encode(motion)
-    provider = Provider(reference_dofs, motion.fps, _speed(settings), frames=int(settings.extend) or None)
+    provider = Provider(reference_dofs, motion.fps, _speed(settings), frames=int(settings.extend) or None,
+                        restarts=restarts, sheets=layout.sheet_jumps(motion, reference_dofs) if sheets else None)
     dt = 1.0 / motion.fps
     bundles = DiscreteBundles.build(
         dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping)
@@ -159,6 +168,7 @@ def make_environment(
     constraints: ConstraintSettings,
     obstacles: list | None,
     weights: np.ndarray,
+    capture: CaptureInfo | None = None,
 ) -> Environment:
     """The environment of the online loop; constraints that do not fit raise ``SettingsError``."""
     try:
@@ -167,7 +177,7 @@ def make_environment(
             from .obstacles import ObstacleSet  # built only when there are obstacles
 
             obstacle_set = ObstacleSet(obstacles)
-        return Environment(skeleton, layout, motion, constraints, obstacle_set, weights)
+        return Environment(skeleton, layout, motion, constraints, obstacle_set, weights, capture)
     except (ConstraintError, ContactError) as exc:
         raise SettingsError(str(exc)) from None
 
@@ -191,17 +201,20 @@ def bake_iter(
         graph, walk = _extend(skeleton, motion, rot_bones, loc_bones, settings)
         motion = walk.motion  # the plain motion graph's walk is what the bake now plays
         constraint_settings = _walk_constraints(settings.constraints, walk.frames)
-    layout, provider, bundles, steppers = online_parts(skeleton, motion, rot_bones, loc_bones, settings)
+    info = analyse(skeleton, motion)  # body bones, kind, jumps and floor of what is played
+    restarts = info.breaks.restarts()
+    layout, provider, bundles, steppers = online_parts(skeleton, motion, rot_bones, loc_bones, settings,
+                                                       restarts=restarts, sheets=True)
     env = None
     if constraint_settings.active or obstacles:
-        env = make_environment(skeleton, layout, motion, constraint_settings, obstacles, bundles.weights)
+        env = make_environment(skeleton, layout, motion, constraint_settings, obstacles, bundles.weights, info)
     t1 = time.perf_counter()
     if env is None:
         stamps = provider.time_stamps()
         obs = provider.observe(stamps)  # (T, 2, n)
-        tracks = yield from _run(steppers, obs)
+        tracks = yield from _run(steppers, obs, crossed(stamps, restarts), _sheet_frames(stamps, provider.sheets))
     else:
-        stamps, obs, tracks = yield from _run_constrained(steppers, provider, env)
+        stamps, obs, tracks = yield from _run_constrained(steppers, provider, env, restarts)
     frames = len(stamps)
     t2 = time.perf_counter()
     # The reference is the capture at the time stamps, before any constraint correction.
@@ -244,6 +257,11 @@ def bake_iter(
         graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, figures, stamps, scores)
         nearest = walk.frames[nearest]
     worst = metrics.worst_report(figures)
+    capture = dict(info.report(skeleton), **_output_breaks(info, stamps), ground={
+        "mode": constraint_settings.ground,
+        "height": None if env is None or env.ground is None else float(env.ground),
+        "note": "" if env is None else env.ground_note,
+    })
     t3 = time.perf_counter()
     return BakeResult(
         motion=poses["result"],
@@ -261,6 +279,7 @@ def bake_iter(
         source_frames=nearest,
         motion_graph=graph_info,
         worst_frames=worst,
+        capture=capture,
     )
 
 
@@ -359,8 +378,51 @@ def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_fram
     return dict(graph.summary(), output_frames=frames, transitions_used=used, capture=capture)
 
 
-def _run(steppers: list[OnlineStepper], obs: np.ndarray) -> Generator[float, None, np.ndarray]:
-    """Step every stepper through precomputed observations; returns ``(S, T, n)`` positions."""
+def crossed(stamps: np.ndarray, restarts: np.ndarray) -> np.ndarray:
+    """``(T,)`` bool: output frames whose time stamp passed a restart frame since the
+    previous one (at speed 1, the restart frames themselves); never the first."""
+    count = np.concatenate(([0], np.cumsum(restarts)))  # count[k]: restarts before frame k
+    passed = count[np.minimum(np.floor(np.asarray(stamps) + 1e-9).astype(np.int64) + 1, len(restarts))]
+    out = np.zeros(len(stamps), dtype=bool)
+    out[1:] = passed[1:] > passed[:-1]
+    return out
+
+
+def _output_breaks(info: CaptureInfo, stamps: np.ndarray) -> dict:
+    """The capture's cuts, pops and tracking loss as 0-based output frames (the first
+    output frame at or after each capture frame; the same at speed 1)."""
+    def out(frame: int) -> int:
+        return int(min(np.searchsorted(stamps, frame - 1e-9), len(stamps) - 1))
+
+    b = info.breaks
+    return {"cuts": [out(c) for c in b.cuts],
+            "tracking_pops": [[out(a), out(z)] for a, z in b.pops],
+            "tracking_loss": [[out(a), out(z)] for a, z in b.lost]}
+
+
+def _passed(sheets: dict, before: float, now: float) -> np.ndarray | None:
+    """The DOFs of ``sheets`` whose switch frame the time stamp passed going from ``before`` to ``now``."""
+    masks = [sheets[f] for f in range(int(before + 1e-9) + 1, int(now + 1e-9) + 1) if f in sheets]
+    return None if not masks else np.any(masks, axis=0)
+
+
+def _sheet_frames(stamps: np.ndarray, sheets: dict) -> dict[int, np.ndarray]:
+    """``{output frame: (n,) bool}``: the DOFs that switch sheets at each output frame."""
+    if not sheets:
+        return {}
+    out = {}
+    for t in range(1, len(stamps)):
+        mask = _passed(sheets, stamps[t - 1], stamps[t]) if int(stamps[t]) > int(stamps[t - 1]) else None
+        if mask is not None:
+            out[t] = mask
+    return out
+
+
+def _run(steppers: list[OnlineStepper], obs: np.ndarray, restart: np.ndarray | None = None,
+         sheets: dict | None = None) -> Generator[float, None, np.ndarray]:
+    """Step every stepper through precomputed observations; returns ``(S, T, n)`` positions.
+    At the output frames ``restart`` marks, the steppers start again on the observation;
+    at those of ``sheets`` (``{frame: (n,) bool}``), only the DOFs that switch sheets do."""
     frames = len(obs)
     tracks = np.empty((len(steppers), frames, obs.shape[-1]))
     for k, stepper in enumerate(steppers):
@@ -369,23 +431,34 @@ def _run(steppers: list[OnlineStepper], obs: np.ndarray) -> Generator[float, Non
     chunk = max(1, frames // PROGRESS_STEPS)
     for t in range(1, frames):
         now, target = obs[t - 1], obs[t]
+        if restart is not None and restart[t]:
+            for k, stepper in enumerate(steppers):
+                stepper.reset(target)
+                tracks[k, t] = target[0]
+            continue
+        switch = sheets.get(t) if sheets else None
         for k, stepper in enumerate(steppers):
             tracks[k, t] = stepper.step(now, target)[0]
+            if switch is not None:
+                stepper.reset(target, switch)
+                tracks[k, t] = stepper.state[0]
         if t % chunk == 0:
             yield t / frames
     return tracks
 
 
 def _run_constrained(
-    steppers: list[OnlineStepper], provider: Provider, env: Environment
+    steppers: list[OnlineStepper], provider: Provider, env: Environment, restarts: np.ndarray | None = None
 ) -> Generator[float, None, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """The online loop with the environment: the time stamp advances frame by frame
     (waiting while a pushed chain recovers), the observation is corrected for the
-    constraints and the environmental forces act on the bundles."""
+    constraints and the environmental forces act on the bundles. Where the time stamp
+    passes one of ``restarts`` (a cut), corrections and steppers start again there."""
     last, end = provider.last, provider.end
     slowest = provider.speed if provider.curve is None else float(provider.curve.min())
     limit = int(np.ceil(end / slowest)) + 1 + env.max_frames_waited * max(1, len(env.pushes))
     xi, t = 0.0, 0
+    count = None if restarts is None or not restarts.any() else np.concatenate(([0], np.cumsum(restarts)))
     now = env.target(0, xi, provider.observe(xi))
     for stepper in steppers:
         stepper.reset(now)
@@ -399,12 +472,25 @@ def _run_constrained(
         rate = env.rate(t, steppers[0].perturbation)
         if len(steppers) > 1:
             env.watch_baseline(t, steppers[-1].perturbation)
-        xi = min(xi + provider.step_speed(t) * rate, last)
+        before, xi = xi, min(xi + provider.step_speed(t) * rate, last)
+        if count is not None and count[int(xi + 1e-9) + 1] > count[int(before + 1e-9) + 1]:
+            env.reset()  # anchors, lifts and offsets from before a cut mean nothing after it
+            now = env.target(t, xi, provider.observe(xi))
+            for k, stepper in enumerate(steppers):
+                stepper.reset(now)
+                tracks[k].append(now[0].copy())
+            stamps.append(xi)
+            obs.append(now)
+            continue
         target = env.target(t, xi, provider.observe(xi))
         lags = [s.lag(now, target) for s in steppers] if env.obstacles is not None else None  # collisions only
         forces = env.forces(t, [s.perturbation for s in steppers], lags)
+        switch = _passed(provider.sheets, before, xi) if provider.sheets else None
         for k, stepper in enumerate(steppers):
-            tracks[k].append(stepper.step(now, target, forces[k])[0].copy())
+            stepper.step(now, target, forces[k])
+            if switch is not None:
+                stepper.reset(target, switch)
+            tracks[k].append(stepper.state[0].copy())
         now = target
         stamps.append(xi)
         obs.append(target)

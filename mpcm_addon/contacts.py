@@ -1,4 +1,4 @@
-"""Foot contacts and the ground: which points are planted when, and where the floor is.
+"""Foot contacts: which points are planted when (the floor itself: ``capture.CaptureInfo.floor``).
 
 Contacts are detected on the capture itself, from each contact point's height above
 its own lowest level and its speed, with thresholds in body sizes, hysteresis (a
@@ -22,7 +22,6 @@ CONTACT_NAMES = re.compile(r"foot|toe|ankle|heel|paw|hoof", re.IGNORECASE)
 ENTER_HEIGHT, EXIT_HEIGHT = 0.02, 0.035
 ENTER_SPEED, EXIT_SPEED = 0.25, 0.45
 MIN_SECONDS = 0.08
-GROUND_PERCENTILE = 10.0
 
 
 class ContactError(ValueError):
@@ -121,16 +120,3 @@ def detect(
                 raise ContactError(f"bad contact frame range {start}-{stop} for {name!r}")
             planted[start:min(stop, frames - 1) + 1, names.index(name)] = True
     return Contacts(bones_arr, offsets, planted, names)
-
-
-def estimate_ground(skeleton: Skeleton, world: np.ndarray, contacts: Contacts) -> float:
-    """Floor height: a low percentile of the lowest planted contact point per frame."""
-    up = skeleton.up_axis
-    if contacts.count and contacts.planted.any():
-        pts = world_points(world, contacts.bones, contacts.offsets)[..., up]
-        lowest = np.where(contacts.planted, pts, np.inf).min(axis=1)
-        lowest = lowest[np.isfinite(lowest)]
-        return float(np.percentile(lowest, GROUND_PERCENTILE))
-    # No contacts: the lowest points of the take.
-    heads = world[..., :3, 3][..., up]
-    return float(np.percentile(heads.min(axis=1), GROUND_PERCENTILE))

@@ -28,6 +28,8 @@ from .rotations import (
 from .skeleton import Motion, Skeleton
 
 CHUNK = 4096  # frames converted at a time: long takes stay within bounded temporaries
+SHEET_JUMP = 0.5  # radians: a bone's DOFs that jump this much more than the bone turns switched sheets
+FLIP_RATIO = 4.0  # ... or this many times the bone's 90th-percentile change (and SHEET_JUMP): a flip
 
 
 @dataclass
@@ -82,6 +84,39 @@ class DofLayout:
             coords, carry = quat_to_swing_twist(rel, self.basis, carry)
             out[start:start + CHUNK, :split] = coords.reshape(len(rel), -1)
         out[:, split:] = (motion.locs[:, self.loc_bones] - self.ref_loc).reshape(frames, -1)
+        return out
+
+    def sheet_jumps(self, motion: Motion, dofs: np.ndarray) -> dict[int, np.ndarray]:
+        """Frames where a bone's rotation DOFs jump: ``{frame: (n,) bool}`` (the three
+        DOFs of each such bone); the bundles of that bone restart there.
+
+        Two kinds: swing-twist coordinates are continuous except where the swing passes
+        close to half a turn, where they switch to another, equivalent sheet (the bone
+        hardly turns, its DOFs jump); and converted captures flip a bone's local rotation
+        by about half a turn while its children compensate (Euler conversions near gimbal
+        lock), so the joints do not move. Smoothing either jump would swing the limb
+        through a turn that is not in the motion."""
+        split = 3 * len(self.rot_bones)
+        if not split or len(dofs) < 2:
+            return {}
+        frames = len(dofs)
+        moved = np.linalg.norm(np.diff(dofs[:, :split].reshape(frames, -1, 3), axis=0), axis=-1)  # (F-1, R)
+        q = motion.quats[:, self.rot_bones]
+        dot = np.abs(np.einsum("frk,frk->fr", q[:-1], q[1:]))
+        turned = 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
+        usual = np.percentile(moved, 90, axis=0)
+        f, r = np.nonzero((moved - turned > SHEET_JUMP) | ((moved > SHEET_JUMP) & (moved > FLIP_RATIO * usual)))
+        out: dict[int, np.ndarray] = {}
+        rot = dofs[:, :split].reshape(frames, -1, 3)
+        popped: set[tuple[int, int]] = set()
+        for frame, bone in zip(f + 1, r):  # a handful per take, at setup
+            # A jump that comes back within two frames is a pop of the capture: smoothed, not followed.
+            back = [np.linalg.norm(rot[frame + k, bone] - rot[frame - 1, bone]) for k in (1, 2) if frame + k < frames]
+            if any(b < 0.5 * moved[frame - 1, bone] for b in back) or {(frame - 1, bone), (frame - 2, bone)} & popped:
+                popped.add((int(frame), int(bone)))
+                continue
+            mask = out.setdefault(int(frame), np.zeros(self.size, dtype=bool))
+            mask[3 * bone:3 * bone + 3] = True
         return out
 
     def decode_pose(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -33,8 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import get_lapack_funcs
 
+from .capture import CaptureInfo, analyse
 from .constraints import ConstraintSettings
-from .contacts import Contacts, contact_bones, detect, estimate_ground, world_points
+from .contacts import Contacts, contact_bones, detect, world_points
 from .dofs import DofLayout
 from .kinematics import PoseKinematics
 from .skeleton import FK_CHUNK, Motion, Skeleton
@@ -48,6 +49,7 @@ CAPSULE_RADIUS = 0.03  # body sizes, when not overridden
 DAMPING = 0.01  # IK damping, body sizes
 COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
 MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time stamp
+LIFT_SECONDS = 0.2  # a planned ground lift rises (and falls) over this long: no pop
 
 
 # The Cholesky factor and solve behind scipy's cho_factor / cho_solve, called directly:
@@ -120,9 +122,12 @@ class Environment:
         settings: ConstraintSettings,
         obstacles=None,
         weights: np.ndarray | None = None,
+        capture: CaptureInfo | None = None,
     ) -> None:
+        """``capture``: what :func:`capture.analyse` found in ``motion`` (analysed here if not given)."""
         self.sk, self.layout, self.settings = skeleton, layout, settings
-        self.kin = PoseKinematics(skeleton, layout, motion)
+        self.capture = capture = capture if capture is not None else analyse(skeleton, motion)
+        self.kin = PoseKinematics(skeleton, layout, motion, ignored=capture.helpers)
         self.size = skeleton.size()
         self.fps = motion.fps
         self.dt = 1.0 / motion.fps
@@ -157,19 +162,28 @@ class Environment:
         else:
             self.root_frame, self._root = None, None
 
-        # Contacts and ground, from the capture.
+        # Contacts and ground, from the capture. Detected contacts leave out the bones
+        # that are not body parts (a footsteps helper is named like a foot).
         need_contacts = settings.footskate or settings.ground == "auto"
-        bones = contact_bones(skeleton, settings.contacts, settings.excluded_contacts) if need_contacts else []
-        need_world = bones or settings.ground == "auto"
-        world_ref = skeleton.world_transforms_chunked(motion.quats, motion.locs) if need_world else None
+        excluded = list(settings.excluded_contacts)
+        if settings.contacts is None:
+            excluded += [names[b] for b in capture.helpers]
+        bones = contact_bones(skeleton, settings.contacts, excluded) if need_contacts else []
+        world_ref = skeleton.world_transforms_chunked(motion.quats, motion.locs) if bones else None
         self.contacts = detect(skeleton, world_ref, bones, motion.fps, settings.contact_ranges) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
+        self.ground_note = ""
         if settings.ground == "auto":
-            self.ground = estimate_ground(skeleton, world_ref, self.contacts)
+            # The capture's own floor; a body that touches nothing (a hand) has none.
+            self.ground = capture.floor() if self.contacts.count else None
+            self.ground_note = "the capture's own floor" if self.contacts.count else "no contact bones: no ground"
         elif settings.ground == "height":
             self.ground = float(settings.ground_height)
         else:
             self.ground = None
+        self._excused = capture.breaks.excused()
+        self._lift_plan = self._plan_lift()
+        self._plan_x = np.arange(motion.frame_count, dtype=np.float64)
         # Contact points as homogeneous points in their bones' frames (one matmul per query).
         self._contact_h = np.concatenate((self.contacts.offsets, np.ones((self.contacts.count, 1))), axis=1)[:, :, None]
         self.chain_masks = np.array([self._chain_mask(int(b)) for b in self.contacts.bones]).reshape(-1, n)
@@ -196,6 +210,23 @@ class Environment:
         self.anchors = np.full((self.contacts.count, 3), np.nan)
         self.geometry: FrameGeometry | None = None
         self.max_frames_waited = int(MAX_WAIT_SECONDS * motion.fps)
+
+    def _plan_lift(self) -> np.ndarray | None:
+        """``(F,)`` root lift per capture frame that keeps the capture above the ground,
+        rising and falling smoothly over ``LIFT_SECONDS`` around every frame that needs
+        it (the bake knows what is coming), so a lift never pops; None if none is needed.
+        Pops and tracking loss are not lifted: they are not the body."""
+        if self.ground is None:
+            return None
+        need = np.maximum(0.0, self.ground - self.capture.lowest)
+        need[self._excused] = 0.0
+        if not need.any():
+            return None
+        width = max(1, int(round(LIFT_SECONDS * self.fps)))
+        kernel = 0.5 * (1.0 + np.cos(np.pi * np.arange(-width, width + 1) / (width + 1)))
+        padded = np.pad(need, width)
+        # Largest raised-cosine bump over every frame's need: >= the need, smooth either side.
+        return (np.lib.stride_tricks.sliding_window_view(padded, 2 * width + 1) * kernel).max(axis=1)
 
     def reset(self) -> None:
         """Forget the running corrections, as at the first frame (a live preview that
@@ -278,11 +309,13 @@ class Environment:
         world, _, _ = kin.frame(pos, directions=False)  # directions only if a row needs them
         delta = np.zeros_like(pos)
 
-        # Ground: lift the root so the lowest point is on the floor; release slowly.
+        # Ground: lift the root so the lowest point is on the floor: the planned lift of
+        # the capture, plus whatever the corrections still take below it; release slowly.
         if self.ground is not None and self._root is not None:
-            lowest = kin.lowest(world, up) - self.lift
-            needed = max(0.0, self.ground - lowest)
-            lift = max(needed, self.lift * self.release)
+            frame = min(max(int(round(xi)), 0), len(self._excused) - 1)
+            planned = 0.0 if self._lift_plan is None else float(np.interp(xi, self._plan_x, self._lift_plan))
+            needed = 0.0 if self._excused[frame] else max(0.0, self.ground - (kin.lowest(world, up) - self.lift))
+            lift = max(needed, planned, self.lift * self.release)
             delta[self._root] += self.root_up * (lift - self.lift)
             self.lift = lift
 
@@ -534,8 +567,8 @@ def constraint_metrics(env: Environment, poses: dict[str, Motion], stamps: np.nd
                 step[..., up] = 0.0
                 moved = np.linalg.norm(step, axis=-1)
                 slide += (moved * both[lo:lo + len(moved)]).sum(axis=0)
-            pts = env.kin.points_many(body)
-            lowest.append(pts[..., up].min(axis=1))
+            pts = env.kin.points_many(body)[:, env.capture.body_points]
+            lowest.append(pts[..., up].min(axis=1) if pts.shape[1] else np.full(len(pts), np.inf))
             if env.obstacles is not None:
                 depth_max.append(env.capsule_depths(body).max(axis=1))
         lowest = np.concatenate(lowest)

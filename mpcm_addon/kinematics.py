@@ -25,8 +25,11 @@ _SKEW = np.ascontiguousarray(_LEVI.reshape(9, 3).T)  # (3, 9): v @ _SKEW is skew
 
 
 class PoseKinematics:
-    def __init__(self, skeleton: Skeleton, layout: DofLayout, template: Motion) -> None:
+    def __init__(self, skeleton: Skeleton, layout: DofLayout, template: Motion, ignored=()) -> None:
+        """``ignored``: bones that are not body parts (``body.helper_bones``); the ground
+        test (:meth:`lowest`) leaves their heads and tips out."""
         self.skeleton = skeleton
+        self.body = ~np.isin(np.arange(skeleton.bone_count), np.asarray(ignored, dtype=np.int64))
         self.layout = layout
         self.quats = template.quats[0].copy()  # channels the DOFs do not cover are constant
         self.locs = template.locs[0].copy()
@@ -75,7 +78,8 @@ class PoseKinematics:
         self._is_root = sk.parents < 0
         self._parent_rb, self._rb_is_root = self._parent_safe[rb], self._is_root[rb]
         self._parent_lb, self._lb_is_root = self._parent_safe[lb], self._is_root[lb]
-        self._tip_bones = np.flatnonzero(self.has_tip)
+        self._tip_bones = np.flatnonzero(self.has_tip & self.body)
+        self._body_heads = np.flatnonzero(self.body)
         self._tip_h = np.concatenate((sk.tips[self._tip_bones], np.ones((len(self._tip_bones), 1))), axis=1)
         self._rb3 = np.repeat(rb, 3)  # the pivot of each rotation DOF: its bone's head
         self._perp = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (su, sw) @ perp = (-sw, su)
@@ -170,7 +174,7 @@ class PoseKinematics:
     def lowest(self, world: np.ndarray, up: int) -> float:
         """Height of the lowest head or tip along axis ``up`` (the ground test, every frame)."""
         tips = (world[self._tip_bones, up, :] * self._tip_h).sum(axis=1)  # row up of (tip, 1)
-        return float(min(world[:, up, 3].min(), tips.min(initial=np.inf)))
+        return float(min(world[self._body_heads, up, 3].min(initial=np.inf), tips.min(initial=np.inf)))
 
     def points_many(self, world: np.ndarray) -> np.ndarray:
         """Heads of all bones then tips of tipped bones ``(F, P, 3)`` (the metrics' points,

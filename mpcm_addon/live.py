@@ -30,7 +30,8 @@ from typing import Iterable
 
 import numpy as np
 
-from .bake import BakeSettings, make_environment, online_parts
+from .bake import BakeSettings, _sheet_frames, crossed, make_environment, online_parts
+from .capture import analyse
 from .skeleton import Motion, Skeleton
 
 MAX_CATCH_UP = 4  # frames a forward jump may skip and still be stepped through
@@ -64,15 +65,19 @@ class LiveSession:
         constraints = replace(settings.constraints, pushes=[])
         settings = replace(settings, extend=0, turn=0.0, path=None, constraints=constraints)
         settings.validate(skeleton.names)
+        info = analyse(skeleton, motion)  # the bake's cuts and bone flips, restarted alike
+        restarts = info.breaks.restarts()
         layout, provider, bundles, steppers = online_parts(
-            skeleton, motion, rot_bones, loc_bones, settings, baseline=False)
+            skeleton, motion, rot_bones, loc_bones, settings, baseline=False, restarts=restarts, sheets=True)
         self.layout = layout
         self.stepper = steppers[0]
         self.stamps = provider.time_stamps()
         self.obs = provider.observe(self.stamps)  # (T, 2, n): value and velocity per output frame
         self.source_frames = provider.nearest_frames(self.stamps)
+        self._restart = crossed(self.stamps, restarts)
+        self._sheets = _sheet_frames(self.stamps, provider.sheets)
         # The environment serves the push path always and corrects the targets when asked to.
-        self.env = make_environment(skeleton, layout, motion, constraints, obstacles, bundles.weights)
+        self.env = make_environment(skeleton, layout, motion, constraints, obstacles, bundles.weights, info)
         self.constrained = constraints.active or bool(obstacles)
         self.max_catch_up = int(max_catch_up)
         self._index = {name: i for i, name in enumerate(skeleton.names)}
@@ -138,6 +143,11 @@ class LiveSession:
 
     def _advance(self, t: int, bones: np.ndarray, forces: np.ndarray) -> None:
         """One frame of the batch bake's online loop, plus the live pushes."""
+        if 0 <= t < len(self._restart) and self._restart[t]:
+            self.env.reset()  # a cut: start again on the capture, as the bake does
+            self._now = self._target(t)
+            self.stepper.reset(self._now)
+            return
         target = self._target(t)
         force = None
         if self.constrained:
@@ -147,4 +157,7 @@ class LiveSession:
             push = self.env.push_forces(target[0], bones, forces)
             force = push if force is None else force + push
         self.stepper.step(self._now, target, force)
+        switch = self._sheets.get(t)
+        if switch is not None:
+            self.stepper.reset(target, switch)
         self._now = target

@@ -199,3 +199,24 @@ def worst_report(figures: dict[str, dict[str, tuple[np.ndarray, int]]],
                 listed[metric] = {"frames": [int(f) for f in frames], "values": [float(v) for v in worst]}
         out[track] = listed
     return out
+
+
+# -----------------------------------------------------------------------------
+# Fidelity: how close a bake stays to its capture (a drop-in replacement should)
+
+def fidelity(reference_points: np.ndarray, result_points: np.ndarray, size: float,
+             excused: np.ndarray | None = None) -> dict[str, float]:
+    """Joint position error of a result against its capture, in body sizes.
+
+    ``*_points``: ``(F, P, 3)`` joint positions of the same frames; ``excused``: ``(F,)``
+    bool, frames left out of ``worst_frame_error`` (listed tracking pops and loss).
+    Returns ``rms_error`` (over every frame and joint), ``worst_frame_error`` (the
+    largest per-frame mean error) and ``worst_frame`` (0-based)."""
+    err = np.linalg.norm(result_points - reference_points, axis=-1) / size  # (F, P)
+    per_frame = err.mean(axis=1)
+    if excused is not None:
+        per_frame = np.where(excused[:len(per_frame)], 0.0, per_frame)
+    worst = int(np.argmax(per_frame)) if len(per_frame) else 0
+    return {"rms_error": float(np.sqrt(np.mean(err * err))) if err.size else 0.0,
+            "worst_frame_error": float(per_frame[worst]) if len(per_frame) else 0.0,
+            "worst_frame": worst}

@@ -21,11 +21,29 @@ def frame_steps(speed, count: int) -> np.ndarray:
     return curve[np.minimum(np.arange(count - 1), len(curve) - 1)]
 
 
+def _segment_rates(dofs: np.ndarray, restarts: np.ndarray | None) -> np.ndarray:
+    """d(dofs)/d(frame), central differences within each stretch that starts at a restart
+    (a one-frame stretch, as in tracking loss, stands still)."""
+    if restarts is None or not np.any(restarts[1:]):
+        return np.gradient(dofs, axis=0)
+    rates = np.zeros_like(dofs)
+    bounds = np.concatenate(([0], np.flatnonzero(restarts[1:]) + 1, [len(dofs)]))
+    for start, stop in zip(bounds[:-1], bounds[1:]):  # once per stretch, at setup
+        if stop - start >= 2:
+            rates[start:stop] = np.gradient(dofs[start:stop], axis=0)
+    return rates
+
+
 class Provider:
-    def __init__(self, dofs: np.ndarray, fps: float, speed=1.0, frames: int | None = None) -> None:
+    def __init__(self, dofs: np.ndarray, fps: float, speed=1.0, frames: int | None = None,
+                 restarts: np.ndarray | None = None, sheets: dict | None = None) -> None:
         """``speed``: a number, or ``(T,)`` speeds per output frame (frame t advances by
         ``speed[t - 1]``). ``frames``: play exactly this many output frames (they must
-        fit in the clip); by default, as many as the clip holds."""
+        fit in the clip); by default, as many as the clip holds. ``restarts``: ``(F,)``
+        bool, frames where the capture jumps (``cuts.Breaks.restarts``); velocities are
+        differentiated within the stretches between them, never across a jump.
+        ``sheets``: ``{frame: (n,) bool}`` jumps of single DOFs (``DofLayout.sheet_jumps``),
+        likewise never differentiated across."""
         curve = np.atleast_1d(np.asarray(speed, dtype=np.float64))
         if curve.size == 0 or not np.all((curve >= SPEED_RANGE[0]) & (curve <= SPEED_RANGE[1])):
             raise ValueError(f"speed must be between {SPEED_RANGE[0]} and {SPEED_RANGE[1]}, got {speed}")
@@ -37,7 +55,14 @@ class Provider:
         self.speed = float(curve[0])  # the constant speed (the first, for a curve)
         self.frames = frames
         # d(theta)/d(source frame) * fps: velocity per second at speed 1.
-        self.rates = np.gradient(self.dofs, axis=0) * self.fps
+        self.sheets = dict(sheets or {})
+        self.rates = _segment_rates(self.dofs, restarts)
+        if sheets:
+            for column in np.flatnonzero(np.any(list(sheets.values()), axis=0)):  # the few DOFs that switch
+                own = np.zeros(len(self.dofs), dtype=bool) if restarts is None else restarts.copy()
+                own[[f for f, mask in sheets.items() if mask[column]]] = True
+                self.rates[:, column] = _segment_rates(self.dofs[:, column:column + 1], own)[:, 0]
+        self.rates *= self.fps
         self._stamps = None
         self._stamp_speeds = None  # with a curve: the speed in effect at each time stamp
         if self.curve is not None or frames is not None:

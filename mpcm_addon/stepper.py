@@ -65,8 +65,17 @@ class OnlineStepper:
         keep = np.eye(2)[:, :, None] - g
         return np.concatenate((_matmul(keep, b.phi), _matmul(keep, b.gamma), g), axis=1)
 
-    def reset(self, observation: np.ndarray) -> None:
-        """Start on the capture: state = observation ``(2, n)``, no perturbation."""
+    def reset(self, observation: np.ndarray, dofs: np.ndarray | None = None) -> None:
+        """Start on the capture: state = observation ``(2, n)``, no perturbation; with
+        ``dofs`` (``(n,)`` bool), only those DOFs start again and the others go on."""
+        if dofs is not None:
+            for part in (self.nominal, self.perturbation):
+                part[:, dofs] = 0.0
+            self.nominal[:, dofs] = observation[:, dofs]
+            self.state = self.nominal + self.perturbation
+            if self.matcher is not None:
+                self.matcher.offset[:, dofs] = 0.0
+            return
         self.nominal = np.array(observation, dtype=np.float64)
         self.perturbation = np.zeros_like(self.nominal)
         self.state = self.nominal.copy()

@@ -14,7 +14,7 @@ class MPCM_OT_apply_preset(ActiveArmatureMixin, Operator):
     bl_label = "Apply Preset"
     bl_options = {'REGISTER', 'UNDO'}
 
-    preset: EnumProperty(name="Preset", description="Kind of body", items=preset_items())
+    preset: EnumProperty(name="Preset", description="Kind of body", items=preset_items)
 
     def execute(self, context: Context) -> set[str]:
         applied = apply_preset(context.scene, context.active_object, self.preset)

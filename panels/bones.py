@@ -6,7 +6,7 @@ import re
 from bpy.props import BoolProperty
 from bpy.types import Context, Panel, UI_UL_list, UIList
 
-from ..presets import PRESETS
+from ..presets import preset_items
 from .sidebar import _MPCMPanel
 
 INDENT_LIMIT = 8  # deeper bones are drawn at this indent, so names stay readable
@@ -106,8 +106,8 @@ class VIEW3D_PT_mpcm_bones(_MPCMPanel, Panel):
         col = layout.column(align=True)
         col.label(text="Preset", icon='PRESET')
         row = col.row(align=True)
-        for preset in PRESETS.values():
-            row.operator("mpcm.apply_preset", text=preset.label).preset = preset.key
+        for key, label, _description in preset_items():
+            row.operator("mpcm.apply_preset", text=label).preset = key
 
         row = layout.row()
         row.template_list("MPCM_UL_bones", "", obj.pose, "bones", settings, "bone_index", rows=6)

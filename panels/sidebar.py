@@ -237,6 +237,43 @@ class VIEW3D_PT_mpcm_bone(_MPCMPanel, Panel):
             layout.label(text="Derived from the skeleton", icon='INFO')
 
 
+SHOWN_CUTS = 6  # cut rows with a jump button; the rest are counted
+
+
+def _draw_capture(layout: UILayout, capture, current: int) -> None:
+    """What the bake found in the capture: skeleton kind, helper bones, ground, and the
+    cuts, tracking pops and tracking loss, each with a button that jumps there."""
+    if not isinstance(capture, dict) or "skeleton_kind" not in capture:
+        return
+    col = layout.column(align=True)
+    col.label(text=f"Skeleton: {capture['skeleton_kind'].title()}", icon='ARMATURE_DATA')
+    ground = capture.get("ground", {})
+    if "height_world" in ground:
+        col.label(text=f"Ground: {ground.get('mode', '').title()} at {ground['height_world']:.3f}")
+    else:
+        note = ground.get("note", "")
+        col.label(text=f"Ground: {ground.get('mode', '').title()}" + (f" ({note})" if note else ""))
+    helpers = list(capture.get("helper_bones", []))
+    if helpers:
+        col.label(text="Not body parts: " + ", ".join(helpers), icon='INFO')
+    events = [(int(c), int(c), "Cut") for c in capture.get("cuts", [])]
+    events += [(int(a), int(b), "Tracking pop") for a, b in capture.get("tracking_pops", [])]
+    events += [(int(a), int(b), "Tracking loss") for a, b in capture.get("tracking_loss", [])]
+    if not events:
+        col.label(text="No cuts")
+        return
+    events.sort()
+    box = layout.box().column(align=True)
+    for first, last, what in events[:SHOWN_CUTS]:
+        row = box.row(align=True)
+        span = f"Frame {first}" if first == last else f"Frames {first}-{last}"
+        op = row.operator("mpcm.jump_to_frame", text=span, icon='TIME', depress=first <= current <= last)
+        op.frame = first
+        row.label(text=what)
+    if len(events) > SHOWN_CUTS:
+        box.label(text=f"... {len(events) - SHOWN_CUTS} more in the action's mpcm property")
+
+
 class VIEW3D_PT_mpcm_results(_MPCMPanel, Panel):
     bl_label = "Last Bake"
     bl_parent_id = "VIEW3D_PT_mpcm"
@@ -256,6 +293,7 @@ class VIEW3D_PT_mpcm_results(_MPCMPanel, Panel):
             if "transitions_used" in graph:
                 col.label(text=f"{graph['transitions_used']} transitions used in this bake")
         _draw_headline(layout, metrics)
+        _draw_capture(layout, meta.get("capture"), context.scene.frame_current)
         _draw_constraint_details(layout, metrics)
         summary = context.scene.mpcm.last_summary()
         if summary.get("action") == name and "frames" in summary:

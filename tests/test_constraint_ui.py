@@ -350,7 +350,8 @@ def test_cli_constraint_flags_reach_the_report(mocap, tmp_path):
                            {"bone": "Hand_L", "frame": 20, "force": [100.0, -5.0, 0.5], "frames": 3}]
     assert c["recovery_threshold"] == 0.05
 
-    proc = run("bake", mocap(BANDAI_RUN), "-o", out, "--report", report, "--ground", "off", "--no-footskate")
+    proc = run("bake", mocap(BANDAI_RUN), "-o", out, "--report", report, "--ground", "off", "--no-footskate",
+               "--preset", "none")  # the detected human preset would name the contacts
     assert proc.returncode == 0, proc.stderr
     c = json.loads(report.read_text())["settings"]["constraints"]
     assert (c["ground"], c["footskate"], c["contacts"], c["pushes"]) == ("off", False, None, [])

@@ -387,8 +387,7 @@ def test_stand_in_layout_rejects_what_blender_would(ext):
         layout.operator("mpcm.no_such_operator")
     with pytest.raises(LayoutError, match="has no property 'colour'"):
         layout.operator("mpcm.apply_preset").colour = 1
-    with pytest.raises(LayoutError, match="not one of"):
-        layout.operator("mpcm.apply_preset").preset = 'OCTOPUS'
+    layout.operator("mpcm.apply_preset").preset = 'HUMAN'  # a dynamic enum: Blender checks its items
     with pytest.raises(LayoutError, match="not one of"):
         layout.label(text="x", icon='NO_SUCH_ICON')
     with pytest.raises(LayoutError, match="no parameter"):
@@ -430,7 +429,8 @@ def test_human_preset_picks_feet_of_real_skeletons(ext, relative, contacts, heav
     assert all(weights[b] > settings.weight for b in heavy)
     assert all(0.0 < weights[b] < settings.weight for b in light)
     assert "Neck" not in weights and "LeftUpLeg" not in weights  # the rest keeps the global weight
-    assert settings.footskate and settings.ground == 'auto'
+    # Footskate stays opt-in: holding planted feet takes the root off the capture.
+    assert not settings.footskate and settings.ground == 'auto'
     # Finger capsules are thinner than their bones are long.
     for pb in obj.pose.bones:
         if pb.mpcm_radius > 0.0:
@@ -486,7 +486,7 @@ def test_preset_replaces_the_previous_one_and_skips_control_bones(ext):
     assert again == first
     assert obj.pose.bones["Head"].mpcm_weight == 0.0
 
-    from mpcm.presets import is_helper
+    from mpcm.mpcm_addon.presets import is_helper
 
     assert is_helper("foot_ik.L") and is_helper("MCH-foot_roll.L") and is_helper("LeftFootIK")
     assert is_helper("mixamorig:LeftFootPole")

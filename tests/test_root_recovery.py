@@ -113,11 +113,13 @@ def test_quadruped_clears_the_hurdle_without_being_thrown_ahead(tmp_path):
 
 
 def test_a_body_lifted_from_the_first_frame_does_not_jump_at_the_start():
-    clip = "bandai-namco/dataset-1_walk_normal_001.bvh"  # its first frame is below the estimated ground
+    clip = "bandai-namco/dataset-1_walk_normal_001.bvh"
     bvh = _clip(clip)
     sk, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
-    r = bake(sk, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(ground="auto")))
+    # A ground 2% of body size above the toes: the first frame is below it.
+    ground = 0.0431 * sk.size()  # the toes are at 2.2-2.6% (the auto ground never lifts this capture)
+    r = bake(sk, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(ground="height", ground_height=ground)))
     baked, capture = _root_paths(sk, motion, rot, loc, r, travelling=True)
     lift = baked[0] - capture[0]
     assert lift[sk.up_axis] > 0.01 * sk.size()  # the ground lifts the body from the start

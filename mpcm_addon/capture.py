@@ -1,0 +1,56 @@
+"""What a bake learns about a capture before it runs, from the capture alone.
+
+One forward-kinematics pass gives the body's bones (``body.helper_bones``), its kind
+(``body.skeleton_kind``), where it jumps (``cuts.detect``) and its floor: the lowest
+level its body reaches over the frames that are real motion. A capture that stands on
+its own floor is therefore never lifted by the automatic ground; the ground keeps the
+corrections (planted feet, obstacles, pushes) from taking the body below it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .body import helper_bones, skeleton_kind
+from .cuts import Breaks, detect
+from .skeleton import Motion, Skeleton
+
+
+@dataclass
+class CaptureInfo:
+    kind: str  # "human", "quadruped", "hand" or "other"
+    helpers: list[int]  # bones that are not body parts
+    breaks: Breaks  # cuts, tracking pops and tracking loss
+    body_points: np.ndarray  # (P,) bool: which of Skeleton.points' points are body parts
+    lowest: np.ndarray  # (F,) height of the lowest body point of every frame
+
+    def floor(self) -> float | None:
+        """The capture's own floor: the lowest its body gets outside pops and tracking loss."""
+        usable = ~self.breaks.excused()
+        return float(self.lowest[usable].min()) if usable.any() else None
+
+    def report(self, skeleton: Skeleton) -> dict:
+        """The part of the bake report that describes the capture (frames 0-based)."""
+        return dict(skeleton_kind=self.kind, helper_bones=[skeleton.names[b] for b in self.helpers],
+                    **self.breaks.as_dict())
+
+
+def body_point_mask(skeleton: Skeleton, helpers: list[int]) -> np.ndarray:
+    """``(P,)`` bool over :meth:`Skeleton.points` (heads, then tips of tipped bones): not a helper's."""
+    tipped = np.flatnonzero(~np.isnan(skeleton.tips[:, 0]))
+    owners = np.concatenate((np.arange(skeleton.bone_count), tipped))
+    return ~np.isin(owners, helpers)
+
+
+def analyse(skeleton: Skeleton, motion: Motion) -> CaptureInfo:
+    """Body bones, kind, jumps and per-frame lowest body point of ``motion``."""
+    points = skeleton.points(motion.quats, motion.locs)
+    heads = points[:, :skeleton.bone_count]
+    helpers = helper_bones(skeleton, heads)
+    mask = body_point_mask(skeleton, helpers)
+    body = points[:, mask]
+    breaks = detect(body / skeleton.size(), motion.fps)
+    lowest = body[..., skeleton.up_axis].min(axis=1) if body.shape[1] else np.zeros(len(points))
+    return CaptureInfo(skeleton_kind(skeleton, heads, helpers), helpers, breaks, mask, lowest)
