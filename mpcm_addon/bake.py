@@ -16,6 +16,7 @@ import numpy as np
 from . import metrics
 from .bundles import BundleParams, DiscreteBundles
 from .capture import CaptureInfo, analyse
+from .cuts import Breaks
 from .constraints import ConstraintSettings
 from .contacts import ContactError, true_runs
 from .dofs import DofLayout
@@ -127,13 +128,12 @@ def online_parts(
     loc_bones,
     settings: BakeSettings,
     baseline: bool = True,
-    restarts: np.ndarray | None = None,
-    sheets: bool = False,
+    breaks: Breaks | None = None,
 ) -> tuple[DofLayout, Provider, DiscreteBundles, list[OnlineStepper]]:
     """The online loop's pieces for ``motion`` (already validated settings): the DOF
     layout, the provider of the capture's DOFs, the bundles and the steppers.
-    ``restarts``: the capture's jumps (``cuts.Breaks.restarts``), for the provider;
-    with ``sheets`` the provider also knows the DOFs' sheet switches (``provider.sheets``).
+    ``breaks``: the capture's jumps (``cuts.detect``): the provider never differentiates
+    across them, and learns the bones whose DOFs jump (``provider.bone_jumps``).
 
     The steppers are the result's first (MPCM or baseline, per ``settings.mode``) and,
     with ``baseline`` in MPCM mode, the baseline last. The batch bake and the live
@@ -141,8 +141,13 @@ def online_parts(
     """
     layout = DofLayout.fit(motion, rot_bones, loc_bones)
     reference_dofs = layout.encode(motion)
+    jumps = None
+    if breaks is not None:
+        popped = breaks.excused()
+        popped[1:] |= popped[:-1]  # the frame a pop comes back on is part of it
+        jumps = layout.bone_jumps(skeleton, motion, reference_dofs, popped)
     provider = Provider(reference_dofs, motion.fps, _speed(settings), frames=int(settings.extend) or None,
-                        restarts=restarts, sheets=layout.sheet_jumps(motion, reference_dofs) if sheets else None)
+                        restarts=None if breaks is None else breaks.restarts(), bone_jumps=jumps)
     dt = 1.0 / motion.fps
     bundles = DiscreteBundles.build(
         dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping)
@@ -204,7 +209,7 @@ def bake_iter(
     info = analyse(skeleton, motion)  # body bones, kind, jumps and floor of what is played
     restarts = info.breaks.restarts()
     layout, provider, bundles, steppers = online_parts(skeleton, motion, rot_bones, loc_bones, settings,
-                                                       restarts=restarts, sheets=True)
+                                                       breaks=info.breaks)
     env = None
     if constraint_settings.active or obstacles:
         env = make_environment(skeleton, layout, motion, constraint_settings, obstacles, bundles.weights, info)
@@ -212,7 +217,7 @@ def bake_iter(
     if env is None:
         stamps = provider.time_stamps()
         obs = provider.observe(stamps)  # (T, 2, n)
-        tracks = yield from _run(steppers, obs, crossed(stamps, restarts), _sheet_frames(stamps, provider.sheets))
+        tracks = yield from _run(steppers, obs, crossed(stamps, restarts), bone_jump_frames(stamps, provider.bone_jumps))
     else:
         stamps, obs, tracks = yield from _run_constrained(steppers, provider, env, restarts)
     frames = len(stamps)
@@ -400,29 +405,31 @@ def _output_breaks(info: CaptureInfo, stamps: np.ndarray) -> dict:
             "tracking_loss": [[out(a), out(z)] for a, z in b.lost]}
 
 
-def _passed(sheets: dict, before: float, now: float) -> np.ndarray | None:
-    """The DOFs of ``sheets`` whose switch frame the time stamp passed going from ``before`` to ``now``."""
-    masks = [sheets[f] for f in range(int(before + 1e-9) + 1, int(now + 1e-9) + 1) if f in sheets]
+def _passed(jumps: dict, before: float, now: float) -> np.ndarray | None:
+    """The DOFs of ``jumps`` (``{frame: (n,) bool}``) whose frame the time stamp passed
+    going from ``before`` to ``now``; None if none."""
+    masks = [jumps[f] for f in range(int(before + 1e-9) + 1, int(now + 1e-9) + 1) if f in jumps]
     return None if not masks else np.any(masks, axis=0)
 
 
-def _sheet_frames(stamps: np.ndarray, sheets: dict) -> dict[int, np.ndarray]:
-    """``{output frame: (n,) bool}``: the DOFs that switch sheets at each output frame."""
-    if not sheets:
+def bone_jump_frames(stamps: np.ndarray, jumps: dict) -> dict[int, np.ndarray]:
+    """``{output frame: (n,) bool}``: the DOFs of bones that jump (``provider.bone_jumps``)
+    at each output frame of the time stamps ``stamps``."""
+    if not jumps:
         return {}
     out = {}
     for t in range(1, len(stamps)):
-        mask = _passed(sheets, stamps[t - 1], stamps[t]) if int(stamps[t]) > int(stamps[t - 1]) else None
+        mask = _passed(jumps, stamps[t - 1], stamps[t]) if int(stamps[t]) > int(stamps[t - 1]) else None
         if mask is not None:
             out[t] = mask
     return out
 
 
 def _run(steppers: list[OnlineStepper], obs: np.ndarray, restart: np.ndarray | None = None,
-         sheets: dict | None = None) -> Generator[float, None, np.ndarray]:
+         jumps: dict | None = None) -> Generator[float, None, np.ndarray]:
     """Step every stepper through precomputed observations; returns ``(S, T, n)`` positions.
     At the output frames ``restart`` marks, the steppers start again on the observation;
-    at those of ``sheets`` (``{frame: (n,) bool}``), only the DOFs that switch sheets do."""
+    at those of ``jumps`` (``{frame: (n,) bool}``), only the DOFs of the bones that jump do."""
     frames = len(obs)
     tracks = np.empty((len(steppers), frames, obs.shape[-1]))
     for k, stepper in enumerate(steppers):
@@ -436,7 +443,7 @@ def _run(steppers: list[OnlineStepper], obs: np.ndarray, restart: np.ndarray | N
                 stepper.reset(target)
                 tracks[k, t] = target[0]
             continue
-        switch = sheets.get(t) if sheets else None
+        switch = jumps.get(t) if jumps else None
         for k, stepper in enumerate(steppers):
             tracks[k, t] = stepper.step(now, target)[0]
             if switch is not None:
@@ -485,7 +492,7 @@ def _run_constrained(
         target = env.target(t, xi, provider.observe(xi))
         lags = [s.lag(now, target) for s in steppers] if env.obstacles is not None else None  # collisions only
         forces = env.forces(t, [s.perturbation for s in steppers], lags)
-        switch = _passed(provider.sheets, before, xi) if provider.sheets else None
+        switch = _passed(provider.bone_jumps, before, xi) if provider.bone_jumps else None
         for k, stepper in enumerate(steppers):
             stepper.step(now, target, forces[k])
             if switch is not None:

@@ -28,8 +28,8 @@ from .rotations import (
 from .skeleton import Motion, Skeleton
 
 CHUNK = 4096  # frames converted at a time: long takes stay within bounded temporaries
-SHEET_JUMP = 0.5  # radians: a bone's DOFs that jump this much more than the bone turns switched sheets
-FLIP_RATIO = 4.0  # ... or this many times the bone's 90th-percentile change (and SHEET_JUMP): a flip
+BONE_JUMP = 0.5  # radians: a bone's DOFs that jump this much more than the bone turns switched sheets
+FLIP_RATIO = 4.0  # ... or this many times the bone's 90th-percentile change (and BONE_JUMP): a flip
 
 
 @dataclass
@@ -86,7 +86,8 @@ class DofLayout:
         out[:, split:] = (motion.locs[:, self.loc_bones] - self.ref_loc).reshape(frames, -1)
         return out
 
-    def sheet_jumps(self, motion: Motion, dofs: np.ndarray) -> dict[int, np.ndarray]:
+    def bone_jumps(self, skeleton: Skeleton, motion: Motion, dofs: np.ndarray,
+                   pops: np.ndarray | None = None) -> dict[int, np.ndarray]:
         """Frames where a bone's rotation DOFs jump: ``{frame: (n,) bool}`` (the three
         DOFs of each such bone); the bundles of that bone restart there.
 
@@ -95,7 +96,10 @@ class DofLayout:
         hardly turns, its DOFs jump); and converted captures flip a bone's local rotation
         by about half a turn while its children compensate (Euler conversions near gimbal
         lock), so the joints do not move. Smoothing either jump would swing the limb
-        through a turn that is not in the motion."""
+        through a turn that is not in the motion. A jump the joints below the bone do show
+        (they move by a good part of what the turn would sweep) and that comes back within
+        two frames is a pop of the capture, smoothed like one, as are the frames in
+        ``pops`` (``(F,)`` bool); one that stays is a cut of that bone."""
         split = 3 * len(self.rot_bones)
         if not split or len(dofs) < 2:
             return {}
@@ -105,19 +109,43 @@ class DofLayout:
         dot = np.abs(np.einsum("frk,frk->fr", q[:-1], q[1:]))
         turned = 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
         usual = np.percentile(moved, 90, axis=0)
-        f, r = np.nonzero((moved - turned > SHEET_JUMP) | ((moved > SHEET_JUMP) & (moved > FLIP_RATIO * usual)))
+        f, r = np.nonzero((moved - turned > BONE_JUMP) | ((moved > BONE_JUMP) & (moved > FLIP_RATIO * usual)))
         out: dict[int, np.ndarray] = {}
-        rot = dofs[:, :split].reshape(frames, -1, 3)
         popped: set[tuple[int, int]] = set()
         for frame, bone in zip(f + 1, r):  # a handful per take, at setup
-            # A jump that comes back within two frames is a pop of the capture: smoothed, not followed.
-            back = [np.linalg.norm(rot[frame + k, bone] - rot[frame - 1, bone]) for k in (1, 2) if frame + k < frames]
-            if any(b < 0.5 * moved[frame - 1, bone] for b in back) or {(frame - 1, bone), (frame - 2, bone)} & popped:
-                popped.add((int(frame), int(bone)))
+            if pops is not None and pops[frame]:
+                continue
+            if self._shows(skeleton, motion, frame, int(bone), moved[frame - 1, bone]) and \
+                    self._returns(dofs, frame, int(bone), moved[frame - 1, bone], popped):
+                popped.add((frame, int(bone)))  # a visible pop of this bone: smoothed
                 continue
             mask = out.setdefault(int(frame), np.zeros(self.size, dtype=bool))
             mask[3 * bone:3 * bone + 3] = True
         return out
+
+    def _returns(self, dofs: np.ndarray, frame: int, r: int, jump: float, popped: set) -> bool:
+        """Whether rotation bone ``r`` comes back (within two frames) near where it was before
+        its jump at ``frame``, or this jump is the way back from one that did."""
+        if {(frame - 1, r), (frame - 2, r)} & popped:
+            return True
+        before = dofs[frame - 1, 3 * r:3 * r + 3]
+        return any(np.linalg.norm(dofs[frame + k, 3 * r:3 * r + 3] - before) < 0.5 * jump
+                   for k in (1, 2) if frame + k < len(dofs))
+
+    def _shows(self, skeleton: Skeleton, motion: Motion, frame: int, r: int, turn: float) -> bool:
+        """Whether the joints below rotation bone ``r`` move at ``frame`` by at least a quarter
+        of the arc a turn of ``turn`` radians would sweep them (a visible jump, not a flip)."""
+        bone = int(self.rot_bones[r])
+        pts = skeleton.points(motion.quats[frame - 1:frame + 1], motion.locs[frame - 1:frame + 1])
+        tipped = np.flatnonzero(~np.isnan(skeleton.tips[:, 0]))
+        owners = np.concatenate((np.arange(skeleton.bone_count), tipped))
+        below = skeleton.ancestor[bone, owners] & ((owners != bone) | (np.arange(len(owners)) >= skeleton.bone_count))
+        if not below.any():
+            return False
+        head = pts[0, bone]
+        reach = np.linalg.norm(pts[0, below] - head, axis=-1).max()
+        step = np.linalg.norm(pts[1, below] - pts[0, below], axis=-1).max()
+        return bool(step > 0.25 * turn * reach)
 
     def decode_pose(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The animated channels of DOF values ``x`` ``(..., n)``: rotations ``(..., R, 4)``

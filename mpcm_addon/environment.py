@@ -85,22 +85,23 @@ class FrameGeometry:
     Filled in by :meth:`Environment.target`; the empty defaults are shared, never written.
     """
 
-    __slots__ = ("jac", "pushed", "normals", "depths", "falloff", "plants", "hits")
+    __slots__ = ("jac", "pushed", "normals", "depths", "falloff", "plants", "hits", "floors")
 
     def __init__(self) -> None:
         self.jac = _EMPTY_JAC  # (k, 3, n) Jacobian of the force points
         self.pushed: list[int] = []  # the push of each push row
         self.normals, self.depths = _EMPTY3, _EMPTY  # per colliding point
         self.falloff = _EMPTY3  # (k, n) Jacobian-transpose weights of the points
-        self.plants = self.hits = 0  # rows: plants first, then collisions, then pushes
+        # Rows: plants first, then collisions, then points kept out of the floor, then pushes.
+        self.plants = self.hits = self.floors = 0
 
     @property
     def rows(self) -> int:
-        return self.plants + self.hits + len(self.pushed)
+        return self.plants + self.hits + self.floors + len(self.pushed)
 
     def push_rows(self) -> Iterator[tuple[int, int]]:
         """``(row, push index)`` of every push row."""
-        return zip(range(self.plants + self.hits, self.rows), self.pushed)
+        return zip(range(self.plants + self.hits + self.floors, self.rows), self.pushed)
 
 
 def _capsules(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -198,6 +199,8 @@ class Environment:
             radii[self.cap_owner == bone(name, "a capsule radius")] = value
         self.cap_radius = radii
         self.cap_masks = np.array([self._chain_mask(int(b)) for b in self.cap_owner]).reshape(-1, n)
+        self._bone_masks = np.array([self._chain_mask(b) for b in range(skeleton.bone_count)]).reshape(-1, n)
+        self._rootless = np.flatnonzero(~self._bone_masks.any(axis=1))  # bones no IK chain can move
         if self.obstacles is not None:  # broad phase: capsule boxes against the obstacles' box grown by each radius
             lo, hi = self.obstacles.bounds
             self._near_lo, self._near_hi = lo - radii[:, None], hi + radii[:, None]
@@ -244,6 +247,10 @@ class Environment:
             chain.append(b)
             b = self.sk.parents[b]
         return np.isin(self.kin.dof_bone, chain)
+
+    def _chain_masks_of(self, bones: np.ndarray) -> np.ndarray:
+        """``(k, n)`` chain masks (:meth:`_chain_mask`) of ``bones``."""
+        return self._bone_masks[bones]
 
     def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""
@@ -294,11 +301,15 @@ class Environment:
         """World positions ``(k, 3)`` of the contacts ``idx`` in the pose ``world`` ``(B, 4, 4)``."""
         return (world[self.contacts.bones[idx], :3, :] @ self._contact_h[idx])[..., 0]
 
-    def _planted_points(self, world: np.ndarray, plant_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The planted contact points of ``world`` and their horizontal drift from their anchors."""
+    def _planted_points(self, world: np.ndarray, plant_idx: np.ndarray,
+                        floor: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The planted contact points of ``world`` and their drift from their anchors:
+        horizontal, plus how far a point is below ``floor`` (the ground, in ``world``'s
+        heights): the leg's IK keeps a planted foot out of the floor, so the ground never
+        has to lift the whole body, in one frame, for a foot the other corrections moved."""
         cp = self._contact_points(world, plant_idx)
         drift = self.anchors[plant_idx] - cp
-        drift[:, self.up] = 0.0
+        drift[:, self.up] = 0.0 if floor is None else np.maximum(0.0, floor - cp[:, self.up])
         return cp, drift
 
     def target(self, t: int, xi: float, obs: np.ndarray) -> np.ndarray:
@@ -309,14 +320,25 @@ class Environment:
         world, _, _ = kin.frame(pos, directions=False)  # directions only if a row needs them
         delta = np.zeros_like(pos)
 
-        # Ground: lift the root so the lowest point is on the floor: the planned lift of
-        # the capture, plus whatever the corrections still take below it; release slowly.
+        # Footskate: planted contacts keep their point where the contact began (their rows below).
+        plant_idx = _NONE
+        if self.settings.footskate and self.contacts.count:
+            frame = min(max(int(round(xi)), 0), len(self.contacts.planted) - 1)
+            planted = self.contacts.planted[frame]
+            fresh = planted & np.isnan(self.anchors[:, 0])
+            if fresh.any():
+                self.anchors[fresh] = self._contact_points(world, np.flatnonzero(fresh))
+            self.anchors[~planted] = np.nan
+            plant_idx = np.flatnonzero(planted)
+
+        # Ground: lift the root by the planned lift, which keeps the capture itself above
+        # the floor; what the other corrections take below it, limbs lift (below).
+        plant_floor = None  # the ground in the heights of ``world`` (before this frame's lift)
         if self.ground is not None and self._root is not None:
-            frame = min(max(int(round(xi)), 0), len(self._excused) - 1)
             planned = 0.0 if self._lift_plan is None else float(np.interp(xi, self._plan_x, self._lift_plan))
-            needed = 0.0 if self._excused[frame] else max(0.0, self.ground - (kin.lowest(world, up) - self.lift))
-            lift = max(needed, planned, self.lift * self.release)
+            lift = max(planned, self.lift * self.release)
             delta[self._root] += self.root_up * (lift - self.lift)
+            plant_floor = self.ground - (lift - self.lift)
             self.lift = lift
 
         # The root's horizontal offset from the capture (what planted feet made it travel)
@@ -331,27 +353,18 @@ class Environment:
 
         rows_pts, rows_bones, rows_err, rows_mask = [], [], [], []
         geometry = FrameGeometry()
-        # Footskate: planted contacts keep their point where the contact began.
-        plant_idx = _NONE
-        if self.settings.footskate and self.contacts.count:
-            frame = min(max(int(round(xi)), 0), len(self.contacts.planted) - 1)
-            planted = self.contacts.planted[frame]
-            fresh = planted & np.isnan(self.anchors[:, 0])
-            if fresh.any():
-                self.anchors[fresh] = self._contact_points(world, np.flatnonzero(fresh))
-            self.anchors[~planted] = np.nan
-            plant_idx = np.flatnonzero(planted)
-            if len(plant_idx):
-                cp, drift = self._planted_points(world, plant_idx)
-                if self._root is not None:
-                    # The body follows its planted feet: exact for one planted foot.
-                    mean = drift.sum(axis=0) / len(drift)  # drift.mean(axis=0), without its overhead
-                    delta[self._root] += self.root_frame.T @ mean
-                    drift = drift - mean - back  # the root's return moves every point: the legs reach back
-                rows_pts.append(cp)
-                rows_bones.append(self.contacts.bones[plant_idx])
-                rows_err.append(drift)
-                rows_mask.append(self.chain_masks[plant_idx])
+        if len(plant_idx):
+            cp, drift = self._planted_points(world, plant_idx, plant_floor)
+            if self._root is not None:
+                # The body follows its planted feet: exact for one planted foot.
+                mean = drift.sum(axis=0) / len(drift)  # drift.mean(axis=0), without its overhead
+                mean[up] = 0.0  # only the travel: the legs, not the body, lift a foot out of the floor
+                delta[self._root] += self.root_frame.T @ mean
+                drift = drift - mean - back  # the root's return moves every point: the legs reach back
+            rows_pts.append(cp)
+            rows_bones.append(self.contacts.bones[plant_idx])
+            rows_err.append(drift)
+            rows_mask.append(self.chain_masks[plant_idx])
 
         # Obstacles: push penetrating capsules out along the contact normal.
         margin = 1e-3 * size  # aim just outside so the residual lands under tolerance
@@ -364,6 +377,21 @@ class Environment:
                 rows_err.append(normal * (depth + margin)[:, None])
                 rows_mask.append(self.cap_masks[hit])
                 geometry.normals, geometry.depths = normal, depth
+
+        # The floor: a limb the other corrections took below it (a landing foot still bent
+        # by the last plant's reach) is lifted by its own chain's IK, not the whole body.
+        floors = 0
+        if plant_floor is not None and not self._excused[min(max(int(round(xi)), 0), len(self._excused) - 1)]:
+            skip = np.concatenate((self.contacts.bones[plant_idx], self._rootless))
+            low_pts, low_bones = kin.below(world, up, plant_floor - 1e-4 * size, skip)
+            if len(low_bones):
+                floors = len(low_bones)
+                err = np.zeros((floors, 3))
+                err[:, up] = plant_floor + margin - low_pts[:, up]
+                rows_pts.append(low_pts)
+                rows_bones.append(low_bones)
+                rows_err.append(err)
+                rows_mask.append(self._chain_masks_of(low_bones))
 
         # Push points join the constraint points: one Jacobian serves the IK rows and
         # the force map.
@@ -388,7 +416,7 @@ class Environment:
             jac = kin.jacobian(pts, bones, axes, pivots)
             falloff = kin.falloff(bones, self.jac_mult)
         if rows_pts:
-            rows = len(plant_idx) + len(hit)
+            rows = len(plant_idx) + len(hit) + floors
             masks = np.concatenate(rows_mask)
             d = (falloff[:rows] * masks).max(axis=0)
             delta += self._ik_step(jac[:rows], falloff[:rows], np.concatenate(rows_err), masks, d)
@@ -410,7 +438,8 @@ class Environment:
         for _ in range(COLLISION_PASSES - 1) if len(hit) or len(plant_idx) or released else ():
             pose = kin.frame(obs[0] + self.offset, directions=False)[0]
             extra, normal2, depth2, point2 = self._collisions(pose) if self.obstacles is not None else _NO_HITS
-            p_pts, p_err = (self._planted_points(pose, plant_idx) if len(plant_idx) else (_EMPTY3, _EMPTY3))
+            p_pts, p_err = (self._planted_points(pose, plant_idx, self.ground if self._root is not None else None)
+                            if len(plant_idx) else (_EMPTY3, _EMPTY3))
             if not len(extra) and (not len(p_err) or np.abs(p_err).max() < PLANT_TOLERANCE * size):
                 break
             axes2, pivots2 = kin.directions(pose)
@@ -431,6 +460,7 @@ class Environment:
         if len(pts):
             geometry.jac, geometry.falloff = jac, falloff
             geometry.plants, geometry.hits, geometry.pushed = len(plant_idx), len(hit), pushed
+            geometry.floors = floors
         starting = self.geometry is None  # the first frame after a (re)start: the correction is where it starts
         self.geometry = geometry
         corrected = obs.copy()
@@ -456,8 +486,8 @@ class Environment:
             return [None for _ in perturbations]
         # The rows come in order: planted points, colliding capsules, pushed bones.
         plant, collide = slice(0, g.plants), slice(g.plants, g.plants + g.hits)
-        push = slice(g.plants + g.hits, g.rows)
-        quiet = g.rows == g.plants
+        push = slice(g.plants + g.hits + g.floors, g.rows)
+        quiet = g.rows == g.plants + g.floors  # points kept out of the floor take no force
         if quiet and not any(p.any() for p in perturbations):
             return [None for _ in perturbations]  # planted feet and nothing moving them
         m = self.mean_weight

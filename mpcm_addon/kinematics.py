@@ -171,10 +171,28 @@ class PoseKinematics:
         c[:, split:] = -axes[split:].T
         return skew.reshape(-1, 3), c
 
-    def lowest(self, world: np.ndarray, up: int) -> float:
-        """Height of the lowest head or tip along axis ``up`` (the ground test, every frame)."""
-        tips = (world[self._tip_bones, up, :] * self._tip_h).sum(axis=1)  # row up of (tip, 1)
-        return float(min(world[self._body_heads, up, 3].min(initial=np.inf), tips.min(initial=np.inf)))
+    def lowest(self, world: np.ndarray, up: int, skip: np.ndarray | None = None) -> float:
+        """Height of the lowest head or tip along axis ``up`` (the ground test, every frame),
+        of the body's bones other than ``skip``."""
+        heads, tip_bones, tip_h = self._body_heads, self._tip_bones, self._tip_h
+        if skip is not None:
+            heads = heads[~np.isin(heads, skip)]
+            keep = ~np.isin(tip_bones, skip)
+            tip_bones, tip_h = tip_bones[keep], tip_h[keep]
+        tips = (world[tip_bones, up, :] * tip_h).sum(axis=1)  # row up of (tip, 1)
+        return float(min(world[heads, up, 3].min(initial=np.inf), tips.min(initial=np.inf)))
+
+    def below(self, world: np.ndarray, up: int, height: float, skip: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """The body's heads and tips lower than ``height`` along ``up`` in the pose ``world``:
+        ``(points (k, 3), owner bones (k,))``, leaving out the bones in ``skip``."""
+        tips = (world[self._tip_bones, :3, :] @ self._tip_h[:, :, None])[..., 0]
+        points = np.concatenate((world[self._body_heads, :3, 3], tips))
+        bones = np.concatenate((self._body_heads, self._tip_bones))
+        low = points[:, up] < height
+        if skip is not None:
+            low &= ~np.isin(bones, skip)
+        return points[low], bones[low]
 
     def points_many(self, world: np.ndarray) -> np.ndarray:
         """Heads of all bones then tips of tipped bones ``(F, P, 3)`` (the metrics' points,

@@ -30,7 +30,7 @@ from typing import Iterable
 
 import numpy as np
 
-from .bake import BakeSettings, _sheet_frames, crossed, make_environment, online_parts
+from .bake import BakeSettings, bone_jump_frames, crossed, make_environment, online_parts
 from .capture import analyse
 from .skeleton import Motion, Skeleton
 
@@ -65,17 +65,16 @@ class LiveSession:
         constraints = replace(settings.constraints, pushes=[])
         settings = replace(settings, extend=0, turn=0.0, path=None, constraints=constraints)
         settings.validate(skeleton.names)
-        info = analyse(skeleton, motion)  # the bake's cuts and bone flips, restarted alike
-        restarts = info.breaks.restarts()
+        info = analyse(skeleton, motion)  # the bake's cuts and bone jumps, restarted alike
         layout, provider, bundles, steppers = online_parts(
-            skeleton, motion, rot_bones, loc_bones, settings, baseline=False, restarts=restarts, sheets=True)
+            skeleton, motion, rot_bones, loc_bones, settings, baseline=False, breaks=info.breaks)
         self.layout = layout
         self.stepper = steppers[0]
         self.stamps = provider.time_stamps()
         self.obs = provider.observe(self.stamps)  # (T, 2, n): value and velocity per output frame
         self.source_frames = provider.nearest_frames(self.stamps)
-        self._restart = crossed(self.stamps, restarts)
-        self._sheets = _sheet_frames(self.stamps, provider.sheets)
+        self._restart = crossed(self.stamps, info.breaks.restarts())
+        self._jumps = bone_jump_frames(self.stamps, provider.bone_jumps)
         # The environment serves the push path always and corrects the targets when asked to.
         self.env = make_environment(skeleton, layout, motion, constraints, obstacles, bundles.weights, info)
         self.constrained = constraints.active or bool(obstacles)
@@ -157,7 +156,7 @@ class LiveSession:
             push = self.env.push_forces(target[0], bones, forces)
             force = push if force is None else force + push
         self.stepper.step(self._now, target, force)
-        switch = self._sheets.get(t)
+        switch = self._jumps.get(t)
         if switch is not None:
             self.stepper.reset(target, switch)
         self._now = target

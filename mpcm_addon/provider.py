@@ -36,14 +36,14 @@ def _segment_rates(dofs: np.ndarray, restarts: np.ndarray | None) -> np.ndarray:
 
 class Provider:
     def __init__(self, dofs: np.ndarray, fps: float, speed=1.0, frames: int | None = None,
-                 restarts: np.ndarray | None = None, sheets: dict | None = None) -> None:
+                 restarts: np.ndarray | None = None, bone_jumps: dict | None = None) -> None:
         """``speed``: a number, or ``(T,)`` speeds per output frame (frame t advances by
         ``speed[t - 1]``). ``frames``: play exactly this many output frames (they must
         fit in the clip); by default, as many as the clip holds. ``restarts``: ``(F,)``
         bool, frames where the capture jumps (``cuts.Breaks.restarts``); velocities are
         differentiated within the stretches between them, never across a jump.
-        ``sheets``: ``{frame: (n,) bool}`` jumps of single DOFs (``DofLayout.sheet_jumps``),
-        likewise never differentiated across."""
+        ``bone_jumps``: ``{frame: (n,) bool}`` jumps of single bones' DOFs
+        (``DofLayout.bone_jumps``), likewise never differentiated across."""
         curve = np.atleast_1d(np.asarray(speed, dtype=np.float64))
         if curve.size == 0 or not np.all((curve >= SPEED_RANGE[0]) & (curve <= SPEED_RANGE[1])):
             raise ValueError(f"speed must be between {SPEED_RANGE[0]} and {SPEED_RANGE[1]}, got {speed}")
@@ -55,12 +55,12 @@ class Provider:
         self.speed = float(curve[0])  # the constant speed (the first, for a curve)
         self.frames = frames
         # d(theta)/d(source frame) * fps: velocity per second at speed 1.
-        self.sheets = dict(sheets or {})
+        self.bone_jumps = dict(bone_jumps or {})
         self.rates = _segment_rates(self.dofs, restarts)
-        if sheets:
-            for column in np.flatnonzero(np.any(list(sheets.values()), axis=0)):  # the few DOFs that switch
+        if self.bone_jumps:
+            for column in np.flatnonzero(np.any(list(self.bone_jumps.values()), axis=0)):  # the few DOFs that jump
                 own = np.zeros(len(self.dofs), dtype=bool) if restarts is None else restarts.copy()
-                own[[f for f, mask in sheets.items() if mask[column]]] = True
+                own[[f for f, mask in self.bone_jumps.items() if mask[column]]] = True
                 self.rates[:, column] = _segment_rates(self.dofs[:, column:column + 1], own)[:, 0]
         self.rates *= self.fps
         self._stamps = None

@@ -30,7 +30,26 @@ def summarize(source: str, action: str, result) -> dict:
         "seconds": float(sum(v for k, v in result.timings.items() if k != "per_frame_ms")),
         "metrics": {track: _summary_metrics(values, keys) for track, values in result.metrics.items()},
         "motion_graph": graph_summary(getattr(result, "motion_graph", None)),
+        "capture": capture_counts(result.capture),
     }
+
+
+def capture_counts(capture: dict | None) -> dict:
+    """The skeleton kind and how many cuts, tracking pops and tracking-loss spans the bake found."""
+    if not capture:
+        return {}
+    return {"skeleton_kind": str(capture.get("skeleton_kind", "")),
+            **{key: len(capture.get(key, ())) for key in ("cuts", "tracking_pops", "tracking_loss")}}
+
+
+def capture_words(counts: dict) -> str:
+    """E.g. "human, 1 cut, 1 tracking loss": the kind and what the bake found, empty if nothing."""
+    if not counts:
+        return ""
+    found = [f"{counts[key]} {label}{'s' if counts[key] != 1 and label != 'tracking loss' else ''}"
+             for key, label in (("cuts", "cut"), ("tracking_pops", "tracking pop"), ("tracking_loss", "tracking loss"))
+             if counts.get(key)]
+    return ", ".join([counts.get("skeleton_kind", "")] + found)
 
 
 GRAPH_KEYS = ("transitions", "component_frames", "longest_loop_frames", "source_frames")
@@ -87,7 +106,7 @@ def report_line(summary: dict) -> str:
         f"{summary['dofs']} DOFs, delay {m['result']['delay_frames']:.2f} vs baseline "
         f"{m['baseline']['delay_frames']:.1f} frames, discontinuity {m['result']['discontinuity']:.3f} "
         f"(reference {m['reference']['discontinuity']:.3f})"
-    )
+    ) + (f"; {capture_words(summary['capture'])}" if summary.get("capture") else "")
 
 
 # Events the modal bake lets through: looking around the viewport. Everything else
