@@ -21,8 +21,9 @@ from bpy.types import Action, ActionChannelbag, ActionSlot, FCurve, Object
 from bpy_extras import anim_utils
 from mathutils import Vector
 
-from .mpcm_addon import BakeResult, BakeSettings, SettingsError, __version__
+from .mpcm_addon import BakeResult, BakeSettings, SettingsError
 from .mpcm_addon.bake import bake_iter
+from .mpcm_addon.report import BLENDER_UNITS, bake_report
 from .mpcm_addon.rotations import euler_nearest, quat_continuous, quat_exp, quat_from_euler
 from .mpcm_addon.skeleton import Motion, Skeleton
 
@@ -518,49 +519,18 @@ def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action
 
 
 def _metadata(clip: SourceClip, result: BakeResult, settings: BakeSettings) -> dict:
-    return {
-        "addon_version": __version__,
-        "source_action": clip.action.name,
-        "source": clip.action,  # the action itself: the pair survives renaming the source
-        "source_slot": clip.slot.identifier,
-        "frame_start": clip.frame_start,
-        "source_frames": clip.frame_count,
-        "frames": len(result.motion.quats),
-        "fps": clip.motion.fps,
-        "dof_count": result.dof_count,
-        "settings": settings.as_dict(),
-        "metrics": result.metrics,
-        "timings": result.timings,
-        "motion_graph": result.motion_graph or {},
-        "worst_frames": worst_frames_in_action(result, clip.frame_start),
-        "capture": capture_in_action(result, clip.frame_start, np.array(clip.obj.matrix_world)),
-    }
-
-
-def capture_in_action(result: BakeResult, frame_start: int, matrix_world: np.ndarray | None = None) -> dict:
-    """The bake's capture report with its frames numbered as the baked action's frames and,
-    with the armature's ``matrix_world``, the ground's world height (``height_world``)."""
-    capture = dict(result.capture or {})
-    if not capture:
-        return {}
-    capture["cuts"] = [int(c) + frame_start for c in capture["cuts"]]
-    for key in ("tracking_pops", "tracking_loss"):
-        capture[key] = [[int(a) + frame_start, int(b) + frame_start] for a, b in capture[key]]
-    # ID properties hold no None: a ground without a height has no "height" key.
-    ground = {k: v for k, v in capture["ground"].items() if v is not None}
-    if "height" in ground and matrix_world is not None:
-        ground["height_world"] = float((matrix_world @ np.array([0.0, 0.0, ground["height"], 1.0]))[2])
-    capture["ground"] = ground
-    return capture
-
-
-def worst_frames_in_action(result: BakeResult, frame_start: int) -> dict:
-    """The bake's worst frames numbered as the baked action's frames (its first is ``frame_start``)."""
-    worst = result.worst_frames or {}
-    return {track: {metric: {"frames": [int(f) + frame_start for f in entry["frames"]],
-                             "values": list(entry["values"])}
-                    for metric, entry in metrics.items()}
-            for track, metrics in worst.items()}
+    """The baked action's ``mpcm`` property: the bake's one report (``mpcm_addon.report``)
+    in the action's frames, plus the source it was baked from and the ground's world height."""
+    meta = bake_report(result, name=clip.obj.name, units=BLENDER_UNITS, frame_start=clip.frame_start,
+                       fps=clip.motion.fps, source_frames=clip.frame_count)
+    meta.update(source_action=clip.action.name,
+                source=clip.action,  # the action itself: the pair survives renaming the source
+                source_slot=clip.slot.identifier)
+    ground = meta["capture"].get("ground", {})
+    if "height" in ground:
+        matrix = np.array(clip.obj.matrix_world)
+        ground["height_world"] = float((matrix @ np.array([0.0, 0.0, ground["height"], 1.0]))[2])
+    return meta
 
 
 # -----------------------------------------------------------------------------

@@ -11,6 +11,7 @@ is saved to OUTPUT. Every user error is one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -134,7 +135,11 @@ Bip01_Footsteps), its kind (human, quadruped or hand) and its cuts. --preset aut
 default for a .bvh) applies the preset of that kind, as the sidebar's preset buttons do:
 weights, damping, ground and the contact bones; a flag given on the command line wins
 over the preset. --preset none bakes with the paper's values and name-detected contacts.
-A .blend input bakes with its scene's settings (--preset is for .bvh inputs).
+A .blend input bakes exactly as the sidebar's Bake MPCM would: the scene's MPCM settings
+(weight, ground, footskate, pushes, speed, extend, ...), every bone's overrides (weight,
+contact, contact frames, radius) and the scene's obstacle collection; a flag given on the
+command line replaces the scene's value (--push and --contacts replace the scene's list;
+--preset is for .bvh inputs).
 
 cuts: where the capture jumps and stays (a rest pose in frame 0, a splice, a tracker
 re-acquiring) the bake jumps at the same frame; a one- or two-frame tracking pop that
@@ -184,7 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
             "Bake INPUT into OUTPUT. A .bvh gives a .bvh with the same joints, offsets, axes,\n"
             "units, frame count and frame time (only motion values change); a .blend gives a\n"
             ".blend where every baked armature has a new '<action>.mpcm' action assigned\n"
-            "(the source actions are kept). The input is never overwritten."
+            "(the source actions are kept), baked with the file's own MPCM settings as the\n"
+            "sidebar would; flags given here override them. The input is never overwritten."
         ),
         epilog=UNITS_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -195,21 +201,21 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--preset", choices=PRESET_CHOICES, default=None,
                       help="auto (default for a .bvh): the preset of the detected skeleton kind; human, "
                            "quadruped or hand; none: no preset (.bvh only: a .blend bakes with its scene's settings)")
-    bake.add_argument("--mode", choices=MODES, default="mpcm",
+    bake.add_argument("--mode", choices=MODES, default=None,
                       help="mpcm (matchers + bundles, default) or baseline (bundles chase the capture)")
     bake.add_argument("--weight", type=_positive_float, default=None,
                       help="bundle weight M (default 4.0, or the preset's)")
     bake.add_argument("--spring", type=float, default=None, help="spring constant k (default 1.0, or the preset's)")
     bake.add_argument("--damping", type=float, default=None, help="damping c (default 0.3, or the preset's)")
-    bake.add_argument("--solver", choices=SOLVERS, default="exact", help="matcher solver (default exact)")
-    bake.add_argument("--iterations", type=_positive_int, default=10, help="gd/cg iterations per frame (default 10)")
-    bake.add_argument("--speed", type=_positive_float, default=1.0, help="capture playback speed, 0.5-2.0 (default 1.0)")
+    bake.add_argument("--solver", choices=SOLVERS, default=None, help="matcher solver (default exact)")
+    bake.add_argument("--iterations", type=_positive_int, default=None, help="gd/cg iterations per frame (default 10)")
+    bake.add_argument("--speed", type=_positive_float, default=None, help="capture playback speed, 0.5-2.0 (default 1.0)")
     bake.add_argument("--velocity-weight", type=float, default=None,
                       help="matcher weight of velocity against position error (default 1.0, or the preset's)")
     bake.add_argument("--armature", action="append", default=[],
                       help=".blend only: bake this armature object (repeatable; default: every armature with an action)")
     graph = bake.add_argument_group("motion graph (unlimited motion from a little capture)")
-    graph.add_argument("--extend", type=_frame_count, default=0, metavar="FRAMES",
+    graph.add_argument("--extend", type=_frame_count, default=None, metavar="FRAMES",
                        help="output FRAMES frames of a walk through the capture's motion graph "
                             "(transitions between similar frames; smoothed by the bake)")
     graph.add_argument("--turn", type=_finite_float, default=None, metavar="DEG_PER_S",
@@ -238,7 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="scale how much forces and corrections move BONE's joint (default 1; the weight "
                           "of a joint for a force on a bone below it is (depth+1)/(depth of the bone+1), "
                           "so joints nearer the root move less; repeatable)")
-    env.add_argument("--recovery-threshold", type=_positive_float, default=constraint_defaults.recovery_threshold,
+    env.add_argument("--recovery-threshold", type=_positive_float, default=None,
                      help="a pushed chain has recovered once this close to the capture, in body sizes "
                           f"(default {constraint_defaults.recovery_threshold})")
     demo = sub.add_parser("demo", help="build, bake and picture the sample scenes; say where they are")
@@ -247,54 +253,54 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _given(value, default):
-    """A flag's value if it was given on the command line, else ``default``."""
-    return default if value is None else value
+# The flags that set a BakeSettings field of the same name.
+SETTING_FLAGS = ("mode", "solver", "iterations", "weight", "spring", "damping", "speed", "velocity_weight",
+                 "extend", "turn", "seed", "graph_threshold")
 
 
-def _constraints(args, preset: dict | None = None):
-    """The environment settings as given: file space (BVH) or world space and scene frames
-    (.blend); what a flag leaves unsaid comes from ``preset`` (``presets.preset_settings``)."""
+def flag_overrides(args) -> dict:
+    """The settings the command line gives: only the flags given, as ``BakeSettings``
+    fields, with ``"constraints"`` a dict of ``ConstraintSettings`` fields (file space for
+    a .bvh; world space and scene frames for a .blend). What a flag leaves unsaid comes
+    from the preset (.bvh) or from the scene (.blend), as in the sidebar."""
+    out = {name: getattr(args, name) for name in SETTING_FLAGS if getattr(args, name) is not None}
+    constraints = {}
+    if args.ground is not None:
+        constraints["ground"], constraints["ground_height"] = args.ground
+    if args.footskate is not None:
+        constraints["footskate"] = bool(args.footskate)
+    if args.contacts is not None:
+        constraints["contacts"] = list(dict.fromkeys(args.contacts))
+    if args.push:
+        constraints["pushes"] = list(args.push)
+    if args.jacobian_weight:
+        constraints["jacobian_weights"] = dict(args.jacobian_weight)
+    if args.recovery_threshold is not None:
+        constraints["recovery_threshold"] = args.recovery_threshold
+    if constraints:
+        out["constraints"] = constraints
+    return out
+
+
+def bvh_settings(args, preset: dict | None = None):
+    """Bake settings of a .bvh: the paper's defaults, then ``preset`` (``presets.preset_settings``),
+    then the flags given."""
+    from dataclasses import replace
+
+    from .mpcm_addon import BakeSettings
     from .mpcm_addon.constraints import ConstraintSettings
 
-    chosen = (preset or {}).get("settings", {})
-    ground, height = _given(args.ground, (chosen.get("ground", "auto"), 0.0))
-    contacts = list(dict.fromkeys(args.contacts)) if args.contacts is not None else None
-    if contacts is None and preset and preset["contacts"]:
-        contacts = list(preset["contacts"])
-    return ConstraintSettings(
-        ground=ground,
-        ground_height=height,
-        footskate=bool(_given(args.footskate, chosen.get("footskate", False))),
-        contacts=contacts,
-        pushes=list(args.push),
-        capsule_radii=dict((preset or {}).get("capsule_radii", {})),
-        jacobian_weights=dict(args.jacobian_weight),
-        recovery_threshold=args.recovery_threshold,
-    )
-
-
-def _settings(args, preset: dict | None = None):
-    """Bake settings from the flags; ``preset`` fills in what the flags leave unsaid."""
-    from .mpcm_addon import BakeSettings
-
-    chosen = (preset or {}).get("settings", {})
-    return BakeSettings(
-        mode=args.mode,
-        solver=args.solver,
-        iterations=args.iterations,
-        weight=_given(args.weight, chosen.get("weight", 4.0)),
-        spring=_given(args.spring, chosen.get("spring", 1.0)),
-        damping=_given(args.damping, chosen.get("damping", 0.3)),
-        speed=args.speed,
-        velocity_weight=_given(args.velocity_weight, chosen.get("velocity_weight", 1.0)),
-        bone_weights=dict((preset or {}).get("bone_weights", {})),
-        constraints=_constraints(args, preset),
-        extend=args.extend,
-        turn=args.turn or 0.0,
-        seed=args.seed or 0,
-        graph_threshold=args.graph_threshold,
-    )
+    fields: dict = {}
+    constraints: dict = {"ground": "auto"}
+    if preset is not None:
+        chosen = preset["settings"]
+        fields = {k: chosen[k] for k in ("weight", "spring", "damping", "velocity_weight") if k in chosen}
+        fields["bone_weights"] = dict(preset["bone_weights"])
+        constraints.update(ground=chosen.get("ground", "auto"), footskate=bool(chosen.get("footskate", False)),
+                           contacts=list(preset["contacts"]) or None, capsule_radii=dict(preset["capsule_radii"]))
+    given = flag_overrides(args)
+    constraints.update(given.pop("constraints", {}))
+    return replace(BakeSettings(**fields), constraints=ConstraintSettings(**constraints), **given)
 
 
 SHOWN_TRANSITIONS = 12  # transitions listed on stdout; the JSON report has them all
@@ -393,14 +399,15 @@ def _preset_for(choice: str | None, skeleton, motion) -> tuple[str | None, dict 
 
 def bake_bvh(args, settings) -> dict:
     from .mpcm_addon import bake, read_bvh, write_bvh
+    from .mpcm_addon.report import BVH_UNITS, bake_report, command_report
 
     t0 = time.perf_counter()
     bvh = read_bvh(args.input)
     skeleton, motion = bvh.skeleton(), bvh.motion()
     rot, loc = bvh.animated_bones()
-    key, preset = _preset_for(_given(args.preset, "auto"), skeleton, motion)
+    key, preset = _preset_for("auto" if args.preset is None else args.preset, skeleton, motion)
     if preset is not None:
-        settings = _settings(args, preset)
+        settings = bvh_settings(args, preset)
         settings.validate()
     _check_bones(settings.constraints, skeleton.names, args.input)
     for push in settings.constraints.pushes:
@@ -415,23 +422,13 @@ def bake_bvh(args, settings) -> dict:
     free = [skeleton.index(result.motion_graph["root_bone"])] if result.motion_graph else []
     write_bvh(args.output, bvh, bvh.values_for(result.motion, near, continuous=free))
     t3 = time.perf_counter()
-    timings = dict(result.timings, read=t1 - t0, bake=t2 - t1, write=t3 - t2, total=t3 - t0)
     _say_baked(f"{args.input} -> {args.output}", result, key)
     for note in bvh.notes:
         print(f"mpcm: note: {note}", file=sys.stderr)
-    return {
-        "input": str(args.input),
-        "output": str(args.output),
-        "frames": len(result.time_stamps),
-        "dofs": result.dof_count,
-        "preset": key,
-        "capture": result.capture,
-        "settings": result.settings,
-        "metrics": result.metrics,
-        "timings": timings,
-        "notes": bvh.notes,
-        "motion_graph": result.motion_graph,
-    }
+    entry = bake_report(result, name=Path(args.input).name, units=BVH_UNITS, fps=motion.fps,
+                        source_frames=len(bvh.values), preset=key or "", notes=bvh.notes)
+    entry["timings"] = dict(result.timings, read=t1 - t0, bake=t2 - t1, write=t3 - t2)
+    return command_report(args.input, args.output, [entry], t3 - t0)
 
 
 def capture_line(capture: dict | None, first_frame: int = 0) -> str:
@@ -440,7 +437,7 @@ def capture_line(capture: dict | None, first_frame: int = 0) -> str:
     if not capture:
         return ""
     ground = capture["ground"]
-    if ground["height"] is not None:
+    if ground.get("height") is not None:
         where = f"ground {ground['mode']} at {ground['height']:.4g}"
     else:
         where = f"ground {ground['mode']}" + (f" ({ground['note']})" if ground.get("note") else "")
@@ -480,40 +477,29 @@ def _read_obstacles(paths: list[str]):
         raise CliError(f"cannot read obstacles: {message}") from None
 
 
-def _scene_obstacle_collection(scene):
-    """The scene's obstacle collection, as the sidebar has it (the chosen one, else the named one).
-
-    The chosen one is a setting saved in the file, readable only while the add-on's
-    settings are registered, which they are not when this runs as a plain script.
-    """
+@contextlib.contextmanager
+def _scene_settings():
+    """The add-on's scene and bone settings readable for the block: a file's MPCM settings
+    are ID properties that only read as settings while their classes are registered,
+    which they are not when this runs as a plain script (they are under ``blender -c``)."""
     import bpy
 
     from . import properties
 
     if hasattr(bpy.types.Scene, "mpcm"):
-        return properties.obstacle_collection(scene)
+        yield
+        return
     properties.register()
     try:
-        return properties.obstacle_collection(scene)
+        yield
     finally:
         properties.unregister()
 
 
-def bake_blend(args, settings) -> dict:
-    from dataclasses import replace
-
+def _armatures(args) -> list:
+    """The armatures of the open file to bake: those named by ``--armature``, else every one with an action."""
     import bpy
 
-    from . import bridge
-    from .mpcm_addon import SettingsError
-    from .properties import localize_constraints, obstacle_objects
-
-    t0 = time.perf_counter()
-    try:
-        bpy.ops.wm.open_mainfile(filepath=str(Path(args.input).resolve()), load_ui=False)
-    except RuntimeError as exc:
-        raise CliError(f"cannot open {args.input}: {str(exc).strip().splitlines()[-1]}") from None
-    armatures = [o for o in bpy.data.objects if o.type == 'ARMATURE']
     if args.armature:
         missing = [n for n in args.armature if n not in bpy.data.objects]
         if missing:
@@ -522,38 +508,73 @@ def bake_blend(args, settings) -> dict:
         not_arm = [o.name for o in armatures if o.type != 'ARMATURE']
         if not_arm:
             raise CliError(f"not an armature: {', '.join(map(repr, not_arm))}")
-    else:
-        armatures = [o for o in armatures if o.animation_data and o.animation_data.action]
+        return armatures
+    armatures = [o for o in bpy.data.objects if o.type == 'ARMATURE' and o.animation_data and o.animation_data.action]
     if not armatures:
         raise CliError(f"no armature with an action in {args.input}")
-    # World space and scene frames -> each armature's space and action frames, all
-    # checked before anything is baked.
-    local = {}
-    for obj in armatures:
-        _check_bones(settings.constraints, list(obj.data.bones.keys()), f"armature {obj.name!r}")
-        try:
-            local[obj.name] = replace(settings, constraints=localize_constraints(settings.constraints, obj))
-        except SettingsError as exc:
-            raise CliError(f"{obj.name}: {exc}") from None
-    collection = _scene_obstacle_collection(bpy.context.scene)
+    return armatures
+
+
+def bake_blend(args) -> dict:
+    """Bake a .blend as the sidebar would: each armature with the scene's MPCM settings, its
+    bones' overrides and the scene's obstacle collection, through the operator's own
+    ``BakeJob``; the flags given replace the scene's values."""
+    import bpy
+
+    from .mpcm_addon import SettingsError
+    from .mpcm_addon.report import command_report
+    from .operators.bake_job import USER_ERRORS, BakeJob
+    from .properties import obstacle_collection, obstacle_objects, to_settings
+
+    t0 = time.perf_counter()
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(Path(args.input).resolve()), load_ui=False)
+    except RuntimeError as exc:
+        raise CliError(f"cannot open {args.input}: {str(exc).strip().splitlines()[-1]}") from None
+    armatures = _armatures(args)
+    given = flag_overrides(args)
     baked = []
-    for obj in armatures:
-        try:
-            action, result = bridge.bake_object(obj, local[obj.name], obstacles=obstacle_objects(collection, obj))
-        except (bridge.BridgeError, SettingsError) as exc:
-            raise CliError(f"{obj.name}: {exc}") from None
-        _say_baked(f"{obj.name!r} -> action {action.name!r}", result, first_frame=int(action["mpcm"]["frame_start"]))
-        baked.append({"armature": obj.name, "action": action.name, "frames": len(result.time_stamps),
-                      "dofs": result.dof_count, "capture": action["mpcm"]["capture"].to_dict(),
-                      "metrics": result.metrics, "timings": result.timings,
-                      "settings": result.settings, "motion_graph": result.motion_graph})
+    with _scene_settings():
+        scene = bpy.context.scene
+        collection = obstacle_collection(scene)
+        # Every armature's settings (world space and scene frames -> its own space and
+        # action frames) are checked before anything is baked.
+        jobs = []
+        for obj in armatures:
+            _check_bones_given(given, list(obj.data.bones.keys()), f"armature {obj.name!r}")
+            try:
+                settings = to_settings(scene.mpcm, obj, given)
+                settings.validate(list(obj.data.bones.keys()))
+            except SettingsError as exc:
+                raise CliError(f"{obj.name}: {exc}") from None
+            jobs.append((obj, settings))
+        for obj, settings in jobs:
+            job = BakeJob(obj, settings, obstacle_objects(collection, obj))
+            try:
+                job.step()
+            except USER_ERRORS as exc:
+                raise CliError(f"{obj.name}: {exc}") from None
+            job.finish(scene)  # the sidebar's Last Bake shows it when the file is opened
+            action, result = job.action, job.result
+            _say_baked(f"{obj.name!r} -> action {action.name!r}", result, first_frame=int(action["mpcm"]["frame_start"]))
+            # The action's own report, as the sidebar reads it (its source as a name, for JSON).
+            entry = {k: v for k, v in action["mpcm"].to_dict().items() if k != "source"}
+            baked.append(dict(entry, action=action.name))
     out = Path(args.output).resolve()
     tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}.blend")
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=False)
     os.replace(tmp, out)
     print(f"mpcm: wrote {args.output}")
-    return {"input": str(args.input), "output": str(args.output), "armatures": baked,
-            "timings": {"total": time.perf_counter() - t0}}
+    return command_report(args.input, args.output, baked, time.perf_counter() - t0)
+
+
+def _check_bones_given(given: dict, names: list[str], where: str) -> None:
+    """Every bone the constraint flags given name must be one of ``names``."""
+    from .mpcm_addon.constraints import ConstraintSettings
+
+    c = given.get("constraints", {})
+    _check_bones(ConstraintSettings(contacts=c.get("contacts"), pushes=c.get("pushes", []),
+                                    jacobian_weights=c.get("jacobian_weights", {})), names, where)
 
 
 def run_bake(args) -> int:
@@ -566,9 +587,12 @@ def run_bake(args) -> int:
     _check_obstacles(args, kind)
     _check_graph_flags(args)
     try:
-        settings = _settings(args)
-        settings.validate()
-        report = (bake_bvh if kind == ".bvh" else bake_blend)(args, settings)
+        if kind == ".bvh":
+            settings = bvh_settings(args)
+            settings.validate()
+            report = bake_bvh(args, settings)
+        else:
+            report = bake_blend(args)
     except (BvhError, SettingsError) as exc:
         raise CliError(str(exc)) from None
     if args.report:

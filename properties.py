@@ -420,10 +420,13 @@ def localize_constraints(scene_space: "ConstraintSettings", obj: Object | None) 
     )
 
 
-def constraint_settings(pg: MPCM_PG_settings, obj: Object | None = None) -> "ConstraintSettings":
+def constraint_settings(pg: MPCM_PG_settings, obj: Object | None = None,
+                        overrides: dict | None = None) -> "ConstraintSettings":
     """The engine's constraint settings from the scene's settings and ``obj``'s bones.
 
-    Contacts: if any bone is set to Always, exactly those bones are the contacts; else
+    ``overrides``: fields of ``ConstraintSettings`` that replace the scene's, in scene
+    space (world units and axes, scene frames), before localizing: the command line's
+    flags. Contacts: if any bone is set to Always, exactly those bones are the contacts; else
     ``contacts`` is ``None`` and the engine detects them, leaving out bones set to Never
     (``excluded_contacts``). Contact frames are kept for contact bones only (any bone
     not set to Never when contacts are detected). Capsule radii > 0 override the
@@ -463,21 +466,32 @@ def constraint_settings(pg: MPCM_PG_settings, obj: Object | None = None) -> "Con
         capsule_radii=radii,
         recovery_threshold=float(pg.recovery_threshold),
     )
+    if overrides:
+        from dataclasses import replace
+
+        scene_space = replace(scene_space, **overrides)
     for index, push in enumerate(scene_space.pushes, 1):
         if not push.bone:
             raise _settings_error(f"push {index} (frame {push.frame}) has no bone")
     return localize_constraints(scene_space, obj)
 
 
-def to_settings(pg: MPCM_PG_settings, obj: Object | None = None) -> "BakeSettings":
+def to_settings(pg: MPCM_PG_settings, obj: Object | None = None, overrides: dict | None = None) -> "BakeSettings":
     """Engine settings from the scene's property group, with ``obj``'s bone overrides.
 
-    Raises ``SettingsError`` (one line) for constraint settings that cannot be used.
+    ``overrides``: ``BakeSettings`` fields that replace the scene's (the command line's
+    flags), with ``"constraints"`` a dict of ``ConstraintSettings`` fields in scene space;
+    the sidebar passes none, so a file bakes the same from either. Raises
+    ``SettingsError`` (one line) for constraint settings that cannot be used.
     """
     # Imported here so registering the add-on does not load numpy and scipy.
+    from dataclasses import replace
+
     from .mpcm_addon.bake import BakeSettings
 
-    extend = int(pg.extend)
+    overrides = dict(overrides or {})
+    constraint_overrides = overrides.pop("constraints", None)
+    extend = int(overrides.get("extend", pg.extend))
     path, speed_curve = None, None
     if obj is not None and obj.type == 'ARMATURE':
         from . import bridge  # numpy and scipy, loaded only when baking
@@ -493,7 +507,7 @@ def to_settings(pg: MPCM_PG_settings, obj: Object | None = None) -> "BakeSetting
                 path = bridge.curve_path(pg.path_curve, obj)
             except bridge.BridgeError as ex:
                 raise _settings_error(str(ex)) from None
-    return BakeSettings(
+    settings = BakeSettings(
         mode=pg.mode,
         solver=pg.solver,
         iterations=int(pg.iterations),
@@ -503,14 +517,18 @@ def to_settings(pg: MPCM_PG_settings, obj: Object | None = None) -> "BakeSetting
         speed=float(pg.speed),
         velocity_weight=float(pg.velocity_weight),
         bone_weights=bone_weights(obj),
-        constraints=constraint_settings(pg, obj),
+        constraints=constraint_settings(pg, obj, constraint_overrides),
         extend=extend,
-        turn=float(pg.turn) if extend and path is None else 0.0,
+        turn=float(overrides.get("turn", pg.turn)) if extend and path is None else 0.0,
         seed=int(pg.seed),
         graph_threshold=float(pg.graph_threshold),
         path=path,
         speed_curve=speed_curve,
     )
+    overrides.pop("turn", None)
+    if "speed" in overrides:
+        settings.speed_curve = None  # a speed given on the command line is constant: it wins over a keyed one
+    return replace(settings, **overrides)
 
 
 # -----------------------------------------------------------------------------

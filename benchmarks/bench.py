@@ -553,7 +553,7 @@ def sources() -> None:
                 print(f"{name:<42} FAILED: {done.stderr.strip().splitlines()[-1]}")
                 ok = False
                 continue
-            data = json.loads(report.read_text())
+            (data,) = json.loads(report.read_text())["bakes"]
             cap, m = data["capture"], data["metrics"]
             source, baked = read_bvh(str(clip)), read_bvh(str(out))
             sk, a, b = source.skeleton(), source.motion(), baked.motion()
@@ -563,7 +563,7 @@ def sources() -> None:
             good = fit["rms_error"] <= 0.01 and fit["worst_frame_error"] <= 0.03 and ratio <= 1.0
             ok &= good
             ground = cap["ground"]
-            where = f"{ground['mode']} {ground['height']:.4g}" if ground["height"] is not None else f"{ground['mode']} (none)"
+            where = f"{ground['mode']} {ground['height']:.4g}" if "height" in ground else f"{ground['mode']} (none)"
             jumps = [f"cuts {cap['cuts']}" if cap["cuts"] else "no cuts"]
             jumps += [f"loss {cap['tracking_loss']}"] if cap["tracking_loss"] else []
             jumps += [f"pops {cap['tracking_pops']}"] if cap["tracking_pops"] else []

@@ -18,19 +18,20 @@ CONSTRAINT_SCALARS = (
 )
 
 
-def summarize(source: str, action: str, result) -> dict:
-    """What the sidebar shows about a bake: names, sizes and the headline metrics."""
+def summarize(source: str, action: str, report: dict) -> dict:
+    """What the sidebar shows about a bake: names, sizes and the headline metrics, taken
+    from the bake's one report (``mpcm_addon.report``: the baked action's ``mpcm`` property)."""
     keys = ("discontinuity", "delay_frames", "position_discontinuity", "position_delay_frames", "position_error")
     return {
         "source": source,
         "action": action,
-        "frames": len(result.motion.quats),
-        "dofs": int(result.dof_count),
-        "mode": result.settings.get("mode", ""),
-        "seconds": float(sum(v for k, v in result.timings.items() if k != "per_frame_ms")),
-        "metrics": {track: _summary_metrics(values, keys) for track, values in result.metrics.items()},
-        "motion_graph": graph_summary(getattr(result, "motion_graph", None)),
-        "capture": capture_counts(result.capture),
+        "frames": int(report["frames"]),
+        "dofs": int(report["dof_count"]),
+        "mode": report["settings"].get("mode", ""),
+        "seconds": float(sum(v for k, v in report["timings"].items() if k != "per_frame_ms")),
+        "metrics": {track: _summary_metrics(values, keys) for track, values in report["metrics"].items()},
+        "motion_graph": graph_summary(report.get("motion_graph")),
+        "capture": capture_counts(report.get("capture")),
     }
 
 

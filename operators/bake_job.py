@@ -91,7 +91,7 @@ class BakeJob:
 
     def finish(self, scene: Scene) -> str:
         """Record the finished bake as the scene's last report; returns the one-line message."""
-        summary = summarize(self.source_name, self.action.name, self.result)
+        summary = summarize(self.source_name, self.action.name, self.action["mpcm"].to_dict())
         summary["message"] = report_line(summary)
         scene.mpcm.last_report = json.dumps(summary)
         return summary["message"]

@@ -330,7 +330,8 @@ def test_bake_cmu_walk_euler(ext):
     assert summary["dofs"] == 96 and summary["frames"] == source.frame_range[1] - source.frame_range[0] + 1
     assert re.fullmatch(
         r"Baked '12_01_walk' \u2192 '12_01_walk\.mpcm': \d+ frames, 96 DOFs, delay -?[\d.]+ vs baseline "
-        r"[\d.]+ frames, discontinuity [\d.]+ \(reference [\d.]+\)", summary["message"]), summary["message"]
+        r"[\d.]+ frames, discontinuity [\d.]+ \(reference [\d.]+\); human, 1 cut", summary["message"]), \
+        summary["message"]  # the CMU conversion's T-pose in frame 0 is a cut
 
     # Same channels and groups as the source (one per bone), one linear key per frame.
     src_bag = channelbag_of(source, source_slot)

@@ -42,10 +42,10 @@ def test_the_command_line_default_bake_is_a_drop_in_replacement(clip, tmp_path):
     assert len(baked.values) == len(source.values) and baked.frame_time_text == source.frame_time_text
     assert [(j.name, j.parent, j.offset_text, j.channels, j.end_offset_text) for j in baked.joints] == \
         [(j.name, j.parent, j.offset_text, j.channels, j.end_offset_text) for j in source.joints]
-    data = json.loads(report.read_text())
+    (data,) = json.loads(report.read_text())["bakes"]
     capture = data["capture"]
     assert capture["skeleton_kind"] in ("human", "quadruped", "hand")
-    assert {"mode", "height", "note"} <= set(capture["ground"]) and isinstance(capture["cuts"], list)
+    assert {"mode", "note"} <= set(capture["ground"]) and isinstance(capture["cuts"], list)
     assert f"skeleton {capture['skeleton_kind']}" in done.stdout and "ground" in done.stdout
     sk = source.skeleton()
     a, b = source.motion(), baked.motion()
@@ -188,13 +188,13 @@ def test_preset_none_and_explicit_flags_win_over_the_detected_preset(tmp_path):
     clip = mocap_path("leap-hand/clenching.bvh")
     report = tmp_path / "r.json"
     assert run_cli("bake", clip, "-o", tmp_path / "a.bvh", "--report", report).returncode == 0
-    auto = json.loads(report.read_text())
+    (auto,) = json.loads(report.read_text())["bakes"]
     assert auto["preset"] == "HAND" and auto["settings"]["weight"] == 2.0 and auto["settings"]["bone_weights"]
     assert run_cli("bake", clip, "-o", tmp_path / "b.bvh", "--report", report, "--weight", "3").returncode == 0
-    assert json.loads(report.read_text())["settings"]["weight"] == 3.0
+    assert json.loads(report.read_text())["bakes"][0]["settings"]["weight"] == 3.0
     assert run_cli("bake", clip, "-o", tmp_path / "c.bvh", "--report", report, "--preset", "none").returncode == 0
-    plain = json.loads(report.read_text())
-    assert plain["preset"] is None and plain["settings"]["weight"] == 4.0 and not plain["settings"]["bone_weights"]
+    (plain,) = json.loads(report.read_text())["bakes"]
+    assert plain["preset"] == "" and plain["settings"]["weight"] == 4.0 and not plain["settings"]["bone_weights"]
 
 
 def test_the_last_bake_panel_lists_kind_ground_and_cuts(ext, empty_scene):

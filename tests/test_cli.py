@@ -35,11 +35,13 @@ def test_bvh_round_trip_is_a_drop_in_replacement(mocap, tmp_path):
     # Frame 0 is the cgspeed T-pose; from a second on, the bake stays on the capture.
     err = np.linalg.norm(bvh_points(a) - bvh_points(b), axis=-1)[120:].max() / a.skeleton().size()
     assert err < 0.02, f"baked joints stray {err:.3f} body heights from the capture"
-    data = json.loads(report.read_text())
+    report_data = json.loads(report.read_text())
+    (data,) = report_data["bakes"]  # the same layout as a .blend's, with one bake
     assert set(data["metrics"]) == {"result", "baseline", "reference"}
     assert data["settings"]["weight"] == 4.0 and data["frames"] == 524
     assert abs(data["metrics"]["result"]["delay_frames"]) < abs(data["metrics"]["baseline"]["delay_frames"])
-    assert data["timings"]["total"] > 0.0
+    assert report_data["timings"]["total"] > 0.0 and report_data["addon_version"] == data["addon_version"]
+    assert data["units"]["frames"] == "0-based output frames" and data["capture"]["ground"]["height"] is not None
 
 
 def test_baseline_mode_and_options_reach_the_engine(mocap, tmp_path):
@@ -47,7 +49,7 @@ def test_baseline_mode_and_options_reach_the_engine(mocap, tmp_path):
     proc = run("bake", mocap("bandai-namco/dataset-2_run_normal_001.bvh"), "-o", out, "--report", report,
                "--mode", "baseline", "--weight", "2", "--solver", "cg", "--iterations", "3", "--speed", "2")
     assert proc.returncode == 0, proc.stderr
-    data = json.loads(report.read_text())
+    (data,) = json.loads(report.read_text())["bakes"]
     assert data["settings"] | {"mode": "baseline", "weight": 2.0, "solver": "cg", "iterations": 3,
                                "speed": 2.0} == data["settings"]
     assert data["frames"] == len(read_bvh(str(out)).values) == 34  # 68 frames at double speed
@@ -117,7 +119,11 @@ def test_blend_round_trip(tmp_path):
     assert all(np.array_equal(kept[k], original[k]) for k in kept)
     assert "result" in rig.animation_data.action["mpcm"]["metrics"]
     report = json.loads((tmp_path / "r.json").read_text())
-    assert report["armatures"][0]["armature"] == "Performer"
+    (baked,) = report["bakes"]
+    assert baked["name"] == "Performer" and baked["action"] == rig.animation_data.action.name
+    # One report: the .blend's entry is the baked action's mpcm property, as the panels read it.
+    stored = rig.animation_data.action["mpcm"].to_dict()
+    assert {k: v for k, v in stored.items() if k != "source"} == {k: v for k, v in baked.items() if k != "action"}
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 

@@ -343,7 +343,7 @@ def test_cli_constraint_flags_reach_the_report(mocap, tmp_path):
                "--contacts", "Toes_L,Toes_R", "--contacts", "Foot_L", "--push", "Chest:10:0,200,0",
                "--push", "Hand_L:20:1e2,-5,0.5:3", "--recovery-threshold", "0.05", "--footskate")
     assert proc.returncode == 0, proc.stderr
-    c = json.loads(report.read_text())["settings"]["constraints"]
+    c = json.loads(report.read_text())["bakes"][0]["settings"]["constraints"]
     assert (c["ground"], c["ground_height"], c["footskate"]) == ("height", 3.5, True)
     assert c["contacts"] == ["Toes_L", "Toes_R", "Foot_L"]
     assert c["pushes"] == [{"bone": "Chest", "frame": 10, "force": [0.0, 200.0, 0.0], "frames": 6},
@@ -353,7 +353,7 @@ def test_cli_constraint_flags_reach_the_report(mocap, tmp_path):
     proc = run("bake", mocap(BANDAI_RUN), "-o", out, "--report", report, "--ground", "off", "--no-footskate",
                "--preset", "none")  # the detected human preset would name the contacts
     assert proc.returncode == 0, proc.stderr
-    c = json.loads(report.read_text())["settings"]["constraints"]
+    c = json.loads(report.read_text())["bakes"][0]["settings"]["constraints"]
     assert (c["ground"], c["footskate"], c["contacts"], c["pushes"]) == ("off", False, None, [])
 
 
@@ -414,7 +414,7 @@ def test_cli_obstacle_file(mocap, tmp_path):
     out, report = tmp_path / "run.bvh", tmp_path / "run.json"
     proc = run("bake", mocap(BANDAI_RUN), "-o", out, "--report", report, "--obstacle", wall)
     assert proc.returncode == 0, proc.stderr
-    assert "obstacle_penetration_max" in json.loads(report.read_text())["metrics"]["result"]
+    assert "obstacle_penetration_max" in json.loads(report.read_text())["bakes"][0]["metrics"]["result"]
 
 
 def test_cli_blend_push_frames_are_scene_frames(tmp_path):
@@ -423,7 +423,7 @@ def test_cli_blend_push_frames_are_scene_frames(tmp_path):
     proc = run("bake", source, "-o", out, "--report", report, "--ground", "off", "--no-footskate",
                "--push", "Chest:11:0,0,300:2")
     assert proc.returncode == 0, proc.stderr
-    baked = json.loads(report.read_text())["armatures"][0]
+    baked = json.loads(report.read_text())["bakes"][0]
     assert baked["settings"]["constraints"]["pushes"] == [
         {"bone": "Chest", "frame": 10, "force": [0.0, 0.0, 300.0], "frames": 2}]  # the action starts at 1
 
@@ -446,5 +446,5 @@ def test_cli_blend_uses_the_scenes_chosen_obstacle_collection(ext, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(source), compress=False)
     proc = run("bake", source, "-o", out, "--report", report)
     assert proc.returncode == 0, proc.stderr
-    metrics = json.loads(report.read_text())["armatures"][0]["metrics"]
+    metrics = json.loads(report.read_text())["bakes"][0]["metrics"]
     assert metrics["reference"]["obstacle_penetration_max"] > 0.02  # the box was there for the bake

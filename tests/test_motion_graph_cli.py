@@ -29,7 +29,7 @@ def test_extend_writes_the_longer_motion_and_reports_the_graph(mocap, tmp_path):
     assert step <= 1.5 * own
     root_angles = b.values[:, 3:6]
     assert np.abs(np.diff(root_angles, axis=0)).max() < 30.0
-    data = json.loads(report.read_text())
+    (data,) = json.loads(report.read_text())["bakes"]
     graph = data["motion_graph"]
     assert data["frames"] == 3000
     assert data["settings"] | {"extend": 3000, "turn": 30.0, "seed": 2} == data["settings"]
@@ -49,7 +49,7 @@ def test_speed_and_threshold_reach_the_graph(mocap, tmp_path):
     proc = run("bake", mocap("bandai-namco/dataset-1_walk_normal_001.bvh"), "-o", out, "--report", report,
                "--extend", "900", "--speed", "2", "--graph-threshold", "0.03")
     assert proc.returncode == 0, proc.stderr
-    data = json.loads(report.read_text())
+    (data,) = json.loads(report.read_text())["bakes"]
     assert len(read_bvh(str(out)).values) == data["frames"] == 900
     assert data["motion_graph"]["threshold"] == 0.03 and data["settings"]["speed"] == 2.0
     assert data["metrics"]["result"]["travel_per_second"] > 1.7 * data["motion_graph"]["capture"]["travel_per_second"]

@@ -1,0 +1,90 @@
+"""The command line bakes a .blend exactly as the sidebar would (issue 10, item 3).
+
+Each bake runs in its own process (bakes in one process can differ in the last bits):
+the CLI, and a Blender session that opens the same file and clicks Bake MPCM through
+``bpy.ops.mpcm.bake()``. Their baked actions must hold the same keys.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import bpy
+import numpy as np
+from conftest import ROOT, action_keys, run_cli
+
+SIDEBAR_BAKE = """
+import sys
+sys.path.insert(0, sys.argv[1])
+import bpy
+from conftest import load_extension
+module = load_extension()
+bpy.ops.wm.open_mainfile(filepath=sys.argv[2])
+module.register()
+obj = bpy.data.objects[sys.argv[4]]
+bpy.context.view_layer.objects.active = obj
+assert bpy.ops.mpcm.bake() == {'FINISHED'}
+bpy.ops.wm.save_as_mainfile(filepath=sys.argv[3], compress=False)
+module.unregister()  # as Blender does at exit; leaving it registered can crash bpy 4.5's teardown
+"""
+
+
+def _baked_keys(path, armature: str) -> tuple[str, dict, dict]:
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    obj = bpy.data.objects[armature]
+    action = obj.animation_data.action
+    return action.name, action_keys(action, obj.animation_data.action_slot), action["mpcm"].to_dict()["settings"]
+
+
+def _walk_scene(tmp_path):
+    """The sample walk (scene settings, bone overrides, contact frames, a push, an obstacle),
+    with a few more of the scene's settings away from their defaults."""
+    from mpcm.sample_scenes import human_walk
+
+    source = tmp_path / "walk.blend"
+    human_walk.build(source)
+    bpy.ops.wm.open_mainfile(filepath=str(source))
+    settings = bpy.context.scene.mpcm
+    settings.weight, settings.damping, settings.velocity_weight = 3.0, 0.5, 0.8
+    bpy.data.objects["Walker"].pose.bones["Spine"].mpcm_weight = 7.0
+    bpy.ops.wm.save_as_mainfile(filepath=str(source), compress=False)
+    return source
+
+
+def test_the_cli_bakes_a_blend_key_for_key_as_the_sidebar(ext, tmp_path):
+    source = _walk_scene(tmp_path)
+    cli_out, side_out, report = tmp_path / "cli.blend", tmp_path / "side.blend", tmp_path / "r.json"
+    done = run_cli("bake", source, "-o", cli_out, "--report", report)
+    assert done.returncode == 0, done.stderr
+    side = subprocess.run([sys.executable, "-c", SIDEBAR_BAKE, str(ROOT / "tests"), str(source), str(side_out),
+                           "Walker"], capture_output=True, text=True, timeout=600)
+    assert side.returncode == 0, side.stderr
+    cli_name, cli_keys, cli_settings = _baked_keys(cli_out, "Walker")
+    side_name, side_keys, side_settings = _baked_keys(side_out, "Walker")
+    assert cli_name == side_name
+    assert cli_settings == side_settings
+    assert cli_settings["weight"] == 3.0 and cli_settings["bone_weights"]["Spine"] == 7.0
+    assert cli_settings["constraints"]["pushes"] and cli_settings["constraints"]["contact_ranges"]
+    assert set(cli_keys) == set(side_keys) and len(cli_keys) > 30
+    for path, keys in cli_keys.items():
+        assert np.array_equal(keys, side_keys[path]), path
+    # The scene's obstacle was part of both bakes.
+    baked = json.loads(report.read_text())["bakes"][0]
+    assert baked["metrics"]["reference"]["obstacle_penetration_max"] > 0.02
+
+
+def test_flags_given_on_the_command_line_override_the_scene(ext, tmp_path):
+    source = _walk_scene(tmp_path)
+    out, report = tmp_path / "out.blend", tmp_path / "r.json"
+    done = run_cli("bake", source, "-o", out, "--report", report, "--weight", "2.5", "--ground", "off",
+                   "--push", "Chest:20:0,0,100:3")
+    assert done.returncode == 0, done.stderr
+    settings = json.loads(report.read_text())["bakes"][0]["settings"]
+    assert settings["weight"] == 2.5 and settings["damping"] == 0.5  # given, and the scene's
+    assert settings["constraints"]["ground"] == "off"
+    assert [p["bone"] for p in settings["constraints"]["pushes"]] == ["Chest"]  # replaces the scene's list
+    assert settings["bone_weights"]["Spine"] == 7.0  # bone overrides stay the file's
+    text = " ".join(run_cli("bake", "--help").stdout.split())
+    assert "exactly as the sidebar's Bake MPCM would" in text and "replaces the scene's value" in text
