@@ -166,7 +166,8 @@ class MPCM_PG_settings(PropertyGroup):
         name="Ground",
         description="Where the ground is; the feet are kept from sinking below it",
         items=(
-            ('auto', "Auto", "Estimated from the frames where the contact bones are planted"),
+            ('auto', "Auto", "The capture's own floor: the lowest its body reaches (never lifts a capture that "
+                             "stands on it; none for a skeleton without contact bones, such as a hand)"),
             ('height', "Height", "A level ground at the given height"),
             ('off', "Off", "No ground"),
         ),

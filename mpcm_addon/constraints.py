@@ -27,7 +27,7 @@ class Push:
 
 @dataclass
 class ConstraintSettings:
-    ground: str = "off"  # "auto": estimated from contact frames; "height": ground_height; "off"
+    ground: str = "off"  # "auto": the capture's own floor (none without contacts); "height": ground_height; "off"
     ground_height: float = 0.0
     footskate: bool = False  # clear foot sliding while planted
     contacts: list[str] | None = None  # contact bones; None: detected from bone names and motion
