@@ -200,7 +200,7 @@ class Environment:
         self.cap_radius = radii
         self.cap_masks = np.array([self._chain_mask(int(b)) for b in self.cap_owner]).reshape(-1, n)
         self._bone_masks = np.array([self._chain_mask(b) for b in range(skeleton.bone_count)]).reshape(-1, n)
-        self._rootless = np.flatnonzero(~self._bone_masks.any(axis=1))  # bones no IK chain can move
+        self._rootless = ~self._bone_masks.any(axis=1)  # (B,) bones no IK chain can move
         if self.obstacles is not None:  # broad phase: capsule boxes against the obstacles' box grown by each radius
             lo, hi = self.obstacles.bounds
             self._near_lo, self._near_hi = lo - radii[:, None], hi + radii[:, None]
@@ -382,7 +382,10 @@ class Environment:
         # by the last plant's reach) is lifted by its own chain's IK, not the whole body.
         floors = 0
         if plant_floor is not None and not self._excused[min(max(int(round(xi)), 0), len(self._excused) - 1)]:
-            skip = np.concatenate((self.contacts.bones[plant_idx], self._rootless))
+            skip = self._rootless  # bones no chain moves, and the planted feet (their own rows)
+            if len(plant_idx):
+                skip = skip.copy()
+                skip[self.contacts.bones[plant_idx]] = True
             low_pts, low_bones = kin.below(world, up, plant_floor - 1e-4 * size, skip)
             if len(low_bones):
                 floors = len(low_bones)

@@ -24,10 +24,13 @@ _LEVI[0, 1, 2] = _LEVI[1, 2, 0] = _LEVI[2, 0, 1] = -1.0
 _SKEW = np.ascontiguousarray(_LEVI.reshape(9, 3).T)  # (3, 9): v @ _SKEW is skew(v) flattened (one matmul)
 
 
+_NO_POINTS = (np.zeros((0, 3)), np.zeros(0, dtype=np.int64))
+
+
 class PoseKinematics:
     def __init__(self, skeleton: Skeleton, layout: DofLayout, template: Motion, ignored=()) -> None:
         """``ignored``: bones that are not body parts (``body.helper_bones``); the ground
-        test (:meth:`lowest`) leaves their heads and tips out."""
+        test (:meth:`below`) leaves their heads and tips out."""
         self.skeleton = skeleton
         self.body = ~np.isin(np.arange(skeleton.bone_count), np.asarray(ignored, dtype=np.int64))
         self.layout = layout
@@ -80,6 +83,7 @@ class PoseKinematics:
         self._parent_lb, self._lb_is_root = self._parent_safe[lb], self._is_root[lb]
         self._tip_bones = np.flatnonzero(self.has_tip & self.body)
         self._body_heads = np.flatnonzero(self.body)
+        self._point_bones = np.concatenate((self._body_heads, self._tip_bones))  # owner of each body point
         self._tip_h = np.concatenate((sk.tips[self._tip_bones], np.ones((len(self._tip_bones), 1))), axis=1)
         self._rb3 = np.repeat(rb, 3)  # the pivot of each rotation DOF: its bone's head
         self._perp = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (su, sw) @ perp = (-sw, su)
@@ -171,28 +175,20 @@ class PoseKinematics:
         c[:, split:] = -axes[split:].T
         return skew.reshape(-1, 3), c
 
-    def lowest(self, world: np.ndarray, up: int, skip: np.ndarray | None = None) -> float:
-        """Height of the lowest head or tip along axis ``up`` (the ground test, every frame),
-        of the body's bones other than ``skip``."""
-        heads, tip_bones, tip_h = self._body_heads, self._tip_bones, self._tip_h
-        if skip is not None:
-            heads = heads[~np.isin(heads, skip)]
-            keep = ~np.isin(tip_bones, skip)
-            tip_bones, tip_h = tip_bones[keep], tip_h[keep]
-        tips = (world[tip_bones, up, :] * tip_h).sum(axis=1)  # row up of (tip, 1)
-        return float(min(world[heads, up, 3].min(initial=np.inf), tips.min(initial=np.inf)))
-
     def below(self, world: np.ndarray, up: int, height: float, skip: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
         """The body's heads and tips lower than ``height`` along ``up`` in the pose ``world``:
-        ``(points (k, 3), owner bones (k,))``, leaving out the bones in ``skip``."""
-        tips = (world[self._tip_bones, :3, :] @ self._tip_h[:, :, None])[..., 0]
-        points = np.concatenate((world[self._body_heads, :3, 3], tips))
-        bones = np.concatenate((self._body_heads, self._tip_bones))
-        low = points[:, up] < height
+        ``(points (k, 3), owner bones (k,))``, leaving out the bones where ``skip`` ``(B,)`` is True.
+        Heights first (one product per point, as :meth:`lowest`): usually nothing is low."""
+        heights = np.concatenate((world[self._body_heads, up, 3],
+                                  (world[self._tip_bones, up, :] * self._tip_h).sum(axis=1)))
+        low = heights < height
         if skip is not None:
-            low &= ~np.isin(bones, skip)
-        return points[low], bones[low]
+            low &= ~skip[self._point_bones]
+        if not low.any():
+            return _NO_POINTS
+        tips = (world[self._tip_bones, :3, :] @ self._tip_h[:, :, None])[..., 0]
+        return np.concatenate((world[self._body_heads, :3, 3], tips))[low], self._point_bones[low]
 
     def points_many(self, world: np.ndarray) -> np.ndarray:
         """Heads of all bones then tips of tipped bones ``(F, P, 3)`` (the metrics' points,
