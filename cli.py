@@ -51,6 +51,7 @@ _finite_float = _number(float, "a number", math.isfinite, "must be a finite numb
 _positive_int = _number(int, "a whole number", lambda v: v >= 1, "must be at least 1")
 _frame_count = _number(int, "a whole number of frames", lambda v: v >= 2, "must be at least 2 frames")
 _seed = _number(int, "a whole number", lambda v: v >= 0, "must be 0 or more")
+_unit_interval = _number(float, "a number", lambda v: 0.0 <= v <= 1.0, "must be between 0 and 1")
 
 
 def _ground(text: str) -> tuple[str, float]:
@@ -201,6 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--preset", choices=PRESET_CHOICES, default=None,
                       help="auto (default for a .bvh): the preset of the detected skeleton kind; human, "
                            "quadruped or hand; none: no preset (.bvh only: a .blend bakes with its scene's settings)")
+    bake.add_argument("--smoothing", type=_unit_interval, default=None, metavar="S",
+                      help="0-1: how strongly to smooth, without lag (0: the capture, cleaned, the default; "
+                           "1: strong, about a 2.5 Hz low-pass); the bake looks ahead in the capture")
     bake.add_argument("--mode", choices=MODES, default=None,
                       help="mpcm (matchers + bundles, default) or baseline (bundles chase the capture)")
     bake.add_argument("--weight", type=_positive_float, default=None,
@@ -255,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # The flags that set a BakeSettings field of the same name.
 SETTING_FLAGS = ("mode", "solver", "iterations", "weight", "spring", "damping", "speed", "velocity_weight",
-                 "extend", "turn", "seed", "graph_threshold")
+                 "smoothing", "extend", "turn", "seed", "graph_threshold")
 
 
 def flag_overrides(args) -> dict:

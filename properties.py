@@ -157,6 +157,12 @@ class MPCM_PG_settings(PropertyGroup):
         description="Curve object to walk along (optional); the walk starts at its first point",
         poll=lambda _self, obj: obj.type == 'CURVE',
     )
+    smoothing: FloatProperty(
+        name="Smoothing",
+        description="How strongly to smooth, without lag: 0 is the capture, cleaned; 1 is strong "
+                    "(about a 2.5 Hz low-pass). The bake looks ahead in the capture, so nothing lags",
+        default=0.0, min=0.0, max=1.0, subtype='FACTOR',
+    )
     velocity_weight: FloatProperty(
         name="Velocity Weight",
         description="Matcher weight of velocity errors relative to position errors",
@@ -517,6 +523,7 @@ def to_settings(pg: MPCM_PG_settings, obj: Object | None = None, overrides: dict
         damping=float(pg.damping),
         speed=float(pg.speed),
         velocity_weight=float(pg.velocity_weight),
+        smoothing=float(pg.smoothing),
         bone_weights=bone_weights(obj),
         constraints=constraint_settings(pg, obj, constraint_overrides),
         extend=extend,

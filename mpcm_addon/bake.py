@@ -43,6 +43,7 @@ class BakeSettings:
     damping: float = 0.3  # damping c
     speed: float = 1.0  # playback speed of the capture, 0.5-2.0
     velocity_weight: float = 1.0  # matcher weight of velocity vs position error
+    smoothing: float = 0.0  # 0-1: look-ahead smoothing of what the matchers track (0: none; smoothing.py)
     bone_weights: dict[str, float] = field(default_factory=dict)  # per-bone weight overrides
     constraints: ConstraintSettings = field(default_factory=ConstraintSettings)  # ground, footskate, pushes
     # Motion graph (off when extend is 0): the output has ``extend`` frames of a walk
@@ -67,6 +68,8 @@ class BakeSettings:
             value = getattr(self, name)
             need(np.isfinite(value) and value > 0.0 if name == "weight" else np.isfinite(value) and value >= 0.0,
                  f"{name} must be {'positive' if name == 'weight' else 'non-negative'} and finite, got {value}")
+        need(np.isfinite(self.smoothing) and 0.0 <= self.smoothing <= 1.0,
+             f"smoothing must be between 0 and 1, got {self.smoothing}")
         need(SPEED_RANGE[0] <= self.speed <= SPEED_RANGE[1],
              f"speed must be between {SPEED_RANGE[0]} and {SPEED_RANGE[1]}, got {self.speed}")
         if self.speed_curve is not None:
@@ -145,9 +148,12 @@ def online_parts(
     if breaks is not None:
         popped = breaks.excused()
         popped[1:] |= popped[:-1]  # the frame a pop comes back on is part of it
-        jumps = layout.bone_jumps(skeleton, motion, reference_dofs, popped)
+        flips, steps = layout.bone_jumps(skeleton, motion, reference_dofs, popped)
+        # Asked to smooth, the bake smooths a limb's visible jump like the rest of the motion.
+        jumps = flips if settings.smoothing else _merged(flips, steps)
     provider = Provider(reference_dofs, motion.fps, _speed(settings), frames=int(settings.extend) or None,
-                        restarts=None if breaks is None else breaks.restarts(), bone_jumps=jumps)
+                        restarts=None if breaks is None else breaks.restarts(), bone_jumps=jumps,
+                        smoothing=float(settings.smoothing))
     dt = 1.0 / motion.fps
     bundles = DiscreteBundles.build(
         dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping)
@@ -159,6 +165,14 @@ def online_parts(
     if baseline or settings.mode == "baseline":
         steppers.append(OnlineStepper(bundles, None, "baseline"))
     return layout, provider, bundles, steppers
+
+
+def _merged(a: dict, b: dict) -> dict:
+    """Two ``{frame: (n,) bool}`` maps as one."""
+    out = {f: m.copy() for f, m in a.items()}
+    for f, m in b.items():
+        out[f] = out[f] | m if f in out else m
+    return out
 
 
 def _speed(settings: BakeSettings):
@@ -222,8 +236,8 @@ def bake_iter(
         stamps, obs, tracks = yield from _run_constrained(steppers, provider, env, restarts)
     frames = len(stamps)
     t2 = time.perf_counter()
-    # The reference is the capture at the time stamps, before any constraint correction.
-    reference = provider.observe(stamps)[:, 0] if env is not None else obs[:, 0]
+    # The reference is the capture at the time stamps, before any smoothing or constraint correction.
+    reference = provider.capture_at(stamps) if env is not None or settings.smoothing else obs[:, 0]
     named = {"result": tracks[0], "baseline": tracks[-1], "reference": reference}
     # One stacked decode serves the result and the metrics. In baseline mode the result
     # is the baseline; at speed 1 the reference poses are the source's own.
@@ -245,7 +259,7 @@ def bake_iter(
     poses.setdefault("reference", motion)
     yield last_fraction
     figures: dict[str, dict] = {}
-    scores, points = evaluate(skeleton, poses, named, reference, figures)
+    scores, points = evaluate(skeleton, poses, named, reference, figures, crossed(stamps, restarts))
     if env is not None:
         yield last_fraction
         per_frame: dict[str, dict[str, np.ndarray]] = {}
@@ -513,8 +527,12 @@ def evaluate(
     tracks: dict[str, np.ndarray],
     reference: np.ndarray,
     figures: dict | None = None,
+    restarts: np.ndarray | None = None,
 ) -> tuple[dict[str, dict[str, float]], dict[str, np.ndarray]]:
     """Discontinuity and delay of each DOF track, on DOFs and on joint positions.
+
+    ``restarts``: ``(F,)`` bool, output frames where the capture jumps (a cut): the
+    ``jerk_ratio`` leaves out the second differences that straddle one.
 
     ``poses`` holds each track's decoded motion. Also returns each track's joint
     positions ``(F, P, 3)`` in body sizes, for the other reports to reuse. The scores
@@ -554,6 +572,19 @@ def evaluate(
             "position_delay_seconds": lag_pos / fps,
             "position_error": float(np.sqrt(np.mean(error * error))),  # RMS over frames and joints
         }
+    # Smoothness against the capture's own: the joints' second difference (what a viewer
+    # sees as jitter) as a fraction of the capture's; with position_error (the deviation,
+    # body sizes) and position_delay_frames (the lag) it places a bake on the trade-off.
+    keep = np.ones(max(frames - 2, 0), dtype=bool)  # index i: the second difference at frame i + 1
+    if restarts is not None and restarts.any():
+        at = np.flatnonzero(restarts[:frames])
+        for shift in (1, 2):  # a restart at c raises the second differences at frames c - 1 and c
+            hit = at - shift
+            keep[hit[(hit >= 0) & (hit < len(keep))]] = False
+    own = mean(per_frame["reference"]["position_discontinuity"][0][keep])
+    for name in names:
+        mine = mean(per_frame[name]["position_discontinuity"][0][keep])
+        out[name]["jerk_ratio"] = mine / own if own > 0.0 else 1.0
     return out, joints
 
 

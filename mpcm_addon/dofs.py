@@ -86,10 +86,10 @@ class DofLayout:
         out[:, split:] = (motion.locs[:, self.loc_bones] - self.ref_loc).reshape(frames, -1)
         return out
 
-    def bone_jumps(self, skeleton: Skeleton, motion: Motion, dofs: np.ndarray,
-                   pops: np.ndarray | None = None) -> dict[int, np.ndarray]:
-        """Frames where a bone's rotation DOFs jump: ``{frame: (n,) bool}`` (the three
-        DOFs of each such bone); the bundles of that bone restart there.
+    def bone_jumps(self, skeleton: Skeleton, motion: Motion, dofs: np.ndarray, pops: np.ndarray | None = None
+                   ) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+        """Frames where a bone's rotation DOFs jump, as ``(flips, steps)``, each
+        ``{frame: (n,) bool}`` (the three DOFs of each such bone).
 
         Two kinds: swing-twist coordinates are continuous except where the swing passes
         close to half a turn, where they switch to another, equivalent sheet (the bone
@@ -99,10 +99,13 @@ class DofLayout:
         through a turn that is not in the motion. A jump the joints below the bone do show
         (they move by a good part of what the turn would sweep) and that comes back within
         two frames is a pop of the capture, smoothed like one, as are the frames in
-        ``pops`` (``(F,)`` bool); one that stays is a cut of that bone."""
+        ``pops`` (``(F,)`` bool). ``flips`` are the jumps the joints do not show: the
+        bundles of that bone always restart there. ``steps`` are the ones they show and
+        that stay, a cut of that bone (a tracker re-acquiring a limb): the bake follows
+        them, unless it is asked to smooth, which then smooths them like the rest."""
         split = 3 * len(self.rot_bones)
         if not split or len(dofs) < 2:
-            return {}
+            return {}, {}
         frames = len(dofs)
         moved = np.linalg.norm(np.diff(dofs[:, :split].reshape(frames, -1, 3), axis=0), axis=-1)  # (F-1, R)
         q = motion.quats[:, self.rot_bones]
@@ -110,18 +113,19 @@ class DofLayout:
         turned = 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
         usual = np.percentile(moved, 90, axis=0)
         f, r = np.nonzero((moved - turned > BONE_JUMP) | ((moved > BONE_JUMP) & (moved > FLIP_RATIO * usual)))
-        out: dict[int, np.ndarray] = {}
+        flips: dict[int, np.ndarray] = {}
+        steps: dict[int, np.ndarray] = {}
         popped: set[tuple[int, int]] = set()
         for frame, bone in zip(f + 1, r):  # a handful per take, at setup
             if pops is not None and pops[frame]:
                 continue
-            if self._shows(skeleton, motion, frame, int(bone), moved[frame - 1, bone]) and \
-                    self._returns(dofs, frame, int(bone), moved[frame - 1, bone], popped):
+            shows = self._shows(skeleton, motion, frame, int(bone), moved[frame - 1, bone])
+            if shows and self._returns(dofs, frame, int(bone), moved[frame - 1, bone], popped):
                 popped.add((frame, int(bone)))  # a visible pop of this bone: smoothed
                 continue
-            mask = out.setdefault(int(frame), np.zeros(self.size, dtype=bool))
+            mask = (steps if shows else flips).setdefault(int(frame), np.zeros(self.size, dtype=bool))
             mask[3 * bone:3 * bone + 3] = True
-        return out
+        return flips, steps
 
     def _returns(self, dofs: np.ndarray, frame: int, r: int, jump: float, popped: set) -> bool:
         """Whether rotation bone ``r`` comes back (within two frames) near where it was before

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .smoothing import smooth
+
 SPEED_RANGE = (0.5, 2.0)
 
 
@@ -36,26 +38,30 @@ def _segment_rates(dofs: np.ndarray, restarts: np.ndarray | None) -> np.ndarray:
 
 class Provider:
     def __init__(self, dofs: np.ndarray, fps: float, speed=1.0, frames: int | None = None,
-                 restarts: np.ndarray | None = None, bone_jumps: dict | None = None) -> None:
+                 restarts: np.ndarray | None = None, bone_jumps: dict | None = None,
+                 smoothing: float = 0.0) -> None:
         """``speed``: a number, or ``(T,)`` speeds per output frame (frame t advances by
         ``speed[t - 1]``). ``frames``: play exactly this many output frames (they must
         fit in the clip); by default, as many as the clip holds. ``restarts``: ``(F,)``
         bool, frames where the capture jumps (``cuts.Breaks.restarts``); velocities are
         differentiated within the stretches between them, never across a jump.
         ``bone_jumps``: ``{frame: (n,) bool}`` jumps of single bones' DOFs
-        (``DofLayout.bone_jumps``), likewise never differentiated across."""
+        (``DofLayout.bone_jumps``), likewise never differentiated across. ``smoothing``
+        (0-1): the observation is the capture smoothed with that strength
+        (``smoothing.smooth``, zero phase); :meth:`capture_at` still gives the capture."""
         curve = np.atleast_1d(np.asarray(speed, dtype=np.float64))
         if curve.size == 0 or not np.all((curve >= SPEED_RANGE[0]) & (curve <= SPEED_RANGE[1])):
             raise ValueError(f"speed must be between {SPEED_RANGE[0]} and {SPEED_RANGE[1]}, got {speed}")
         if len(dofs) < 2:
             raise ValueError("a motion needs at least 2 frames")
-        self.dofs = np.asarray(dofs, dtype=np.float64)
+        self.capture = np.asarray(dofs, dtype=np.float64)
+        self.bone_jumps = dict(bone_jumps or {})
+        self.dofs = smooth(self.capture, smoothing, fps, restarts, self.bone_jumps)
         self.fps = float(fps)
         self.curve = curve if np.ndim(speed) else None
         self.speed = float(curve[0])  # the constant speed (the first, for a curve)
         self.frames = frames
         # d(theta)/d(source frame) * fps: velocity per second at speed 1.
-        self.bone_jumps = dict(bone_jumps or {})
         self.rates = _segment_rates(self.dofs, restarts)
         if self.bone_jumps:
             for column in np.flatnonzero(np.any(list(self.bone_jumps.values()), axis=0)):  # the few DOFs that jump
@@ -109,6 +115,15 @@ class Provider:
     def nearest_frames(self, xi: np.ndarray) -> np.ndarray:
         """The clip frame nearest each time stamp ``xi``."""
         return np.clip(np.rint(xi).astype(np.int64), 0, len(self.dofs) - 1)
+
+    def capture_at(self, xi: np.ndarray) -> np.ndarray:
+        """The capture's own DOF values ``(T, n)`` at time stamps ``xi`` (unsmoothed: the metrics' reference)."""
+        if self.capture is self.dofs:
+            return self.observe(xi)[..., 0, :]
+        xi = np.clip(np.asarray(xi, dtype=np.float64), 0.0, self.last)
+        i0 = np.minimum(np.floor(xi).astype(np.int64), len(self.dofs) - 2)
+        frac = (xi - i0)[..., None]
+        return self.capture[i0] * (1.0 - frac) + self.capture[i0 + 1] * frac
 
     def speeds_at(self, xi: np.ndarray | float) -> np.ndarray | float:
         """The speed in effect at time stamps ``xi`` (the constant speed, or the curve's)."""

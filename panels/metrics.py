@@ -12,9 +12,10 @@ METRICS = (
     ("delay_frames", "Delay (frames)", 2),
     ("delay_seconds", "Delay (s)", 3),
     ("position_discontinuity", "Joint Discontinuity", 4),
-    ("position_delay_frames", "Joint Delay (frames)", 2),
+    ("position_delay_frames", "Lag (frames)", 2),  # joint positions against the input's
     ("position_delay_seconds", "Joint Delay (s)", 3),
-    ("position_error", "Joint Error", 4),
+    ("position_error", "Deviation", 4),  # RMS joint distance from the input, body sizes
+    ("jerk_ratio", "Jerk Ratio", 3),  # smoothness: joint second difference / the input's
     ("foot_slide", "Foot Slide", 4),
     ("ground_penetration_max", "Ground Depth Max", 4),
     ("ground_penetration_mean", "Ground Depth Mean", 4),
@@ -30,7 +31,7 @@ METRICS = (
 WORST_METRICS = {
     "discontinuity": "Discontinuity",
     "position_discontinuity": "Joint Discontinuity",
-    "position_error": "Joint Error",
+    "position_error": "Deviation",
     "ground_penetration": "Ground Depth",
     "obstacle_penetration": "Obstacle Depth",
 }

@@ -90,6 +90,8 @@ class VIEW3D_PT_mpcm(_MPCMPanel, Panel):
     def draw(self, context: Context) -> None:
         layout, settings = self.split_layout(context)
 
+        layout.prop(settings, "smoothing", slider=True)  # the one control most bakes need
+        layout.separator()
         layout.prop(settings, "mode")
         col = layout.column()
         col.active = settings.mode == 'mpcm'  # the baseline has no matcher

@@ -1,0 +1,140 @@
+"""The Smoothing control (issue 11): from the capture, cleaned, to strongly smoothed, never lagging.
+
+Jerk is the joints' mean second difference as a fraction of the capture's, deviation the
+RMS joint distance from the capture (body sizes), both on real clips; the yardstick is
+zero-phase Butterworth smoothing (order 2, forward-backward) of the file's channels with
+the rotation channels unwrapped, as an animator would smooth the F-curves.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import mocap_path, read_mocap, run_cli
+from scipy.signal import butter, filtfilt
+
+STEPS = (0.0, 0.25, 0.5, 0.75, 1.0)
+# (clip, jerk allowed at S = 1): a 120 fps walk, a hand, a 30 fps capture.
+CLIPS = (("cmu/12_01_walk.bvh", 0.3), ("leap-hand/clenching.bvh", 0.3), ("kinect/sample01.bvh", 0.5))
+
+
+def _bake(bvh, smoothing: float, **constraints):
+    from mpcm_addon import BakeSettings, bake
+    from mpcm_addon.constraints import ConstraintSettings
+
+    rot, loc = bvh.animated_bones()
+    settings = BakeSettings(smoothing=smoothing, constraints=ConstraintSettings(**constraints))
+    return bake(bvh.skeleton(), bvh.motion(), rot, loc, settings)
+
+
+def _points(bvh, motion=None):
+    sk = bvh.skeleton()
+    motion = motion or bvh.motion()
+    return sk.points(motion.quats, motion.locs) / sk.size()
+
+
+def _jerk(points: np.ndarray) -> float:
+    return float(np.linalg.norm(points[2:] - 2.0 * points[1:-1] + points[:-2], axis=-1).mean())
+
+
+def _deviation(points: np.ndarray, capture: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((points - capture) ** 2, axis=-1))))
+
+
+def _butterworth_curve(bvh) -> tuple[np.ndarray, np.ndarray]:
+    """(jerk ratios, deviations) of zero-phase Butterworth at a sweep of cutoffs, by jerk."""
+    capture = _points(bvh)
+    rotation = [c for joint, cols in zip(bvh.joints, bvh.channel_columns())
+                for c, name in zip(cols, joint.channels) if name.lower().endswith("rotation")]
+    values = bvh.values.copy()
+    values[:, rotation] = np.degrees(np.unwrap(np.radians(values[:, rotation]), axis=0))
+    jerks, devs = [], []
+    for hz in (0.7, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0, 20.0, 28.0, 40.0, 55.0):
+        if hz >= 0.45 * bvh.fps:
+            continue
+        b, a = butter(2, hz / (0.5 * bvh.fps))
+        smoothed = type(bvh)(bvh.joints, bvh.frame_time_text, filtfilt(b, a, values, axis=0), bvh.declared_frames)
+        pts = _points(smoothed, smoothed.motion())
+        jerks.append(_jerk(pts) / _jerk(capture))
+        devs.append(_deviation(pts, capture))
+    order = np.argsort(jerks)
+    return np.array(jerks)[order], np.array(devs)[order]
+
+
+def test_zero_is_the_bake_without_smoothing_bit_for_bit():
+    from mpcm_addon import BakeSettings, bake
+    from mpcm_addon.constraints import ConstraintSettings
+
+    bvh = read_mocap("cmu/12_01_walk.bvh")
+    rot, loc = bvh.animated_bones()
+    plain = bake(bvh.skeleton(), bvh.motion(), rot, loc, BakeSettings(constraints=ConstraintSettings(ground="auto")))
+    zero = _bake(bvh, 0.0, ground="auto")
+    assert np.array_equal(plain.dofs, zero.dofs) and np.array_equal(plain.time_stamps, zero.time_stamps)
+    assert plain.metrics == zero.metrics
+
+
+@pytest.mark.parametrize("clip, strongest", CLIPS)
+def test_jerk_falls_with_smoothing_and_nothing_lags(clip, strongest):
+    bvh = read_mocap(clip)
+    results = [_bake(bvh, s, ground="auto").metrics["result"] for s in STEPS]
+    jerks = [m["jerk_ratio"] for m in results]
+    assert all(b < a for a, b in zip(jerks, jerks[1:])), jerks  # monotonic
+    assert jerks[-1] <= strongest, jerks
+    assert all(abs(m["position_delay_frames"]) <= 0.25 for m in results), [m["position_delay_frames"] for m in results]
+
+
+@pytest.mark.parametrize("clip", [c for c, _ in CLIPS])
+def test_smoothing_deviates_no_more_than_zero_phase_butterworth_at_equal_jerk(clip):
+    bvh = read_mocap(clip)
+    capture = _points(bvh)
+    bw_jerk, bw_dev = _butterworth_curve(bvh)
+    ratios = []
+    for s in STEPS[1:]:
+        r = _bake(bvh, s, ground="off")
+        pts = _points(bvh, r.motion)
+        jerk = _jerk(pts) / _jerk(capture)
+        assert bw_jerk[0] <= jerk <= bw_jerk[-1], (s, jerk)  # inside the sweep: no extrapolation
+        ratios.append(_deviation(pts, capture) / float(np.interp(jerk, bw_jerk, bw_dev)))
+    assert max(ratios) <= 1.1, ratios
+
+
+def test_strong_smoothing_keeps_planted_feet_planted():
+    bvh = read_mocap("cmu/12_01_walk.bvh", drop_tpose=True)
+    m = _bake(bvh, 1.0, ground="auto", footskate=True).metrics
+    assert m["result"]["foot_slide"] <= m["reference"]["foot_slide"]
+    assert m["result"]["jerk_ratio"] <= 0.35
+
+
+def test_a_push_still_recovers_at_half_smoothing():
+    from mpcm_addon.constraints import Push
+
+    bvh = read_mocap("cmu/12_01_walk.bvh", drop_tpose=True)
+    size = bvh.skeleton().size()
+    r = _bake(bvh, 0.5, pushes=[Push("Spine1", 150, (4.0 * size * 30.0, 0.0, 0.0), 12)])
+    (frames,) = r.metrics["result"]["recovery_frames"]
+    assert frames is not None and 12 < frames < 240
+    assert len(r.time_stamps) > len(bvh.values)  # the time stamp waited while recovering
+
+
+def test_the_command_line_and_the_sidebar_take_the_smoothing(ext, empty_scene, tmp_path):
+    import bpy
+
+    from conftest import import_mocap
+
+    report = tmp_path / "r.json"
+    done = run_cli("bake", mocap_path("leap-hand/clenching.bvh"), "-o", tmp_path / "o.bvh", "--smoothing", "0.6",
+                   "--report", report)
+    assert done.returncode == 0, done.stderr
+    (entry,) = json.loads(report.read_text())["bakes"]
+    assert entry["settings"]["smoothing"] == 0.6 and entry["metrics"]["result"]["jerk_ratio"] < 0.8
+    bad = run_cli("bake", mocap_path("leap-hand/clenching.bvh"), "-o", tmp_path / "p.bvh", "--smoothing", "1.5")
+    assert bad.returncode == 2 and "between 0 and 1" in bad.stderr and not (tmp_path / "p.bvh").exists()
+
+    obj = import_mocap("leap-hand/clenching.bvh")
+    bpy.context.scene.mpcm.smoothing = 0.6
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    meta = obj.animation_data.action["mpcm"].to_dict()
+    assert meta["settings"]["smoothing"] == pytest.approx(0.6)
+    assert meta["metrics"]["result"]["jerk_ratio"] < meta["metrics"]["reference"]["jerk_ratio"] == 1.0
