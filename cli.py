@@ -5,16 +5,22 @@ Runs three ways with the same code: ``./mpcm bake ...`` (the project's Python wi
 and ``blender -c mpcm bake ...`` once the extension is enabled. A ``.bvh`` input is
 baked by the engine alone and written back as a drop-in replacement; a ``.blend``
 input is opened in Blender, its armatures are baked into new actions, and the file
-is saved to OUTPUT. Every user error is one line on stderr and exit status 2.
+is saved to OUTPUT. Every user error is one line on stderr and exit status 2, found
+before anything is written where it can be (every output path is checked first); files
+appear whole or not at all (written beside their place and moved in). A bake on a
+terminal shows a progress bar on stderr (``--quiet``: none, and no summary on stdout).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import math
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -23,6 +29,52 @@ EXIT_OK, EXIT_USAGE = 0, 2
 
 class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
+
+
+class ProgressBar:
+    """A one-line bar on stderr, redrawn in place as the engine's ``bake_iter`` yields; it
+    draws only when ``enabled`` (stderr is a terminal and not ``--quiet``), so logs and
+    pipes never get carriage returns. A context manager: leaving it wipes the line."""
+
+    WIDTH = 30
+
+    def __init__(self, label: str, enabled: bool) -> None:
+        self.label, self.enabled = label, enabled
+        self._shown: int | None = None  # the percentage on screen
+        self._length = 0
+
+    def update(self, fraction: float) -> None:
+        """Show ``fraction`` (0..1) done; redraws only when the percentage changes."""
+        percent = int(100.0 * min(max(float(fraction), 0.0), 1.0))
+        if not self.enabled or percent == self._shown:
+            return
+        filled = self.WIDTH * percent // 100
+        line = f"mpcm: baking {self.label} [{'#' * filled}{'-' * (self.WIDTH - filled)}] {percent:3d}%"
+        sys.stderr.write("\r" + line.ljust(self._length))
+        sys.stderr.flush()
+        self._shown, self._length = percent, max(self._length, len(line))
+
+    def __enter__(self) -> "ProgressBar":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._shown is not None:  # wipe the bar so what follows starts on a clean line
+            sys.stderr.write("\r" + " " * self._length + "\r")
+            sys.stderr.flush()
+
+
+def _progress(args, label: str) -> ProgressBar:
+    """The progress bar of one bake: drawn only on a terminal and without ``--quiet``."""
+    return ProgressBar(label, enabled=not args.quiet and sys.stderr.isatty())
+
+
+def _drive(gen, bar: ProgressBar):
+    """Run the engine's ``bake_iter`` generator to its result, showing each fraction on ``bar``."""
+    while True:
+        try:
+            bar.update(next(gen))
+        except StopIteration as stop:
+            return stop.value
 
 
 class _Parser(argparse.ArgumentParser):
@@ -191,7 +243,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bake.add_argument("input", help="a .bvh or .blend file")
     bake.add_argument("-o", "--output", required=True, help="output file, same type as the input")
-    bake.add_argument("--report", help="write settings, metrics and timings as JSON here")
+    bake.add_argument("--report", help="write settings, metrics and timings as JSON here "
+                                       "(not the input or the output)")
+    bake.add_argument("-q", "--quiet", action="store_true",
+                      help="no progress bar and no summary on stdout (errors and notes still go to stderr)")
     bake.add_argument("--preset", choices=PRESET_CHOICES, default=None,
                       help="auto (default for a .bvh): the preset of the detected skeleton kind; human, "
                            "quadruped or hand; none: no preset (.bvh only: a .blend bakes with its scene's settings)")
@@ -351,7 +406,55 @@ def _check_bones(constraints, names: list[str], where: str) -> None:
             raise CliError(f"{flag}: no bone {', '.join(map(repr, unknown))} in {where}")
 
 
-def _check_paths(source: str, target: str) -> str:
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether ``a`` and ``b`` name one file (the same resolved path, or hard/symbolic links to it)."""
+    if a.resolve() == b.resolve():
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist yet
+        return False
+
+
+def _writable_folder(folder: Path) -> bool:
+    """Whether a file can be created in ``folder``: permissions, and a real try (root passes
+    every permission check, yet not on read-only file systems); the try leaves no file."""
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return False
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
+
+
+def _check_writable(path: Path, what: str) -> None:
+    """``path`` can be written: not a folder, and in an existing folder where files can be made."""
+    if path.is_dir():
+        raise CliError(f"{what} is a folder, not a file: {path}")
+    folder = path.resolve().parent
+    if not folder.is_dir():
+        raise CliError(f"{what} folder does not exist: {path.parent}")
+    if not _writable_folder(folder):
+        raise CliError(f"{what} folder is not writable: {path.parent}")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise CliError(f"{what} exists and is not writable: {path}")
+
+
+def _check_report(report: str | None, source: str, target: str) -> None:
+    """``--report`` names a new file: not the input, not the output, and writable."""
+    if not report:
+        return
+    path = Path(report)
+    if _same_file(path, Path(source)):
+        raise CliError("--report is the input; refusing to overwrite the source")
+    if _same_file(path, Path(target)):
+        raise CliError("--report is the output file; give the report another name")
+    _check_writable(path, "--report")
+
+
+def _check_paths(source: str, target: str, report: str | None = None) -> str:
+    """Every path checked before anything is baked or written; returns the input's kind."""
     src, out = Path(source), Path(target)
     kind = src.suffix.lower()
     if kind not in (".bvh", ".blend"):
@@ -362,10 +465,10 @@ def _check_paths(source: str, target: str) -> str:
         raise CliError(f"input is not readable: {source}")
     if out.suffix.lower() != kind:
         raise CliError(f"output must be a {kind} file like the input: {target}")
-    if out.exists() and os.path.samefile(src, out) or src.resolve() == out.resolve():
+    if _same_file(src, out):
         raise CliError("output is the input; refusing to overwrite the source")
-    if not out.resolve().parent.is_dir():
-        raise CliError(f"output folder does not exist: {out.parent}")
+    _check_writable(out, "output")
+    _check_report(report, source, target)
     return kind
 
 
@@ -392,7 +495,7 @@ def _preset_for(choice: str | None, skeleton, motion) -> tuple[str | None, dict 
 
 
 def bake_bvh(args, settings) -> dict:
-    from .mpcm_addon import bake, read_bvh, write_bvh
+    from .mpcm_addon import bake_iter, read_bvh, write_bvh
 
     t0 = time.perf_counter()
     bvh = read_bvh(args.input)
@@ -408,7 +511,8 @@ def bake_bvh(args, settings) -> dict:
             raise CliError(f"--push on {push.bone!r}: FRAME is a 0-based output frame for a .bvh, got {push.frame}")
     obstacles = _read_obstacles(args.obstacle)
     t1 = time.perf_counter()
-    result = bake(skeleton, motion, rot, loc, settings, obstacles=obstacles)
+    with _progress(args, Path(args.input).name) as bar:
+        result = _drive(bake_iter(skeleton, motion, rot, loc, settings, obstacles=obstacles), bar)
     t2 = time.perf_counter()
     near = bvh.values[result.source_frames]
     # A motion graph turns the travelling root: its angles follow the motion, not the source rows.
@@ -417,8 +521,8 @@ def bake_bvh(args, settings) -> dict:
     t3 = time.perf_counter()
     timings = dict(result.timings, read=t1 - t0, bake=t2 - t1, write=t3 - t2, total=t3 - t0)
     _say_baked(f"{args.input} -> {args.output}", result, key)
-    for note in bvh.notes:
-        print(f"mpcm: note: {note}", file=sys.stderr)
+    notes = bvh.notes + result.notes
+    _say_notes(notes)
     return {
         "input": str(args.input),
         "output": str(args.output),
@@ -429,7 +533,7 @@ def bake_bvh(args, settings) -> dict:
         "settings": result.settings,
         "metrics": result.metrics,
         "timings": timings,
-        "notes": bvh.notes,
+        "notes": notes,
         "motion_graph": result.motion_graph,
     }
 
@@ -465,6 +569,12 @@ def _say_baked(what: str, result, preset: str | None = None, first_frame: int = 
         print(f"mpcm: {found}" + (f"; {preset.lower()} preset" if preset else ""))
     for line in _graph_lines(result.motion_graph, result.metrics):
         print(f"mpcm: {line}")
+
+
+def _say_notes(notes: list[str], who: str = "") -> None:
+    """The notes of a bake (a push cut short, extra rows, ...) on stderr, one line each."""
+    for note in notes:
+        print(f"mpcm: note: {who}{note}", file=sys.stderr)
 
 
 def _read_obstacles(paths: list[str]):
@@ -539,27 +649,66 @@ def bake_blend(args, settings) -> dict:
     baked = []
     for obj in armatures:
         try:
-            action, result = bridge.bake_object(obj, local[obj.name], obstacles=obstacle_objects(collection, obj))
+            with _progress(args, obj.name) as bar:
+                action, result = bridge.bake_object(obj, local[obj.name], progress=bar.update,
+                                                    obstacles=obstacle_objects(collection, obj))
         except (bridge.BridgeError, SettingsError) as exc:
             raise CliError(f"{obj.name}: {exc}") from None
         _say_baked(f"{obj.name!r} -> action {action.name!r}", result, first_frame=int(action["mpcm"]["frame_start"]))
+        _say_notes(result.notes, f"{obj.name}: ")
         baked.append({"armature": obj.name, "action": action.name, "frames": len(result.time_stamps),
                       "dofs": result.dof_count, "capture": action["mpcm"]["capture"].to_dict(),
                       "metrics": result.metrics, "timings": result.timings,
-                      "settings": result.settings, "motion_graph": result.motion_graph})
-    out = Path(args.output).resolve()
-    tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=False)
-    os.replace(tmp, out)
+                      "settings": result.settings, "motion_graph": result.motion_graph,
+                      "notes": result.notes})
+    _save_blend(Path(args.output).resolve())
     print(f"mpcm: wrote {args.output}")
     return {"input": str(args.input), "output": str(args.output), "armatures": baked,
             "timings": {"total": time.perf_counter() - t0}}
 
 
+def _save_blend(out: Path) -> None:
+    """Save the open file as ``out``, whole or not at all: saved beside it and moved in; a
+    failure or Ctrl-C removes the half-saved file."""
+    import bpy
+
+    tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}.blend")
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=False)
+        os.replace(tmp, out)
+    except (RuntimeError, OSError) as exc:
+        message = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise CliError(f"cannot write {out}: {message}") from None
+    finally:
+        if os.path.lexists(tmp):  # only when the save or the move failed
+            os.remove(tmp)
+
+
+def _write_report(path: str, report: dict) -> None:
+    """The JSON report, whole or not at all (written beside ``path`` and moved in)."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "w", encoding="utf-8") as handle:
+            json.dump(report, handle, indent=2)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise CliError(f"cannot write the report {path}: {exc.strerror or exc}") from None
+    finally:
+        if os.path.lexists(tmp):
+            os.remove(tmp)
+
+
 def run_bake(args) -> int:
+    """``mpcm bake``: check every path and flag, bake, write the output and the report."""
+    # --quiet: the summary lines are dropped; errors and notes (stderr) still show.
+    with contextlib.redirect_stdout(io.StringIO()) if args.quiet else contextlib.nullcontext():
+        return _run_bake(args)
+
+
+def _run_bake(args) -> int:
     from .mpcm_addon import BvhError, SettingsError
 
-    kind = _check_paths(args.input, args.output)
+    kind = _check_paths(args.input, args.output, args.report)
     if kind == ".blend" and args.preset not in (None, "none"):
         raise CliError("--preset is for .bvh inputs; a .blend bakes with its scene's settings "
                        "(apply a preset with the sidebar's preset buttons and save the file)")
@@ -572,8 +721,7 @@ def run_bake(args) -> int:
     except (BvhError, SettingsError) as exc:
         raise CliError(str(exc)) from None
     if args.report:
-        with open(args.report, "w", encoding="utf-8") as handle:
-            json.dump(report, handle, indent=2)
+        _write_report(args.report, report)
         print(f"mpcm: report written to {args.report}")
     return EXIT_OK
 

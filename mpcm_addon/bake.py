@@ -27,6 +27,11 @@ from .skeleton import Motion, Skeleton
 from .stepper import MODES, OnlineStepper
 
 PROGRESS_STEPS = 100
+# Largest bundle weight, spring, damping and velocity weight a bake takes. Far above any
+# useful value (the sidebar's soft maxima are 50, 20, 10 and 10); beyond it the
+# controller's Riccati equation and the exact discretisation lose their precision,
+# and spring or damping 1e12 make them fail outright.
+MAX_BUNDLE_VALUE = 1e4
 
 
 class SettingsError(ValueError):
@@ -65,8 +70,10 @@ class BakeSettings:
         need(int(self.iterations) >= 1, f"iterations must be at least 1, got {self.iterations}")
         for name in ("weight", "spring", "damping", "velocity_weight"):
             value = getattr(self, name)
-            need(np.isfinite(value) and value > 0.0 if name == "weight" else np.isfinite(value) and value >= 0.0,
-                 f"{name} must be {'positive' if name == 'weight' else 'non-negative'} and finite, got {value}")
+            low_ok = value > 0.0 if name == "weight" else value >= 0.0
+            need(bool(np.isfinite(value) and low_ok and value <= MAX_BUNDLE_VALUE),
+                 f"{name} must be {'positive' if name == 'weight' else 'non-negative'} and at most "
+                 f"{MAX_BUNDLE_VALUE:g}, got {value}")
         need(SPEED_RANGE[0] <= self.speed <= SPEED_RANGE[1],
              f"speed must be between {SPEED_RANGE[0]} and {SPEED_RANGE[1]}, got {self.speed}")
         if self.speed_curve is not None:
@@ -86,7 +93,8 @@ class BakeSettings:
         if not self.extend:
             need(self.turn == 0.0 and self.path is None, "turn and path need extend (a motion graph bake)")
         for bone, value in self.bone_weights.items():
-            need(np.isfinite(value) and value > 0.0, f"weight of bone {bone!r} must be positive, got {value}")
+            need(bool(np.isfinite(value) and 0.0 < value <= MAX_BUNDLE_VALUE),
+                 f"weight of bone {bone!r} must be positive and at most {MAX_BUNDLE_VALUE:g}, got {value}")
             if bone_names is not None:
                 need(bone in bone_names, f"bone weight given for unknown bone {bone!r}")
 
@@ -112,6 +120,8 @@ class BakeResult:
     # What the capture is: skeleton_kind, helper_bones, the ground used (mode, height in the
     # skeleton's space, note), and cuts / tracking_pops / tracking_loss in 0-based output frames.
     capture: dict | None = None
+    # What the caller should tell the user about this bake (a push cut short, ...), one line each.
+    notes: list[str] = field(default_factory=list)
 
 
 def dof_weights(skeleton: Skeleton, layout: DofLayout, settings: BakeSettings) -> np.ndarray:
@@ -149,9 +159,7 @@ def online_parts(
     provider = Provider(reference_dofs, motion.fps, _speed(settings), frames=int(settings.extend) or None,
                         restarts=None if breaks is None else breaks.restarts(), bone_jumps=jumps)
     dt = 1.0 / motion.fps
-    bundles = DiscreteBundles.build(
-        dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping)
-    )
+    bundles = _bundles(dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping))
     steppers = []
     if settings.mode == "mpcm":
         matcher = Matcher(bundles, dt, settings.solver, int(settings.iterations), settings.velocity_weight)
@@ -159,6 +167,20 @@ def online_parts(
     if baseline or settings.mode == "baseline":
         steppers.append(OnlineStepper(bundles, None, "baseline"))
     return layout, provider, bundles, steppers
+
+
+def _bundles(weights: np.ndarray, dt: float, params: BundleParams) -> DiscreteBundles:
+    """The discretised bundles; ``SettingsError`` if they cannot be computed or are not finite
+    (a combination of weight, spring and damping the Riccati equation cannot solve)."""
+    why = "they are not finite"
+    try:
+        bundles = DiscreteBundles.build(weights, dt, params)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        bundles, why = None, str(exc).rstrip(".") or type(exc).__name__
+    if bundles is None or not all(np.all(np.isfinite(a)) for a in (bundles.phi, bundles.gamma, bundles.force)):
+        raise SettingsError(f"the bundles of weight, spring {params.spring:g} and damping {params.damping:g} "
+                            f"at {1.0 / dt:g} fps cannot be computed ({why}); use smaller values")
+    return bundles
 
 
 def _speed(settings: BakeSettings):
@@ -221,6 +243,10 @@ def bake_iter(
     else:
         stamps, obs, tracks = yield from _run_constrained(steppers, provider, env, restarts)
     frames = len(stamps)
+    if not np.all(np.isfinite(tracks)):  # never hand on a result that cannot be written
+        raise SettingsError("the bake did not stay finite with these settings; nothing was made "
+                            "(use a smaller weight, spring or damping)")
+    notes = [] if env is None else push_notes(env, stamps, provider)
     t2 = time.perf_counter()
     # The reference is the capture at the time stamps, before any constraint correction.
     reference = provider.observe(stamps)[:, 0] if env is not None else obs[:, 0]
@@ -285,7 +311,27 @@ def bake_iter(
         motion_graph=graph_info,
         worst_frames=worst,
         capture=capture,
+        notes=notes,
     )
+
+
+def push_notes(env: Environment, stamps: np.ndarray, provider: Provider) -> list[str]:
+    """What the user should know about the pushes of a bake with output time stamps
+    ``stamps``: a push that starts after the last output frame, or that the end cuts
+    short, and how much of the capture a wait for recovery left unplayed."""
+    frames, out = len(stamps), []
+    for k, push in enumerate(env.pushes, 1):
+        what = f"push {k} on {env.sk.names[push.bone]!r} (0-based output frame {push.start}, {push.frames} frames)"
+        if push.start >= frames:
+            out.append(f"{what} starts after the last output frame {frames - 1}: it never acts")
+        elif push.start + push.frames > frames:
+            out.append(f"{what} is cut short by the end of the output: it acts for {frames - push.start} frames")
+    left = provider.end - float(stamps[-1])
+    if left > 1e-6:
+        out.append(f"the wait for the pushed body to recover held the capture's clock: the output keeps its "
+                   f"{frames} frames and ends at capture frame {stamps[-1]:.1f} of {provider.end:.0f}, "
+                   f"{left:.1f} frames before the capture's end")
+    return out
 
 
 def _extend(skeleton: Skeleton, motion: Motion, rot_bones, loc_bones, settings: BakeSettings):
@@ -461,20 +507,21 @@ def _run_constrained(
     (waiting while a pushed chain recovers), the observation is corrected for the
     constraints and the environmental forces act on the bundles. Where the time stamp
     passes one of ``restarts`` (a cut), corrections and steppers start again there."""
-    last, end = provider.last, provider.end
-    slowest = provider.speed if provider.curve is None else float(provider.curve.min())
-    limit = int(np.ceil(end / slowest)) + 1 + env.max_frames_waited * max(1, len(env.pushes))
+    last = provider.last
+    # Exactly the free loop's frame count (the input's, or --extend's): a wait for a
+    # pushed chain delays the time stamp, so it ends short of the capture's end instead
+    # of padding the output; a push past the end never starts (``push_notes`` says so).
+    frames = len(provider.time_stamps())
     xi, t = 0.0, 0
     count = None if restarts is None or not restarts.any() else np.concatenate(([0], np.cumsum(restarts)))
     now = env.target(0, xi, provider.observe(xi))
     for stepper in steppers:
         stepper.reset(now)
     stamps, obs, tracks = [xi], [now], [[now[0].copy()] for _ in steppers]
-    chunk = max(1.0, end / PROGRESS_STEPS)
-    next_report = chunk
+    chunk = max(1, frames // PROGRESS_STEPS)
     # The same time stamps as the free loop (0, speed, 2 speed, ... up to the last
-    # frame played), longer only where a push made the time stamp wait.
-    while (xi + provider.step_speed(t + 1) <= end + 1e-9 or env.waiting) and t < limit:
+    # frame played), behind it only where a push made the time stamp wait.
+    while t < frames - 1:
         t += 1
         rate = env.rate(t, steppers[0].perturbation)
         if len(steppers) > 1:
@@ -501,9 +548,8 @@ def _run_constrained(
         now = target
         stamps.append(xi)
         obs.append(target)
-        if xi >= next_report:
-            next_report += chunk
-            yield min(xi / end, 0.99)
+        if t % chunk == 0:
+            yield min(t / frames, 0.99)
     return np.array(stamps), np.array(obs), np.array(tracks)
 
 

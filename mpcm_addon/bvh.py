@@ -1,15 +1,26 @@
 """BVH reading and writing, faithful enough for a drop-in replacement.
 
-The writer keeps the hierarchy text as read (joint names, OFFSET tokens, channel
-lists, the ``Frame Time`` token) and rewrites only the motion values. Rotations are
-written as the Euler triple nearest to a reference row (normally the source's own
-row), so a plain read -> write reproduces the file's poses and even its angle
-wrap-arounds.
+The writer keeps the hierarchy as read and rewrites only the motion values: a file
+read from disk keeps its original bytes up to the ``MOTION`` keyword (byte-identical
+HIERARCHY: any encoding, a UTF-8 byte-order mark, tabs, CRLF line endings), and the
+MOTION lines use the header's own line ending, so a CRLF file stays CRLF. The
+``Frame Time`` token is kept as written. Rotations are written as the Euler triple
+nearest to a reference row (normally the source's own row), so a plain read -> write
+reproduces the file's poses and even its angle wrap-arounds.
+
+Text is decoded as UTF-8 (a byte-order mark is skipped) and, where that fails, as
+Latin-1, which maps every byte to one character: a joint name in any 8-bit encoding
+reads and writes back unchanged. Numbers that no capture holds are refused at read
+time, with one line naming the value: non-finite ones, a frame time outside
+``FRAME_TIME_RANGE``, lengths (offsets, position channels) beyond ``MAX_LENGTH`` file
+units and angles beyond ``MAX_DEGREES``; so the bake never meets an overflow, and the
+writer refuses to write a non-finite value.
 """
 
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +30,16 @@ from .skeleton import Motion, Skeleton
 
 
 class BvhError(ValueError):
-    """A BVH file that cannot be read; the message names the file and the problem."""
+    """A BVH file that cannot be read or written; the message names the file and the problem."""
+
+
+# Bounds of what a capture can hold; far beyond any real file (the shared clips stay
+# under 1000 units and 360 degrees), far below where the kinematics would overflow.
+FRAME_TIME_RANGE = (1e-4, 10.0)  # seconds per frame: 10000 fps down to 0.1 fps
+MAX_LENGTH = 1e7  # file units (10 km in millimetres)
+MAX_DEGREES = 1e6  # degrees (almost 2800 turns of an unwrapped angle)
+_BOM = b"\xef\xbb\xbf"
+_MOTION = re.compile(rb"(?:^|(?<=[\r\n]))[ \t]*(MOTION)")  # the keyword at the start of a line
 
 
 @dataclass
@@ -45,6 +65,9 @@ class BvhFile:
     values: np.ndarray  # (F, C) raw channel values as in the file (degrees, file units)
     declared_frames: int
     notes: list[str] = field(default_factory=list)
+    # The file's bytes before the MOTION keyword (None: made in memory; written as text).
+    header: bytes | None = None
+    newline: str = "\n"  # line ending of the MOTION section written back
 
     @property
     def frame_time(self) -> float:
@@ -127,17 +150,44 @@ def _fail(path: str, message: str) -> BvhError:
     return BvhError(f"{os.path.basename(path)}: {message}")
 
 
+def _decode(data: bytes) -> str:
+    """Text of ``data``: UTF-8 where it is, else Latin-1 (lossless: one character per byte)."""
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        return data.decode("latin-1")
+
+
+def _newline(header: bytes) -> str:
+    """The line ending most of the header's lines use (a CRLF file stays CRLF)."""
+    return "\r\n" if 2 * header.count(b"\r\n") > header.count(b"\n") else "\n"
+
+
+def _check_length(path: str, what: str, text: str) -> None:
+    """Refuse an offset token that is no usable length (non-finite or beyond ``MAX_LENGTH``)."""
+    value = float(text)
+    if not abs(value) <= MAX_LENGTH:
+        raise _fail(path, f"{what} {text} is out of range (a length must be finite and at most "
+                          f"{MAX_LENGTH:g} file units)")
+
+
 def read_bvh(path: str) -> BvhFile:
     """Parse a BVH file. Extra data rows beyond ``Frames:`` are kept and noted."""
     try:
-        with open(path, "r", encoding="utf-8", errors="replace") as handle:
-            text = handle.read()
+        with open(path, "rb") as handle:
+            raw = handle.read()
     except OSError as exc:
         raise _fail(path, f"cannot read ({exc.strerror})") from None
-    head, sep, motion_text = text.partition("MOTION")
-    if not sep or "HIERARCHY" not in head:
+    found = _MOTION.search(raw)
+    start = found.start(1) if found else raw.find(b"MOTION")  # the keyword, else its first mention
+    if start < 0:
         raise _fail(path, "not a BVH file (no HIERARCHY/MOTION sections)")
+    header = raw[:start]
+    head = _decode(header[len(_BOM):] if header.startswith(_BOM) else header)
+    motion_text = raw[start + len(b"MOTION"):].decode("latin-1")  # numbers only; any byte reads
     tokens = head.split()
+    if "HIERARCHY" not in tokens:
+        raise _fail(path, "not a BVH file (no HIERARCHY/MOTION sections)")
     joints: list[BvhJoint] = []
     stack: list[int] = []
     pos = tokens.index("HIERARCHY") + 1
@@ -160,7 +210,8 @@ def read_bvh(path: str) -> BvhFile:
                 pos += 1
             elif tok == "OFFSET":
                 values = tokens[pos + 1:pos + 4]
-                [float(v) for v in values]
+                for v in values:
+                    _check_length(path, f"OFFSET of joint {joints[-1].name!r}:", v)
                 if stack and stack[-1] == -2:
                     joints[_last_joint(stack)].end_offset_text = values
                 else:
@@ -203,8 +254,9 @@ def read_bvh(path: str) -> BvhFile:
         frame_time = float(meta["time"])
     except ValueError:
         raise _fail(path, "unreadable 'Frames:' or 'Frame Time:' value") from None
-    if not frame_time > 0.0:
-        raise _fail(path, f"frame time must be positive, got {meta['time']}")
+    low, high = FRAME_TIME_RANGE
+    if not low <= frame_time <= high:
+        raise _fail(path, f"frame time must be between {low:g} and {high:g} seconds, got {meta['time']}")
     channel_count = sum(len(j.channels) for j in joints)
     rows = [line.split() for line in lines[body_start:] if line.strip()]
     for number, row in enumerate(rows):
@@ -214,8 +266,7 @@ def read_bvh(path: str) -> BvhFile:
         values = np.array(rows, dtype=np.float64).reshape(len(rows), channel_count)
     except ValueError:
         raise _fail(path, "motion data contains non-numeric values") from None
-    if not np.all(np.isfinite(values)):
-        raise _fail(path, "motion data contains non-finite values")
+    _check_values(path, joints, values)
     notes = []
     if len(values) < declared:
         raise _fail(path, f"declares {declared} frames but holds {len(values)} data rows (truncated)")
@@ -223,15 +274,30 @@ def read_bvh(path: str) -> BvhFile:
         notes.append(f"declares {declared} frames but holds {len(values)} data rows; all rows are used")
     if len(values) < 2:
         raise _fail(path, "needs at least 2 frames of motion")
-    return BvhFile(joints, meta["time"], values, declared, notes)
+    return BvhFile(joints, meta["time"], values, declared, notes, header, _newline(header))
+
+
+def _check_values(path: str, joints: list[BvhJoint], values: np.ndarray) -> None:
+    """Refuse motion values no capture holds: non-finite, or beyond ``MAX_DEGREES`` /
+    ``MAX_LENGTH``; the message names the first such value."""
+    names = [(joint.name, channel) for joint in joints for channel in joint.channels]
+    limits = np.array([MAX_DEGREES if c.lower().endswith("rotation") else MAX_LENGTH for _, c in names])
+    bad = ~(np.abs(values) <= limits)  # NaN compares False: caught too
+    if not bad.any():
+        return
+    row, column = (int(i) for i in np.argwhere(bad)[0])
+    joint, channel = names[column]
+    unit = "degrees" if limits[column] == MAX_DEGREES else "file units"
+    raise _fail(path, f"motion row {row + 1}, joint {joint!r} {channel}: {values[row, column]:g} is out of range "
+                      f"(must be finite and at most {limits[column]:g} {unit})")
 
 
 def _last_joint(stack: list[int]) -> int:
     return next(i for i in reversed(stack) if i >= 0)
 
 
-def write_bvh(path: str, bvh: BvhFile, values: np.ndarray) -> None:
-    """Write ``bvh``'s hierarchy with new motion ``values`` ``(F, C)``."""
+def _hierarchy_text(bvh: BvhFile) -> str:
+    """The HIERARCHY section of a file made in memory (no original bytes to keep)."""
     children: dict[int, list[int]] = {}
     for i, joint in enumerate(bvh.joints):
         children.setdefault(joint.parent, []).append(i)
@@ -255,10 +321,39 @@ def write_bvh(path: str, bvh: BvhFile, values: np.ndarray) -> None:
 
     for root in children.get(-1, []):
         emit(root, 0)
-    out += ["MOTION", f"Frames: {len(values)}", f"Frame Time: {bvh.frame_time_text}"]
+    return "\n".join(out) + "\n"
+
+
+def _file_bytes(bvh: BvhFile, values: np.ndarray) -> bytes:
+    """The whole output file: the original header bytes (or the hierarchy text), then MOTION."""
+    nl = bvh.newline
     rows = np.char.mod("%.6f", np.round(values, 6) + 0.0)
-    out += [" ".join(row) for row in rows]
+    motion = nl.join(["MOTION", f"Frames: {len(values)}", f"Frame Time: {bvh.frame_time_text}"]
+                     + [" ".join(row) for row in rows]) + nl
+    header = bvh.header if bvh.header is not None else _hierarchy_text(bvh).encode("utf-8")
+    return header + motion.encode("latin-1")
+
+
+def write_bvh(path: str, bvh: BvhFile, values: np.ndarray) -> None:
+    """Write ``bvh``'s hierarchy with new motion ``values`` ``(F, C)``.
+
+    The file appears whole or not at all: it is written to a temporary file beside
+    ``path`` and moved into place; any failure (or Ctrl-C) removes the temporary file.
+    Non-finite values and unwritable paths raise :class:`BvhError` before anything is written.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    if not np.all(np.isfinite(values)):
+        raise _fail(path, "the motion to write holds non-finite values; nothing was written")
+    if os.path.isdir(path):
+        raise _fail(path, "cannot write: it is a folder")
+    data = _file_bytes(bvh, values)
     tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8", newline="\n") as handle:
-        handle.write("\n".join(out) + "\n")
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise _fail(path, f"cannot write ({exc.strerror or exc})") from None
+    finally:
+        if os.path.lexists(tmp):  # only when the write or the move failed
+            os.remove(tmp)

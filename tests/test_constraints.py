@@ -112,7 +112,8 @@ def test_push_on_the_chest_recovers_smoothly():
     r = bake(sk, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(pushes=[push])))
     (frames,) = r.metrics["result"]["recovery_frames"]
     assert frames is not None and 12 < frames < 240
-    assert len(r.time_stamps) > len(bvh.values)  # the time stamp waited while recovering
+    assert len(r.time_stamps) == len(bvh.values)  # the output keeps the input's frame count
+    assert r.time_stamps[-1] < len(bvh.values) - 1.5  # as the time stamp waited while recovering
     pts = sk.points(r.motion.quats, r.motion.locs) / size
     ref = sk.points(motion.quats, motion.locs) / size
     assert metrics.discontinuity_per_frame(pts).max() <= 3.0 * metrics.discontinuity_per_frame(ref).max()
