@@ -130,6 +130,25 @@ def test_extend_with_pushes_gives_exactly_the_frames_asked(tmp_path):
     assert "never acts" in proc.stderr
 
 
+def test_blend_push_after_the_end_keeps_the_action_length(tmp_path):
+    """A Blender bake gets the engine's cap too: the baked action is as long as the source."""
+    from conftest import save_mocap_blend
+
+    source, out, report = tmp_path / "walk.blend", tmp_path / "walk_baked.blend", tmp_path / "r.json"
+    save_mocap_blend(source, "bandai-namco/dataset-1_walk_normal_001.bvh", "Performer", update_scene_duration=True)
+    before = digest(source)
+    proc = run_cli("bake", source, "-o", out, "--report", report, "--push", "Hips:400:0,10,0")
+    assert proc.returncode == 0, proc.stderr
+    assert digest(source) == before
+    baked = json.loads(report.read_text())["armatures"][0]
+    assert baked["frames"] == 195  # the source action's frames 1-195
+    assert any("never acts" in note for note in baked["notes"]), baked["notes"]
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    action = bpy.data.objects["Performer"].animation_data.action
+    assert tuple(action.frame_range) == (1.0, 195.0)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
 # --- item 6: absurd values, lossless names, byte-identical HIERARCHY -----------------------
 
 def _huge_rotation(data: bytes) -> bytes:
