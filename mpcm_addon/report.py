@@ -60,7 +60,8 @@ def shifted_capture(capture: dict | None, first: int) -> dict:
 def bake_report(result: "BakeResult", *, name: str, units: dict, frame_start: int = 0, fps: float,
                 source_frames: int, preset: str = "", notes: Iterable[str] = ()) -> dict:
     """The report of one bake, JSON-ready. ``name``: what was baked (the armature, or the
-    BVH file); ``frame_start``: the number of the first output frame; ``source_frames``:
+    BVH file); ``notes``: what the reader noted (the bake's own ``result.notes`` follow);
+    ``frame_start``: the number of the first output frame; ``source_frames``:
     frames of the capture baked; ``preset``: the key of the preset applied ("" for none:
     the report is also an ID property, which holds no None)."""
     from . import __version__
@@ -81,7 +82,7 @@ def bake_report(result: "BakeResult", *, name: str, units: dict, frame_start: in
         "capture": shifted_capture(result.capture, frame_start),
         "motion_graph": result.motion_graph or {},
         "worst_frames": shifted_worst_frames(result.worst_frames, frame_start),
-        "notes": list(notes),
+        "notes": list(notes) + list(result.notes),  # the reader's, then the bake's own
     }
 
 

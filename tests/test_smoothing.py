@@ -115,7 +115,8 @@ def test_a_push_still_recovers_at_half_smoothing():
     r = _bake(bvh, 0.5, pushes=[Push("Spine1", 150, (4.0 * size * 30.0, 0.0, 0.0), 12)])
     (frames,) = r.metrics["result"]["recovery_frames"]
     assert frames is not None and 12 < frames < 240
-    assert len(r.time_stamps) > len(bvh.values)  # the time stamp waited while recovering
+    assert len(r.time_stamps) == len(bvh.values)  # the output keeps the input's frame count
+    assert r.time_stamps[-1] < len(bvh.values) - 1.5  # as the time stamp waited while recovering
 
 
 def test_the_command_line_and_the_sidebar_take_the_smoothing(ext, empty_scene, tmp_path):
