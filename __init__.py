@@ -1,17 +1,17 @@
 """MPCM Bake: modularised predictive-coding motion synthesis for armature actions.
 
-Registers the scene settings, the Bake MPCM operator, the sidebar panels and the
-``blender --command mpcm`` entry point. Modules that need numpy and scipy are only
-imported when a bake actually runs.
+Registers the scene settings, the Bake MPCM operator (also in Object/Pose > Animation),
+the sidebar panels and the ``blender --command mpcm`` entry point. Modules that need
+numpy and scipy are only imported when a bake actually runs.
 """
 
 import bpy
 
-from . import live, operators, panels, properties
+from . import live, menus, operators, panels, properties
 
 CLI_COMMAND = "mpcm"  # blender --command mpcm ...
 
-_modules = (properties, operators, panels, live)  # live last: it stops first
+_modules = (properties, operators, menus, panels, live)  # live last: it stops first
 _cli_handle = None
 
 

@@ -21,10 +21,11 @@ from bpy.types import Action, ActionChannelbag, ActionSlot, FCurve, Object
 from bpy_extras import anim_utils
 from mathutils import Vector
 
-from .mpcm_addon import BakeResult, BakeSettings, SettingsError, __version__
+from .mpcm_addon import BakeResult, BakeSettings, DivergedError, SettingsError, __version__
 from .mpcm_addon.bake import bake_iter
 from .mpcm_addon.rotations import euler_nearest, quat_continuous, quat_exp, quat_from_euler
 from .mpcm_addon.skeleton import Motion, Skeleton
+from .operators.polls import not_bakeable_message
 
 __all__ = ("BridgeError", "SourceClip", "read_armature", "write_action", "bake_object", "bake_object_iter")
 
@@ -200,6 +201,8 @@ def read_armature(obj: Object) -> SourceClip:
     """
     if obj is None or obj.type != 'ARMATURE':
         raise BridgeError("the active object must be an armature")
+    if (message := not_bakeable_message(obj)) is not None:
+        raise BridgeError(message)  # checked first: the bake could not be kept
     anim_data = obj.animation_data
     action = anim_data.action if anim_data else None
     if action is None:
@@ -643,6 +646,8 @@ def bake_object_iter(
     try:
         result = yield from bake_iter(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, settings,
                                       obstacles=meshes)
+    except DivergedError as ex:  # frames as the baked action numbers them
+        raise BridgeError(ex.message(clip.frame_start)) from ex
     except SettingsError as ex:
         raise BridgeError(str(ex)) from ex
     yield 1.0

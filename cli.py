@@ -523,7 +523,10 @@ def bake_blend(args, settings) -> dict:
         if not_arm:
             raise CliError(f"not an armature: {', '.join(map(repr, not_arm))}")
     else:
-        armatures = [o for o in armatures if o.animation_data and o.animation_data.action]
+        # A linked armature that a library override stands in for is the library's copy:
+        # the override is what the file shows and what gets baked.
+        overridden = {o.override_library.reference for o in bpy.data.objects if o.override_library}
+        armatures = [o for o in armatures if o.animation_data and o.animation_data.action and o not in overridden]
     if not armatures:
         raise CliError(f"no armature with an action in {args.input}")
     # World space and scene frames -> each armature's space and action frames, all

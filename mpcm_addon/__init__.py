@@ -3,7 +3,7 @@
 Pure numpy + scipy; never imports Blender. All DOFs step together as arrays.
 """
 
-from .bake import BakeResult, BakeSettings, SettingsError, bake, bake_iter
+from .bake import BakeResult, BakeSettings, DivergedError, SettingsError, bake, bake_iter
 from .bundles import BundleParams, DiscreteBundles, lqr_gain
 from .bvh import BvhError, BvhFile, read_bvh, write_bvh
 from .dofs import DofLayout
@@ -15,7 +15,7 @@ from .stepper import MODES, OnlineStepper
 __version__ = "0.1.0"
 
 __all__ = [
-    "BakeResult", "BakeSettings", "SettingsError", "bake", "bake_iter",
+    "BakeResult", "BakeSettings", "DivergedError", "SettingsError", "bake", "bake_iter",
     "BundleParams", "DiscreteBundles", "lqr_gain",
     "BvhError", "BvhFile", "read_bvh", "write_bvh",
     "DofLayout", "SOLVERS", "Matcher", "Provider", "Motion", "Skeleton",

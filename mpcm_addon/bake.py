@@ -33,6 +33,54 @@ class SettingsError(ValueError):
     """Settings that cannot be baked; the message says which and why."""
 
 
+# A result this many times beyond the capture's largest DOF value (plus one) ran away: no
+# stable bundle gets there, a diverging solver or an absurd force does (1e89, 1e300).
+RUNAWAY = 1e6
+
+
+class DivergedError(SettingsError):
+    """The bake's result is not finite or ran away from frame ``frame`` (0-based) on.
+
+    Raised before anything is written; ``message(first)`` numbers the frame from ``first``
+    (a Blender action's first frame)."""
+
+    def __init__(self, frame: int, hint: str) -> None:
+        self.frame, self.hint = int(frame), hint
+        super().__init__(self.message())
+
+    def message(self, first_frame: int = 0) -> str:
+        return (f"the bake diverged (non-finite or runaway values from frame {self.frame + first_frame}); "
+                f"nothing was written; {self.hint}")
+
+
+def first_diverged_frame(values: np.ndarray, reference: np.ndarray) -> int | None:
+    """The first row of ``values`` ``(T, ...)`` holding a non-finite number or one beyond
+    ``RUNAWAY`` times the scale of ``reference`` (the capture's DOFs); None if every row is sound."""
+    finite = reference[np.isfinite(reference)]
+    limit = RUNAWAY * (1.0 + float(np.abs(finite).max(initial=0.0)))
+    rows = np.asarray(values, dtype=np.float64).reshape(len(values), -1)
+    with np.errstate(invalid="ignore"):  # NaN compares False: it is caught by isfinite
+        sound = np.isfinite(rows).all(axis=1) & (np.abs(np.nan_to_num(rows)) <= limit).all(axis=1)
+    bad = np.flatnonzero(~sound)
+    return int(bad[0]) if bad.size else None
+
+
+def divergence_hint(settings: "BakeSettings") -> str:
+    """What to change when a bake diverged with ``settings``."""
+    if settings.mode == "mpcm" and settings.solver != "exact":
+        return "try solver exact"
+    if settings.constraints.pushes:
+        return "try smaller push forces"
+    return "check the settings for extreme values"
+
+
+def check_diverged(values: np.ndarray, reference: np.ndarray, settings: "BakeSettings") -> None:
+    """Raise :class:`DivergedError` if ``values`` (a result, one row per frame) is not sound."""
+    frame = first_diverged_frame(values, reference)
+    if frame is not None:
+        raise DivergedError(frame, divergence_hint(settings))
+
+
 @dataclass
 class BakeSettings:
     mode: str = "mpcm"  # "mpcm" or "baseline" (bundles chase the reference directly)
@@ -224,6 +272,8 @@ def bake_iter(
     t2 = time.perf_counter()
     # The reference is the capture at the time stamps, before any constraint correction.
     reference = provider.observe(stamps)[:, 0] if env is not None else obs[:, 0]
+    # A diverged result must never reach a file: refuse it before decoding or scoring it.
+    check_diverged(tracks[0], reference, settings)
     named = {"result": tracks[0], "baseline": tracks[-1], "reference": reference}
     # One stacked decode serves the result and the metrics. In baseline mode the result
     # is the baseline; at speed 1 the reference poses are the source's own.
@@ -241,6 +291,7 @@ def bake_iter(
         name: Motion(decoded.quats[i * frames:(i + 1) * frames], decoded.locs[i * frames:(i + 1) * frames], motion.fps)
         for i, name in enumerate(own)
     }
+    check_diverged(np.concatenate((poses["result"].quats, poses["result"].locs), axis=-1), reference, settings)
     poses.setdefault("baseline", poses["result"])
     poses.setdefault("reference", motion)
     yield last_fraction

@@ -19,14 +19,33 @@ class ActiveArmatureMixin:
         return True
 
 
+def not_bakeable_message(obj: Object) -> str | None:
+    """Why a new action could not be kept on ``obj``, or None if it can.
+
+    A linked object is re-read from its library on every load: an action assigned to it
+    here is neither saved with it nor used by anything saved, so the next save drops it.
+    A library override (editable) keeps its own animation, so that is what to bake.
+    """
+    if obj.library is not None:
+        return (f"'{obj.name}' is linked from {bpy.path.basename(obj.library.filepath)}: make a library "
+                "override (Object > Library Override > Make) to bake it")
+    if obj.override_library is not None and not obj.is_editable:
+        return (f"'{obj.name}' is a library override that is not editable: make it editable "
+                "(Object > Library Override > Make) to bake it")
+    return None
+
+
 class ArmatureWithActionMixin(ActiveArmatureMixin):
-    """Available for an armature with an action assigned, outside Edit Mode."""
+    """Available for an armature with an action assigned that a bake can keep, outside Edit Mode."""
 
     @classmethod
     def poll(cls, context: Context) -> bool:
         if not super().poll(context):
             return False
         obj = context.active_object
+        if (message := not_bakeable_message(obj)) is not None:
+            cls.poll_message_set(message)
+            return False
         if obj.mode == 'EDIT':
             cls.poll_message_set("Leave Edit Mode first")
             return False

@@ -1,7 +1,10 @@
 """Build the installable MPCM Bake extension: one zip per platform, each with its SciPy wheel.
 
-    ./mpcm build                          # all platforms into dist/
+    ./mpcm build                          # every platform into dist/
     ./mpcm build --platform linux-x64     # just one (repeat the option for more)
+
+A platform the pinned SciPy publishes no wheel for (windows-arm64 with SciPy 1.15.3, see
+``FIRST_SCIPY``) is left out with a note; asking for it is refused with the reason.
 
 Blender ships numpy but not SciPy, so every archive bundles the SciPy wheel (the version
 pinned in ``requirements-dev.txt``, CPython 3.11 as both Blender 4.5 and 5.0 embed) for
@@ -32,6 +35,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 MANIFEST = "blender_manifest.toml"
+LICENSE = "LICENSE"  # the GPL-3.0 text the manifest's licence names: every zip ships it
 PYTHON_VERSION = "3.11"  # the CPython embedded by Blender 4.5 LTS and 5.0
 WHEELS_DIR = "wheels"  # inside the archive
 
@@ -41,9 +45,15 @@ WHEELS_DIR = "wheels"  # inside the archive
 PLATFORM_TAGS = {
     "linux-x64": "manylinux2014_x86_64",
     "windows-x64": "win_amd64",
+    "windows-arm64": "win_arm64",  # Blender ships Windows on ARM since 4.4
     "macos-arm64": "macosx_12_0_arm64",
     "macos-x64": "macosx_10_13_x86_64",
 }
+# The first SciPy with a CPython 3.11 wheel for a platform, where that is newer than some
+# pins: SciPy publishes no win_arm64 wheel before the 1.16 series (1.15.3 has none; 1.16.2
+# is the oldest pip finds). A platform the pinned SciPy has no wheel for gets no zip,
+# and the build says why; moving the pin (requirements-dev*.txt) past it builds the zip.
+FIRST_SCIPY = {"windows-arm64": "1.16.2"}
 
 # Development-only entries that must never reach an archive: folders (any path under
 # them) and top-level files.
@@ -57,6 +67,15 @@ FORBIDDEN_FILE = re.compile(r"^(mpcm|pytest\.ini|requirements-dev.*\.txt)$")
 DEV_FOLDERS = {folder.rstrip("/") for folder in FORBIDDEN_FOLDERS if not folder.startswith(".")}
 # Top-level entries not even copied to the staging folder (big, or build output).
 STAGING_SKIP = {".git", "build", "dist", "out", ".pytest_cache"}
+
+
+def unavailable(platform: str, scipy: str) -> str | None:
+    """Why ``platform`` gets no zip with SciPy ``scipy`` (no wheel exists), or None if it can be built."""
+    first = FIRST_SCIPY.get(platform)
+    if first is None or _version_tuple(scipy) >= _version_tuple(first):
+        return None
+    return (f"no {platform} zip: SciPy {scipy} (pinned in requirements-dev.txt) has no CPython "
+            f"{PYTHON_VERSION} {PLATFORM_TAGS[platform]} wheel; the first is SciPy {first} (see README)")
 
 
 class BuildError(Exception):
@@ -203,8 +222,8 @@ def run_blender_ext(tool: Path, args: list[str]) -> None:
 
 
 def runtime_files(source: Path = ROOT) -> set[str]:
-    """Archive paths that must ship: the manifest and every Python file of the add-on."""
-    wanted = {MANIFEST}
+    """Archive paths that must ship: the manifest, the licence and every Python file of the add-on."""
+    wanted = {MANIFEST, LICENSE}
     for path in source.rglob("*.py"):
         relative = path.relative_to(source)
         top = relative.parts[0]
@@ -236,6 +255,8 @@ def build(platforms: list[str], output: Path, cache: Path, source: Path = ROOT) 
     """Build, validate and check one archive per platform; return them in platform order."""
     tool, tags = blender_tools()
     scipy = pinned_version("scipy")
+    if reasons := [why for p in platforms if (why := unavailable(p, scipy))]:
+        raise BuildError("; ".join(reasons), code=2)
     wheels = {p: fetch_wheel("scipy", scipy, p, cache) for p in platforms}
     # Every Blender leg (requirements-dev*.txt) tests the SciPy that ships, with the numpy
     # that Blender ships; the bundled wheels must accept each of those numpy versions.
@@ -269,12 +290,25 @@ def build(platforms: list[str], output: Path, cache: Path, source: Path = ROOT) 
     return [Built(p, path, path.stat().st_size) for p, path in paths.items()]
 
 
+def default_platforms() -> list[str]:
+    """Every platform the pinned SciPy has a wheel for; each one left out is named on stderr."""
+    scipy = pinned_version("scipy")
+    chosen = []
+    for platform in PLATFORM_TAGS:
+        if (why := unavailable(platform, scipy)) is None:
+            chosen.append(platform)
+        else:
+            print(f"mpcm build: note: {why}", file=sys.stderr)
+    return chosen
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="./mpcm build", description="Build the MPCM Bake extension zips (one per platform, "
         "each bundling its SciPy wheel) and validate them with Blender's extension tool.")
     parser.add_argument("--platform", action="append", choices=list(PLATFORM_TAGS),
-                        help="build only this platform (repeatable; default: all four)")
+                        help="build only this platform (repeatable; default: every platform the pinned "
+                             "SciPy has a wheel for)")
     parser.add_argument("--output-dir", type=Path, default=ROOT / "dist",
                         help="where the zips go (default: dist/)")
     parser.add_argument("--wheel-cache", type=Path, default=ROOT / "build" / "wheels",
@@ -284,9 +318,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    platforms = list(dict.fromkeys(args.platform or PLATFORM_TAGS))  # keep order, drop repeats
     started = time.perf_counter()
     try:
+        platforms = list(dict.fromkeys(args.platform or default_platforms()))  # keep order, drop repeats
         built = build(platforms, args.output_dir.resolve(), args.wheel_cache.resolve())
     except BuildError as error:
         print(f"mpcm build: {error}", file=sys.stderr)
