@@ -81,6 +81,34 @@ def test_gd_and_cg_bake_every_capture_like_exact(clip, tmp_path, capsys):
         assert error < TOLERANCE, f"{clip}: {solver} is {error:.4f} body sizes from exact"
 
 
+@pytest.mark.parametrize("fps", [24.0, 120.0])
+def test_cg_stops_at_the_rank_and_gd_steps_from_the_curvature(fps):
+    """The matcher's system is rank one per DOF: cg, warm-started frame after frame, stays
+    on the exact offsets however many iterations it is given (the blow-up came from the
+    iterations past the rank), and gd's step times the curvature is ``step_scale``."""
+    from mpcm_addon import DiscreteBundles, Matcher
+
+    weights = np.geomspace(0.05, 20.0, 24)  # the presets' range, light fingers to heavy hips
+    bundles = DiscreteBundles.build(weights, 1.0 / fps)
+    exact = Matcher(bundles, 1.0 / fps, "exact")
+    cg = Matcher(bundles, 1.0 / fps, "cg", iterations=50)
+    gd = Matcher(bundles, 1.0 / fps, "gd", iterations=200)
+    assert np.all(cg.rank == 1)
+    h = np.moveaxis(cg._h, -1, 0)
+    np.testing.assert_allclose(gd._step * np.linalg.eigvalsh(h)[:, -1], gd.step_scale, rtol=1e-9)
+    rng = np.random.default_rng(7)
+    gamma = np.moveaxis(bundles.gamma, -1, 0)
+    for _ in range(300):
+        residual = rng.normal(scale=rng.choice([1e-6, 1.0, 1e3]), size=(2, len(weights)))
+        want = exact.solve(residual)
+        for matcher in (cg, gd):
+            got = matcher.solve(residual)
+            assert np.all(np.isfinite(got)) and np.abs(got).max() < 1e12
+            # Offsets may differ along Gamma's null space; the predictions they give may not.
+            miss = np.einsum("nij,jn->in", gamma, got - want)
+            assert np.abs(miss).max() <= 1e-8 * (1.0 + np.abs(residual).max()), matcher.solver
+
+
 def test_cg_with_few_iterations_on_the_whole_punch_take_matches_exact(tmp_path):
     """The whole CMU punch take (where cg gave NaN on 1,100+ rows and 1e89 at 2
     iterations) bakes with --solver cg --iterations 2 as --solver exact does."""
