@@ -59,8 +59,8 @@ def first_diverged_frame(values: np.ndarray, reference: np.ndarray) -> int | Non
     finite = reference[np.isfinite(reference)]
     limit = RUNAWAY * (1.0 + float(np.abs(finite).max(initial=0.0)))
     rows = np.asarray(values, dtype=np.float64).reshape(len(values), -1)
-    with np.errstate(invalid="ignore"):  # NaN compares False: it is caught by isfinite
-        sound = np.isfinite(rows).all(axis=1) & (np.abs(np.nan_to_num(rows)) <= limit).all(axis=1)
+    # nan_to_num: NaN and inf are caught by isfinite, and compare quietly against the limit.
+    sound = np.isfinite(rows).all(axis=1) & (np.abs(np.nan_to_num(rows)) <= limit).all(axis=1)
     bad = np.flatnonzero(~sound)
     return int(bad[0]) if bad.size else None
 
