@@ -621,7 +621,11 @@ def _armatures(args) -> list:
         if not_arm:
             raise CliError(f"not an armature: {', '.join(map(repr, not_arm))}")
         return armatures
-    armatures = [o for o in bpy.data.objects if o.type == 'ARMATURE' and o.animation_data and o.animation_data.action]
+    # A linked armature that a library override stands in for is the library's copy:
+    # the override is what the file shows and what gets baked.
+    overridden = {o.override_library.reference for o in bpy.data.objects if o.override_library}
+    armatures = [o for o in bpy.data.objects if o.type == 'ARMATURE' and o.animation_data
+                 and o.animation_data.action and o not in overridden]
     if not armatures:
         raise CliError(f"no armature with an action in {args.input}")
     return armatures
