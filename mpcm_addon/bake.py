@@ -240,8 +240,9 @@ def _bundles(weights: np.ndarray, dt: float, params: BundleParams) -> DiscreteBu
     except (np.linalg.LinAlgError, ValueError) as exc:
         bundles, why = None, str(exc).rstrip(".") or type(exc).__name__
     if bundles is None or not all(np.all(np.isfinite(a)) for a in (bundles.phi, bundles.gamma, bundles.force)):
-        raise SettingsError(f"the bundles of weight, spring {params.spring:g} and damping {params.damping:g} "
-                            f"at {1.0 / dt:g} fps cannot be computed ({why}); use smaller values")
+        raise SettingsError(f"the bundles of weights from {float(np.min(weights)):g} to {float(np.max(weights)):g}, spring "
+                            f"{params.spring:g} and damping {params.damping:g} at {1.0 / dt:g} fps cannot be "
+                            f"computed ({why}); use values nearer the defaults (weight 4, spring 1, damping 0.3)")
     return bundles
 
 
