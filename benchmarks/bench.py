@@ -574,7 +574,14 @@ def sources() -> None:
           f"{verdict(ok)}")
 
 
-SECTIONS = {"sources": sources, "table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
+def smoothing() -> None:
+    """Issue 11: the Smoothing control's trade-off curve, its lag and cost, against the usual filters."""
+    from benchmarks import smoothing_bench
+
+    smoothing_bench.run(MOCAP, ROOT / "out" / "bench")
+
+
+SECTIONS = {"sources": sources, "smoothing": smoothing, "table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
             "motion_graph": motion_graph, "live": live, "extension_build": extension_build,
             "modal": modal, "worst_frames": worst_frames, "samples": samples}
 

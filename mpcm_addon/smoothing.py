@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solveh_banded
 
-SHARPEST_HZ = 30.0  # cutoff as S -> 0: above what a 30 fps take holds, below a 120 fps take's jitter
+SHARPEST_HZ = 15.0  # cutoff as S -> 0: all a 30 fps take holds (its Nyquist frequency)
 SMOOTHEST_HZ = 2.5  # cutoff at S = 1: a walk keeps its steps, loses its bounce
 
 

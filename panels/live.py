@@ -29,6 +29,10 @@ class VIEW3D_PT_mpcm_live(_MPCMPanel, Panel):
             layout.label(text="Turn on with an armature active, then play", icon='INFO')
         if props.status:
             layout.label(text=props.status, icon='ERROR')
+        if settings.smoothing > 0.0:
+            # The preview plays a known action, so its smoothing looks ahead as the bake's does.
+            layout.label(text=f"Smoothing {settings.smoothing:.2f}: lag 0 frames (looks ahead in the action)",
+                         icon='IPO_EASE_IN_OUT')
 
         col = layout.column()
         col.prop(props, "push_object")

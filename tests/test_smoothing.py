@@ -139,3 +139,24 @@ def test_the_command_line_and_the_sidebar_take_the_smoothing(ext, empty_scene, t
     meta = obj.animation_data.action["mpcm"].to_dict()
     assert meta["settings"]["smoothing"] == pytest.approx(0.6)
     assert meta["metrics"]["result"]["jerk_ratio"] < meta["metrics"]["reference"]["jerk_ratio"] == 1.0
+
+
+def test_the_live_preview_smooths_as_the_bake_without_lag(ext, empty_scene):
+    import bpy
+
+    from conftest import import_mocap
+    from mpcm import bridge
+    from mpcm.mpcm_addon.live import LiveSession
+    from mpcm.properties import to_settings
+
+    obj = import_mocap("leap-hand/clenching.bvh")
+    bpy.context.scene.mpcm.smoothing = 0.8
+    clip = bridge.read_armature(obj)
+    settings = to_settings(bpy.context.scene.mpcm, obj)
+    session = LiveSession(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, settings)
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    baked = bridge.read_armature(obj)  # the bake, now assigned
+    poses = [session.step(t) for t in range(session.frame_count)]
+    live_q = np.array([p.quats for p in poses])
+    rot = list(clip.rot_bones)
+    np.testing.assert_allclose(np.abs(np.einsum("fbk,fbk->fb", live_q, baked.motion.quats[:, rot])), 1.0, atol=1e-5)
