@@ -327,9 +327,11 @@ def _hierarchy_text(bvh: BvhFile) -> str:
 def _file_bytes(bvh: BvhFile, values: np.ndarray) -> bytes:
     """The whole output file: the original header bytes (or the hierarchy text), then MOTION."""
     nl = bvh.newline
-    rows = np.char.mod("%.6f", np.round(values, 6) + 0.0)
-    motion = nl.join(["MOTION", f"Frames: {len(values)}", f"Frame Time: {bvh.frame_time_text}"]
-                     + [" ".join(row) for row in rows]) + nl
+    # One C-level format per row (a million values a second), not one Python string per
+    # value; + 0.0 turns the -0.0 that rounding leaves into 0.0 ("-0.000000" is noise).
+    row = " ".join(["%.6f"] * values.shape[1])
+    lines = [row % tuple(r) for r in (np.round(values, 6) + 0.0).tolist()]
+    motion = nl.join(["MOTION", f"Frames: {len(values)}", f"Frame Time: {bvh.frame_time_text}"] + lines) + nl
     header = bvh.header if bvh.header is not None else _hierarchy_text(bvh).encode("utf-8")
     return header + motion.encode("latin-1")
 
