@@ -309,11 +309,12 @@ def bake_iter(
     notes = [] if env is None else push_notes(env, stamps, provider)
     t2 = time.perf_counter()
     # The reference is the capture at the time stamps, before any smoothing or constraint correction.
-    reference = provider.capture_at(stamps) if env is not None or settings.smoothing else obs[:, 0]
+    reference = provider.capture_at(stamps) if env is not None or settings.smoothing else obs[:, 0].copy()
+    del obs  # the observations (positions and velocities) are done with: a long take needs the memory
     # A diverged result must never reach a file: refuse it before decoding or scoring it.
     check_diverged(tracks[0], reference, settings)
     named = {"result": tracks[0], "baseline": tracks[-1], "reference": reference}
-    # One stacked decode serves the result and the metrics. In baseline mode the result
+    # One decode per track serves the result and the metrics. In baseline mode the result
     # is the baseline; at speed 1 the reference poses are the source's own.
     own = {"result": tracks[0]}
     if len(steppers) > 1:
@@ -324,11 +325,7 @@ def bake_iter(
     # modal caller redraw (and see a cancel) between them. Progress holds at the loop's last.
     last_fraction = max(0.99, (frames - 1) / frames)
     yield last_fraction
-    decoded = layout.decode(np.concatenate(list(own.values())), motion)
-    poses = {
-        name: Motion(decoded.quats[i * frames:(i + 1) * frames], decoded.locs[i * frames:(i + 1) * frames], motion.fps)
-        for i, name in enumerate(own)
-    }
+    poses = {name: layout.decode(track, motion) for name, track in own.items()}  # one track at a time
     check_diverged(np.concatenate((poses["result"].quats, poses["result"].locs), axis=-1), reference, settings)
     poses.setdefault("baseline", poses["result"])
     poses.setdefault("reference", motion)
@@ -580,7 +577,10 @@ def _run_constrained(
     now = env.target(0, xi, provider.observe(xi))
     for stepper in steppers:
         stepper.reset(now)
-    stamps, obs, tracks = [xi], [now], [[now[0].copy()] for _ in steppers]
+    # Filled in place: lists of per-frame arrays would hold every frame twice on a long take.
+    stamps, obs = np.zeros(frames), np.empty((frames,) + now.shape)
+    tracks = np.empty((len(steppers), frames, now.shape[-1]))
+    obs[0], tracks[:, 0] = now, now[0]
     chunk = max(1, frames // PROGRESS_STEPS)
     # The same time stamps as the free loop (0, speed, 2 speed, ... up to the last
     # frame played), behind it only where a push made the time stamp wait.
@@ -590,16 +590,15 @@ def _run_constrained(
         if len(steppers) > 1:
             env.watch_baseline(t, steppers[-1].perturbation)
         before, xi = xi, min(xi + provider.step_speed(t) * rate, last)
+        stamps[t] = xi
         if count is not None and count[int(xi + 1e-9) + 1] > count[int(before + 1e-9) + 1]:
             env.reset()  # anchors, lifts and offsets from before a cut mean nothing after it
-            now = env.target(t, xi, provider.observe(xi))
-            for k, stepper in enumerate(steppers):
+            now = obs[t] = env.target(t, xi, provider.observe(xi))
+            for stepper in steppers:
                 stepper.reset(now)
-                tracks[k].append(now[0].copy())
-            stamps.append(xi)
-            obs.append(now)
+            tracks[:, t] = now[0]
             continue
-        target = env.target(t, xi, provider.observe(xi))
+        target = obs[t] = env.target(t, xi, provider.observe(xi))
         lags = [s.lag(now, target) for s in steppers] if env.obstacles is not None else None  # collisions only
         forces = env.forces(t, [s.perturbation for s in steppers], lags)
         switch = _passed(provider.bone_jumps, before, xi) if provider.bone_jumps else None
@@ -607,13 +606,11 @@ def _run_constrained(
             stepper.step(now, target, forces[k])
             if switch is not None:
                 stepper.reset(target, switch)
-            tracks[k].append(stepper.state[0].copy())
+            tracks[k, t] = stepper.state[0]
         now = target
-        stamps.append(xi)
-        obs.append(target)
         if t % chunk == 0:
             yield min(t / frames, 0.99)
-    return np.array(stamps), np.array(obs), np.array(tracks)
+    return stamps, obs, tracks
 
 
 def evaluate(
@@ -637,7 +634,10 @@ def evaluate(
     names = list(tracks)
     fps = poses["reference"].fps
     frames = len(reference)
-    points = np.stack([skeleton.points(poses[n].quats, poses[n].locs).reshape(frames, -1) for n in names])
+    first = skeleton.points(poses[names[0]].quats[:1], poses[names[0]].locs[:1]).reshape(1, -1)
+    points = np.empty((len(names), frames, first.shape[1]))  # filled track by track: no stacked copies
+    for k, n in enumerate(names):
+        points[k] = skeleton.points(poses[n].quats, poses[n].locs).reshape(frames, -1)
     points /= skeleton.size()
     ref_points = points[names.index("reference")]
     # The reference is its own zero-delay alignment; the others share its spectrum.

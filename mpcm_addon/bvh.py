@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -258,14 +259,7 @@ def read_bvh(path: str) -> BvhFile:
     if not low <= frame_time <= high:
         raise _fail(path, f"frame time must be between {low:g} and {high:g} seconds, got {meta['time']}")
     channel_count = sum(len(j.channels) for j in joints)
-    rows = [line.split() for line in lines[body_start:] if line.strip()]
-    for number, row in enumerate(rows):
-        if len(row) != channel_count:
-            raise _fail(path, f"motion row {number + 1} has {len(row)} values, expected {channel_count}")
-    try:
-        values = np.array(rows, dtype=np.float64).reshape(len(rows), channel_count)
-    except ValueError:
-        raise _fail(path, "motion data contains non-numeric values") from None
+    values = _motion_rows(path, [line for line in lines[body_start:] if line.strip()], channel_count)
     _check_values(path, joints, values)
     notes = []
     if len(values) < declared:
@@ -275,6 +269,24 @@ def read_bvh(path: str) -> BvhFile:
     if len(values) < 2:
         raise _fail(path, "needs at least 2 frames of motion")
     return BvhFile(joints, meta["time"], values, declared, notes, header, _newline(header))
+
+
+def _motion_rows(path: str, rows: list[str], channel_count: int) -> np.ndarray:
+    """The motion rows as a ``(F, C)`` array, parsed one line at a time in C (a long take's
+    values never exist as millions of Python strings); a row with another number of
+    values, or one that is not a number, is one error naming the row."""
+    values = np.empty((len(rows), channel_count))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # fromstring stops at the first non-number
+        for number, line in enumerate(rows):
+            row = np.fromstring(line, sep=" ")
+            if row.size != channel_count:
+                count = len(line.split())
+                if count != channel_count:
+                    raise _fail(path, f"motion row {number + 1} has {count} values, expected {channel_count}")
+                raise _fail(path, "motion data contains non-numeric values")
+            values[number] = row
+    return values
 
 
 def _check_values(path: str, joints: list[BvhJoint], values: np.ndarray) -> None:

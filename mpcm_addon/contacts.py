@@ -90,21 +90,38 @@ def _drop_short(planted: np.ndarray, min_frames: int) -> np.ndarray:
     return out
 
 
+def capture_points(skeleton: Skeleton, motion, bones: list[int]) -> np.ndarray:
+    """World positions ``(F, K, 3)`` of the contact points of ``bones`` over ``motion``, from
+    forward kinematics ``FK_CHUNK`` frames at a time: a long take's world transforms of every
+    bone never exist at once."""
+    from .skeleton import FK_CHUNK
+
+    bones_arr = np.asarray(bones, dtype=np.int64)
+    offsets = contact_points(skeleton, bones)
+    out = np.empty((motion.frame_count, len(bones_arr), 3))
+    for s in range(0, motion.frame_count, FK_CHUNK):
+        world = skeleton.world_transforms(motion.quats[s:s + FK_CHUNK], motion.locs[s:s + FK_CHUNK])
+        out[s:s + FK_CHUNK] = world_points(world, bones_arr, offsets)
+    return out
+
+
 def detect(
     skeleton: Skeleton,
     world: np.ndarray,
     bones: list[int],
     fps: float,
     ranges: dict[str, list[tuple[int, int]]] | None = None,
+    points: np.ndarray | None = None,
 ) -> Contacts:
-    """Planted frames of each contact bone over the capture ``world`` ``(F, B, 4, 4)``."""
+    """Planted frames of each contact bone over the capture ``world`` ``(F, B, 4, 4)``, or,
+    with ``points`` (``capture_points``: the contact points ``(F, K, 3)``), without it."""
     bones_arr = np.asarray(bones, dtype=np.int64)
     offsets = contact_points(skeleton, bones)
     size = skeleton.size()
-    frames = len(world)
+    frames = len(world) if points is None else len(points)
     if len(bones_arr) == 0:
         return Contacts(bones_arr, offsets.reshape(0, 3), np.zeros((frames, 0), bool), [])
-    pts = world_points(world, bones_arr, offsets)  # (F, K, 3)
+    pts = world_points(world, bones_arr, offsets) if points is None else points  # (F, K, 3)
     height = pts[..., skeleton.up_axis]
     height = height - np.percentile(height, 5.0, axis=0)
     speed = np.linalg.norm(np.gradient(pts, axis=0), axis=-1) * fps

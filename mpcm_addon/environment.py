@@ -35,7 +35,7 @@ from scipy.linalg import get_lapack_funcs
 
 from .capture import CaptureInfo, analyse
 from .constraints import ConstraintSettings
-from .contacts import Contacts, contact_bones, detect, world_points
+from .contacts import Contacts, capture_points, contact_bones, detect, world_points
 from .dofs import DofLayout
 from .kinematics import PoseKinematics
 from .skeleton import FK_CHUNK, Motion, Skeleton
@@ -170,8 +170,8 @@ class Environment:
         if settings.contacts is None:
             excluded += [names[b] for b in capture.helpers]
         bones = contact_bones(skeleton, settings.contacts, excluded) if need_contacts else []
-        world_ref = skeleton.world_transforms_chunked(motion.quats, motion.locs) if bones else None
-        self.contacts = detect(skeleton, world_ref, bones, motion.fps, settings.contact_ranges) if bones else \
+        points = capture_points(skeleton, motion, bones) if bones else None
+        self.contacts = detect(skeleton, None, bones, motion.fps, settings.contact_ranges, points) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
         self.ground_note = ""
         if settings.ground == "auto":
