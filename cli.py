@@ -247,8 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=UNITS_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    bake.add_argument("input", help="a .bvh or .blend file")
-    bake.add_argument("-o", "--output", required=True, help="output file, same type as the input")
+    bake.add_argument("input", help="a .bvh or .blend file, or a folder of them (baked recursively)")
+    bake.add_argument("-o", "--output", required=True,
+                      help="output file, same type as the input (a folder for a folder input)")
     bake.add_argument("--report", help="write settings, metrics and timings as JSON here "
                                        "(not the input or the output)")
     bake.add_argument("-q", "--quiet", action="store_true",
@@ -305,6 +306,14 @@ def build_parser() -> argparse.ArgumentParser:
     env.add_argument("--recovery-threshold", type=_positive_float, default=None,
                      help="a pushed chain has recovered once this close to the capture, in body sizes "
                           f"(default {constraint_defaults.recovery_threshold})")
+    folder = bake.add_argument_group("folder bakes (INPUT a folder: every .bvh and .blend under it, "
+                                     "with these flags, into the same relative paths under OUTPUT)")
+    folder.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
+                        help="files baked at once, each in its own process (default: the number of cores)")
+    folder.add_argument("--resume", action="store_true", help="skip the files whose output is newer than the input")
+    folder.add_argument("--cluster", default=None, metavar="ADDRESS",
+                        help="bake the .bvh files on the Dask cluster whose scheduler is at ADDRESS "
+                             "(tcp://HOST:8786)")
     demo = sub.add_parser("demo", help="build, bake and picture the sample scenes; say where they are")
     demo.add_argument("--output", "--out", dest="out", default=None, metavar="DIR",
                       help="output folder (default ./out/demo)")
@@ -467,7 +476,9 @@ def _check_paths(source: str, target: str, report: str | None = None) -> str:
     src, out = Path(source), Path(target)
     kind = src.suffix.lower()
     if kind not in (".bvh", ".blend"):
-        raise CliError(f"input must be a .bvh or .blend file: {source}")
+        if not src.exists():
+            raise CliError(f"input not found: {source} (a .bvh, a .blend or a folder of them)")
+        raise CliError(f"input must be a .bvh or .blend file, or a folder: {source}")
     if not src.is_file():
         raise CliError(f"input not found: {source}")
     if not os.access(src, os.R_OK):
@@ -723,10 +734,22 @@ def _write_report(path: str, report: dict) -> None:
             os.remove(tmp)
 
 
-def run_bake(args) -> int:
-    """``mpcm bake``: check every path and flag, bake, write the output and the report."""
+BATCH_FLAGS = (("--jobs", "jobs"), ("--resume", "resume"), ("--cluster", "cluster"))
+
+
+def run_bake(args, argv: list[str] | None = None) -> int:
+    """``mpcm bake``: check every path and flag, bake, write the output and the report; a
+    folder input is a folder bake (``batch``), whose workers parse ``argv`` again."""
     # --quiet: the summary lines are dropped; errors and notes (stderr) still show.
     with contextlib.redirect_stdout(io.StringIO()) if args.quiet else contextlib.nullcontext():
+        if Path(args.input).is_dir():
+            from . import batch  # only a folder bake needs the process pool (and maybe Dask)
+
+            return batch.run_batch(args, list(argv or []))
+        given = [flag for flag, name in BATCH_FLAGS if getattr(args, name, None)]
+        if given:
+            raise CliError(f"{', '.join(given)} {'is' if len(given) == 1 else 'are'} for folder bakes; "
+                           f"{args.input} is not a folder")
         return _run_bake(args)
 
 
@@ -787,7 +810,7 @@ def main(argv: list[str] | None = None) -> int:
         parser = build_parser()
         args = parser.parse_args(argv)
         if args.command == "bake":
-            return run_bake(args)
+            return run_bake(args, argv)
         if args.command == "demo":
             return run_demo(args)
         parser.print_help()

@@ -1,0 +1,227 @@
+"""Folder bakes: ``mpcm bake DIR -o OUTDIR [--jobs N] [--resume] [--cluster ADDRESS]``.
+
+Every ``.bvh`` and ``.blend`` under DIR is baked, with the batch's flags, into the same
+relative path under OUTDIR, each in its own worker process: a local process pool
+(spawned, one file per process) or the workers of a Dask cluster. A file that fails
+fails alone; ``OUTDIR/mpcm-batch.json`` lists every file. Outputs are written whole
+or not at all (the single-file bake's temp file + ``os.replace``, or the same here for
+what a cluster worker sends back).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+import zipfile
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+from .cli import EXIT_OK, CliError, ProgressBar
+
+EXIT_FAILED = 1
+SUFFIXES = (".bvh", ".blend")
+BATCH_JSON = "mpcm-batch.json"
+ROOT = Path(__file__).resolve().parent
+CLUSTER_RETRIES = 2  # a task that raises on a worker is run again (a dead worker's tasks always are)
+
+
+def find_inputs(folder: Path) -> list[Path]:
+    """Every ``.bvh`` and ``.blend`` under ``folder``, recursively, relative to it, sorted;
+    hidden files (editors' and our own temporaries) left out."""
+    return sorted(path.relative_to(folder) for path in folder.rglob("*")
+                  if path.suffix.lower() in SUFFIXES and path.is_file()
+                  and not any(part.startswith(".") for part in path.relative_to(folder).parts))
+
+
+def check_folders(source: Path, target: Path) -> None:
+    """OUTDIR can hold the outputs: not a file, not DIR nor inside it (a second batch would
+    bake the first one's outputs)."""
+    if target.exists() and not target.is_dir():
+        raise CliError(f"output is not a folder: {target}")
+    src, out = source.resolve(), target.resolve()
+    if out == src or src in out.parents:
+        raise CliError(f"the output folder must be outside the input folder: {target}")
+
+
+def make_output_folder(target: Path) -> None:
+    """Create OUTDIR (and its parents) once every check passed; it must be writable."""
+    out = target.resolve()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"cannot create the output folder {target}: {exc.strerror or exc}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise CliError(f"output folder is not writable: {target}")
+
+
+def _up_to_date(source: Path, target: Path) -> bool:
+    """``--resume``: the output exists and is newer than its input."""
+    return target.is_file() and target.stat().st_mtime > source.stat().st_mtime
+
+
+def _previous_entries(path: Path) -> dict[str, dict]:
+    """The entries of an earlier mpcm-batch.json by input (a skipped file keeps its figures)."""
+    try:
+        return {entry["input"]: entry for entry in json.loads(path.read_text(encoding="utf-8"))["files"]}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+
+
+def _write_whole(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` whole or not at all (beside it, then moved in)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    finally:
+        if os.path.lexists(tmp):
+            os.remove(tmp)
+
+
+def _needs_bpy(args, kind: str) -> bool:
+    """A ``.blend`` opens in Blender; obstacle meshes are read by Blender's importers."""
+    return kind == ".blend" or bool(args.obstacle)
+
+
+def run_batch(args, argv: list[str]) -> int:
+    """Bake the folder ``args.input`` into ``args.output``; 0 when every file baked, 1 when any failed."""
+    source, target = Path(args.input), Path(args.output)
+    if args.report:
+        raise CliError(f"--report is for single-file bakes; a folder bake writes OUTDIR/{BATCH_JSON}")
+    check_folders(source, target)
+    found = find_inputs(source)
+    if not found:
+        raise CliError(f"no .bvh or .blend files under {source}")
+    if args.cluster:
+        _check_cluster_inputs(args, found)
+    make_output_folder(target)
+    t0 = time.perf_counter()
+    previous = _previous_entries(target / BATCH_JSON) if args.resume else {}
+    entries, tasks = [], []
+    for relative in found:
+        inp, out = source / relative, target / relative
+        entry = {"input": str(inp), "output": str(out)}
+        entries.append(entry)
+        if args.resume and _up_to_date(inp, out):
+            old = previous.get(str(inp), {})
+            entry.update({k: v for k, v in old.items() if k not in ("input", "output", "status", "error")},
+                         status="skipped", error="", seconds=0.0)
+            continue
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tasks.append((entry, {"argv": argv, "input": str(inp.resolve()), "output": str(out.resolve()),
+                              "needs_bpy": _needs_bpy(args, relative.suffix.lower())}))
+    with ProgressBar(f"{len(tasks)} files", enabled=not args.quiet and sys.stderr.isatty()) as bar:
+        bar.update(0.0)
+        run = _run_on_cluster if args.cluster else _run_locally
+        for done, (entry, result) in enumerate(run(args, tasks), start=1):
+            entry.update(result)
+            bar.update(done / max(len(tasks), 1))
+    report = {"input": str(source), "output": str(target), "seconds": time.perf_counter() - t0,
+              "counts": {status: sum(e["status"] == status for e in entries) for status in ("ok", "error", "skipped")},
+              "files": entries}
+    _write_whole(target / BATCH_JSON, json.dumps(report, indent=2).encode("utf-8"))
+    return _summarise(report, target)
+
+
+def _summarise(report: dict, target: Path) -> int:
+    """Each failure on stderr (one line), the counts on stdout; the exit status."""
+    for entry in report["files"]:
+        if entry["status"] == "error":
+            print(f"mpcm: error: {entry['input']}: {entry['error']}", file=sys.stderr)
+    counts = report["counts"]
+    print(f"mpcm: baked {counts['ok']} of {len(report['files'])} files into {target} "
+          f"({counts['error']} failed, {counts['skipped']} skipped) in {report['seconds']:.1f} s; "
+          f"see {target / BATCH_JSON}")
+    return EXIT_FAILED if counts["error"] else EXIT_OK
+
+
+def _worker_module():
+    """``mpcm_worker``, imported by its top-level name (so workers can unpickle its functions)."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    import mpcm_worker
+
+    return mpcm_worker
+
+
+def _run_locally(args, tasks: list[tuple[dict, dict]]):
+    """Bake ``tasks`` in a spawned process pool, one file per process; yields (entry, result)
+    as files finish. A process that dies takes only its own file with it."""
+    if not tasks:
+        return
+    worker = _worker_module()
+    jobs = min(args.jobs or os.cpu_count() or 1, len(tasks))
+    # spawn: no inherited Blender or thread state; one task per child: a .blend needs a
+    # fresh bpy, and a file's crash cannot spoil the next one's process.
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), max_tasks_per_child=1) as pool:
+        futures = {pool.submit(worker.bake, task): entry for entry, task in tasks}
+        for future in as_completed(futures):
+            try:
+                result = future.result()
+            except Exception as exc:  # noqa: BLE001 - the worker process died (BrokenProcessPool)
+                result = {"status": "error", "error": f"the worker process died: {type(exc).__name__}", "seconds": 0.0}
+            yield futures[future], result
+
+
+def _check_cluster_inputs(args, found: list[Path]) -> None:
+    """What a cluster bakes: ``.bvh`` files with the engine alone (workers need no Blender)."""
+    blends = [p for p in found if p.suffix.lower() == ".blend"]
+    if blends:
+        raise CliError(f"--cluster bakes .bvh files only ({len(blends)} .blend under {args.input}, e.g. "
+                       f"{blends[0]}): a .blend needs Blender on the workers; bake them without --cluster")
+    if args.obstacle:
+        raise CliError("--cluster bakes without --obstacle (obstacle meshes are read by Blender's importers)")
+
+
+def engine_zip(folder: Path) -> Path:
+    """A zip of what a cluster worker runs: ``mpcm_worker.py`` on top and the package's
+    engine and CLI (no ``__init__``: it would import bpy) in ``mpcm/``."""
+    path = folder / "mpcm_engine.zip"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.write(ROOT / "mpcm_worker.py", "mpcm_worker.py")
+        for name in ("cli.py", "batch_task.py"):
+            archive.write(ROOT / name, f"mpcm/{name}")
+        for file in sorted((ROOT / "mpcm_addon").rglob("*.py")):
+            archive.write(file, f"mpcm/{file.relative_to(ROOT).as_posix()}")
+    return path
+
+
+def _run_on_cluster(args, tasks: list[tuple[dict, dict]]):
+    """Bake ``tasks`` on the Dask cluster at ``args.cluster``: each file's bytes go to a
+    worker with the engine (uploaded), its output's bytes come back and are written here.
+    A worker that dies loses nothing: the scheduler runs its tasks on another worker."""
+    try:
+        from distributed import Client, as_completed as finished
+    except ImportError:
+        raise CliError("--cluster needs Dask's 'distributed' (pip install -r requirements-dev.txt)") from None
+    try:
+        client = Client(args.cluster, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise CliError(f"cannot reach the Dask scheduler at {args.cluster}: {' '.join(str(exc).split())}") from None
+    try:
+        if not tasks:
+            return
+        worker = _worker_module()
+        with tempfile.TemporaryDirectory(prefix="mpcm-ship-") as scratch:
+            client.upload_file(str(engine_zip(Path(scratch))))
+        futures = {}
+        for entry, task in tasks:
+            data = Path(task["input"]).read_bytes()
+            future = client.submit(worker.bake_shipped, task, data, pure=False, retries=CLUSTER_RETRIES)
+            futures[future] = entry
+        for future in finished(futures):
+            try:
+                result, output = future.result()
+                if output is not None:
+                    _write_whole(Path(futures[future]["output"]), output)
+            except Exception as exc:  # noqa: BLE001 - lost for good (KilledWorker) or unwritable
+                result = {"status": "error", "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}",
+                          "seconds": 0.0}
+            yield futures[future], result
+    finally:
+        client.close()

@@ -1,0 +1,62 @@
+"""Entry of one file's bake in a worker process (a local process pool or a Dask worker).
+
+A top-level module, not a module of the package ``mpcm``: a worker unpickles its task
+function by module name before anything else runs, and the package's own
+``__init__`` imports ``bpy``, which a ``.bvh`` bake does not need. So this module
+finds the package itself: :func:`load_engine` makes ``mpcm`` importable without running
+its ``__init__`` (the engine, numpy and SciPy only), and a ``.blend`` (or an obstacle
+mesh, read through Blender's importers) loads the whole extension with ``bpy``.
+It sits at the repository root (beside ``mpcm_cli.py``), or at the top of the zip that
+a cluster batch uploads, with the package's files in its folder ``mpcm/``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+import types
+
+PACKAGE = "mpcm"
+
+
+def _package_root() -> str:
+    """The folder of the package's files: this module's own folder in a checkout, its
+    ``mpcm/`` sub-folder in the uploaded zip (a zip path, hence the string test)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    return here if os.path.isdir(os.path.join(here, "mpcm_addon")) else os.path.join(here, PACKAGE)
+
+
+def load_engine() -> types.ModuleType:
+    """The package ``mpcm`` with the engine and the CLI's argument handling importable,
+    without running its ``__init__`` (so without ``bpy``); the loaded one if any."""
+    if PACKAGE not in sys.modules:
+        package = types.ModuleType(PACKAGE, "MPCM Bake (engine only, no bpy)")
+        package.__path__ = [_package_root()]
+        sys.modules[PACKAGE] = package
+    return sys.modules[PACKAGE]
+
+
+def _load_for(task: dict) -> None:
+    """Load what the task needs: the engine alone for a plain ``.bvh``, the extension with
+    ``bpy`` for a ``.blend`` or obstacle meshes (each file has its own process, so the
+    engine-only package is never in the way)."""
+    if task["needs_bpy"]:
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # mpcm_cli.py is beside this file
+        import mpcm_cli
+
+        mpcm_cli.load_package()
+    else:
+        load_engine()
+
+
+def bake(task: dict) -> dict:
+    """Bake one file of a folder bake (``mpcm.batch.bake_task``); its batch entry."""
+    _load_for(task)
+    return importlib.import_module(f"{PACKAGE}.batch_task").bake_task(task)
+
+
+def bake_shipped(task: dict, data: bytes) -> tuple[dict, bytes | None]:
+    """Bake one file on a cluster worker from its bytes; (its batch entry, the output's bytes)."""
+    _load_for(task)
+    return importlib.import_module(f"{PACKAGE}.batch_task").bake_bytes(task, data)

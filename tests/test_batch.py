@@ -1,0 +1,286 @@
+"""Folder bakes (``mpcm bake DIR -o OUTDIR``): every file baked as its single-file bake,
+one failure alone, --resume, usage errors, and the same batch on a real Dask cluster on
+127.0.0.1 (scheduler and workers as separate processes), with a worker killed mid-batch."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import CLI_ENTRY, ROOT, mocap_path, run_cli
+
+# Small real clips in sub-folders (relative path in DIR -> shared mocap clip).
+CLIPS = {
+    "bandai/run.bvh": "bandai-namco/dataset-2_run_normal_001.bvh",
+    "bandai/walk.bvh": "bandai-namco/dataset-1_walk_normal_001.bvh",
+    "hands/clenching.bvh": "leap-hand/clenching.bvh",
+    "12_01_walk.bvh": "cmu/12_01_walk.bvh",
+}
+BROKEN = "hands/broken/bad.bvh"
+METRICS = ("discontinuity", "delay_frames", "position_error", "jerk_ratio")
+
+
+def make_folder(folder: Path, clips: dict[str, str] = CLIPS, broken: bool = True) -> Path:
+    """A capture folder of real clips copied from the shared mocap (and one broken .bvh)."""
+    for relative, clip in clips.items():
+        (folder / relative).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(mocap_path(clip), folder / relative)
+    if broken:
+        (folder / BROKEN).parent.mkdir(parents=True, exist_ok=True)
+        # A real clip cut off in its hierarchy: a file a user could really have.
+        text = mocap_path(CLIPS["hands/clenching.bvh"]).read_text()
+        (folder / BROKEN).write_text(text[: text.index("MOTION") // 2])
+    return folder
+
+
+def files_under(folder: Path) -> set[str]:
+    return {p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    """One local folder bake of CLIPS + BROKEN with --jobs 2: (DIR, OUTDIR, the run)."""
+    root = tmp_path_factory.mktemp("batch")
+    source = make_folder(root / "captures")
+    out = root / "baked"
+    run = run_cli("bake", source, "-o", out, "--jobs", "2")
+    return source, out, run
+
+
+@pytest.fixture(scope="module")
+def singles(batch, tmp_path_factory):
+    """The single-file bake (``mpcm bake FILE -o OUT``) of each clip: relative path -> bytes."""
+    source, _, _ = batch
+    folder = tmp_path_factory.mktemp("singles")
+    out = {}
+    for index, relative in enumerate(CLIPS):
+        target = folder / f"{index}.bvh"
+        run = run_cli("bake", source / relative, "-o", target, "--quiet")
+        assert run.returncode == 0, run.stderr
+        out[relative] = target.read_bytes()
+    return out
+
+
+def entries(out: Path) -> dict[str, dict]:
+    report = json.loads((out / "mpcm-batch.json").read_text())
+    return {Path(e["input"]).as_posix(): e for e in report["files"]}
+
+
+def test_folder_bake_writes_each_file_and_the_batch_json(batch):
+    source, out, run = batch
+    assert run.returncode == 1, run.stderr  # one file failed
+    assert files_under(out) == set(CLIPS) | {"mpcm-batch.json"}  # no output for the broken file, no temp file
+    found = entries(out)
+    assert set(found) == {(source / r).as_posix() for r in [*CLIPS, BROKEN]}
+    for relative in CLIPS:
+        entry = found[(source / relative).as_posix()]
+        assert entry["status"] == "ok" and entry["error"] == ""
+        assert Path(entry["output"]) == out / relative
+        assert entry["seconds"] > 0.0
+        for kind in ("result", "baseline", "reference"):
+            assert set(entry["metrics"][kind]) == set(METRICS)
+            assert all(isinstance(v, float) for v in entry["metrics"][kind].values())
+        assert isinstance(entry["cuts"], list)
+    kinds = {r: found[(source / r).as_posix()]["skeleton_kind"] for r in CLIPS}
+    assert kinds["hands/clenching.bvh"] == "hand" and kinds["bandai/run.bvh"] == "human"
+    # Smoothing makes the result's discontinuity smaller than the capture's own.
+    walk = found[(source / "bandai/walk.bvh").as_posix()]["metrics"]
+    assert walk["result"]["discontinuity"] < walk["reference"]["discontinuity"]
+
+
+def test_a_broken_file_fails_alone_with_one_line(batch):
+    source, out, run = batch
+    entry = entries(out)[(source / BROKEN).as_posix()]
+    assert entry["status"] == "error"
+    assert entry["error"] and "\n" not in entry["error"]
+    errors = [line for line in run.stderr.splitlines() if line.startswith("mpcm: error:")]
+    assert errors == [f"mpcm: error: {source / BROKEN}: {entry['error']}"]
+    assert "Traceback" not in run.stderr
+    assert "4 of 5 files" in run.stdout
+
+
+def test_folder_outputs_are_the_single_file_bakes_byte_for_byte(batch, singles):
+    _, out, _ = batch
+    for relative, data in singles.items():
+        assert (out / relative).read_bytes() == data, relative
+
+
+def test_resume_skips_up_to_date_outputs_and_rebakes_a_touched_input(tmp_path):
+    clips = {k: CLIPS[k] for k in ("hands/clenching.bvh", "12_01_walk.bvh")}
+    source, out = make_folder(tmp_path / "in", clips, broken=False), tmp_path / "out"
+    assert run_cli("bake", source, "-o", out, "--jobs", "1").returncode == 0
+    first = entries(out)
+    stamps = {r: (out / r).stat().st_mtime_ns for r in clips}
+    later = time.time() + 5.0  # the touched input is newer than its output
+    os.utime(source / "12_01_walk.bvh", (later, later))
+    run = run_cli("bake", source, "-o", out, "--resume")
+    assert run.returncode == 0, run.stderr
+    found = entries(out)
+    hand, walk = (found[(source / r).as_posix()] for r in clips)
+    assert hand["status"] == "skipped" and walk["status"] == "ok"
+    assert (out / "hands/clenching.bvh").stat().st_mtime_ns == stamps["hands/clenching.bvh"]
+    assert (out / "12_01_walk.bvh").stat().st_mtime_ns != stamps["12_01_walk.bvh"]
+    # A skipped file keeps the figures of the bake that made its output.
+    assert hand["metrics"] == first[(source / "hands/clenching.bvh").as_posix()]["metrics"]
+
+
+def usage_cases(tmp: Path) -> dict[str, tuple[list, str]]:
+    source = make_folder(tmp / "in", {"a.bvh": CLIPS["hands/clenching.bvh"]}, broken=False)
+    (tmp / "file.txt").write_text("not a folder")
+    (tmp / "empty").mkdir()
+    return {
+        "missing": (["bake", tmp / "nowhere", "-o", tmp / "o1"], "input not found"),
+        "same": (["bake", source, "-o", source], "outside the input folder"),
+        "inside": (["bake", source, "-o", source / "baked"], "outside the input folder"),
+        "file": (["bake", source, "-o", tmp / "file.txt"], "output is not a folder"),
+        "jobs": (["bake", source, "-o", tmp / "o2", "--jobs", "0"], "must be at least 1"),
+        "file input": (["bake", source / "a.bvh", "-o", tmp / "o.bvh", "--resume"], "for folder bakes"),
+        "report": (["bake", source, "-o", tmp / "o3", "--report", tmp / "r.json"], "--report"),
+        "empty": (["bake", tmp / "empty", "-o", tmp / "o4"], "no .bvh or .blend files"),
+    }
+
+
+@pytest.mark.parametrize("case", ["missing", "same", "inside", "file", "jobs", "file input", "report", "empty"])
+def test_usage_errors_exit_2_with_one_line(tmp_path, case):
+    argv, words = usage_cases(tmp_path)[case]
+    before = files_under(tmp_path)
+    run = run_cli(*argv)
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("mpcm: error:") and words in lines[0], run.stderr
+    assert files_under(tmp_path) == before  # nothing written (not even inside the input folder)
+    assert not any(p.name.startswith("o") and p.is_dir() for p in tmp_path.iterdir())  # no output folder made
+
+
+def test_cluster_refuses_blend_files_with_one_line(tmp_path):
+    source = make_folder(tmp_path / "in", {"a.bvh": CLIPS["hands/clenching.bvh"]}, broken=False)
+    (source / "scene.blend").write_bytes(b"BLENDER")  # refused before anything is read or sent
+    run = run_cli("bake", source, "-o", tmp_path / "out", "--cluster", "tcp://127.0.0.1:9")
+    assert run.returncode == 2
+    assert run.stderr.strip().startswith("mpcm: error: --cluster bakes .bvh files only")
+    assert len(run.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_bvh_worker_imports_the_engine_without_bpy(tmp_path):
+    source = make_folder(tmp_path / "in", {"a.bvh": CLIPS["hands/clenching.bvh"]}, broken=False)
+    code = (
+        "import json, sys; sys.path.insert(0, sys.argv[1]); import mpcm_worker; "
+        "e = mpcm_worker.bake({'argv': ['bake', sys.argv[2], '-o', sys.argv[3]], 'input': sys.argv[2] + '/a.bvh', "
+        "'output': sys.argv[3] + '/a.bvh', 'needs_bpy': False}); "
+        "print(json.dumps([e['status'], 'bpy' in sys.modules, 'distributed' in sys.modules]))"
+    )
+    (tmp_path / "out").mkdir()
+    run = subprocess.run([sys.executable, "-c", code, str(ROOT), str(source), str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout.strip().splitlines()[-1]) == ["ok", False, False]
+    assert (tmp_path / "out" / "a.bvh").stat().st_size > 0
+
+
+# --- a real Dask cluster on 127.0.0.1 ------------------------------------------------------
+
+DASK = Path(sys.executable).with_name("dask")
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def stop(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=20)
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    """A scheduler and two single-thread workers (no nanny: a killed worker stays dead), each
+    a separate ``dask`` process from the project's environment, on 127.0.0.1; stopped after.
+    Yields (address, {worker name: its process}, a Client of the test's own)."""
+    from distributed import Client
+
+    address = f"tcp://127.0.0.1:{free_port()}"
+    logs = tmp_path / "dask-logs"
+    logs.mkdir()
+    processes: list[subprocess.Popen] = []
+    client = None
+
+    def start(name: str, *argv) -> subprocess.Popen:
+        log = open(logs / f"{name}.log", "w")
+        process = subprocess.Popen([str(DASK), *map(str, argv)], stdout=log, stderr=subprocess.STDOUT,
+                                   cwd=tmp_path)
+        log.close()
+        processes.append(process)
+        return process
+
+    try:
+        start("scheduler", "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
+              "--no-dashboard")
+        workers = {name: start(name, "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
+                               "--no-dashboard", "--name", name, "--local-directory", tmp_path / name)
+                   for name in ("w0", "w1")}
+        client = Client(address, timeout="60s")
+        client.wait_for_workers(2, timeout=120)
+        yield address, workers, client
+    finally:
+        if client is not None:
+            client.close()
+        for process in reversed(processes):
+            stop(process)
+
+
+def test_cluster_bake_gives_the_single_file_bakes(tmp_path, cluster, singles):
+    address, _, _ = cluster
+    source, out = make_folder(tmp_path / "in"), tmp_path / "out"
+    run = run_cli("bake", source, "-o", out, "--cluster", address)
+    assert run.returncode == 1, run.stderr  # the broken file, alone
+    found = entries(out)
+    assert [e["status"] for e in found.values()].count("ok") == len(CLIPS)
+    assert found[(source / BROKEN).as_posix()]["status"] == "error"
+    assert files_under(out) == set(CLIPS) | {"mpcm-batch.json"}
+    for relative, data in singles.items():
+        assert (out / relative).read_bytes() == data, relative
+
+
+def test_a_worker_killed_mid_batch_loses_nothing(tmp_path, cluster, singles):
+    address, workers, client = cluster
+    source, out = make_folder(tmp_path / "in", broken=False), tmp_path / "out"
+    batch = subprocess.Popen([sys.executable, str(CLI_ENTRY), "bake", str(source), "-o", str(out),
+                              "--cluster", address], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    killed = None
+    try:
+        deadline = time.monotonic() + 120
+        while killed is None and time.monotonic() < deadline and batch.poll() is None:
+            names = {addr: info["name"] for addr, info in client.scheduler_info()["workers"].items()}
+            busy = [names[addr] for addr, keys in client.processing().items() if keys and addr in names]
+            if busy:
+                killed = busy[0]
+                workers[killed].send_signal(signal.SIGKILL)  # dies mid-task, without a word
+            else:
+                time.sleep(0.05)
+        stdout, stderr = batch.communicate(timeout=600)
+    finally:
+        stop(batch)
+    assert killed is not None, "no worker was seen baking"
+    assert workers[killed].wait(timeout=20) == -signal.SIGKILL
+    assert batch.returncode == 0, stderr
+    assert {e["status"] for e in entries(out).values()} == {"ok"}
+    assert files_under(out) == set(CLIPS) | {"mpcm-batch.json"}  # whole files, no temp left
+    for relative, data in singles.items():
+        assert (out / relative).read_bytes() == data, relative
