@@ -115,7 +115,7 @@ def run_batch(args, argv: list[str]) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         tasks.append((entry, {"argv": argv, "input": str(inp.resolve()), "output": str(out.resolve()),
                               "needs_bpy": _needs_bpy(args, relative.suffix.lower())}))
-    with ProgressBar(f"{len(tasks)} files", enabled=not args.quiet and sys.stderr.isatty()) as bar:
+    with ProgressBar(f"{len(tasks)} file{'' if len(tasks) == 1 else 's'}", enabled=not args.quiet and sys.stderr.isatty()) as bar:
         bar.update(0.0)
         run = _run_on_cluster if args.cluster else _run_locally
         for done, (entry, result) in enumerate(run(args, tasks), start=1):
@@ -149,6 +149,18 @@ def _worker_module():
     return mpcm_worker
 
 
+def _worker_sys_path() -> list[str]:
+    """``sys.path`` for the workers, without the script folders that importing ``bpy`` put
+    in it here: a fresh interpreter with them finds Blender's Python-side ``bpy`` package
+    there before the real ``bpy`` module, and fails to import it."""
+    bpy = sys.modules.get("bpy")
+    if bpy is None or not hasattr(bpy, "utils"):
+        return list(sys.path)
+    roots = [os.path.join(root, "") for root in (bpy.utils.resource_path(kind) for kind in ("USER", "LOCAL", "SYSTEM"))
+             if root]
+    return [entry for entry in sys.path if not os.path.join(entry, "").startswith(tuple(roots))]
+
+
 def _run_locally(args, tasks: list[tuple[dict, dict]]):
     """Bake ``tasks`` in a spawned process pool, one file per process; yields (entry, result)
     as files finish. A process that dies takes only its own file with it."""
@@ -158,13 +170,15 @@ def _run_locally(args, tasks: list[tuple[dict, dict]]):
     jobs = min(args.jobs or os.cpu_count() or 1, len(tasks))
     # spawn: no inherited Blender or thread state; one task per child: a .blend needs a
     # fresh bpy, and a file's crash cannot spoil the next one's process.
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), max_tasks_per_child=1) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), max_tasks_per_child=1,
+                             initializer=worker.use_path, initargs=(_worker_sys_path(),)) as pool:
         futures = {pool.submit(worker.bake, task): entry for entry, task in tasks}
         for future in as_completed(futures):
             try:
                 result = future.result()
             except Exception as exc:  # noqa: BLE001 - the worker process died (BrokenProcessPool)
-                result = {"status": "error", "error": f"the worker process died: {type(exc).__name__}", "seconds": 0.0}
+                result = {"status": "error", "error": f"the worker process failed: {type(exc).__name__}: "
+                                                      f"{' '.join(str(exc).split())}", "seconds": 0.0}
             yield futures[future], result
 
 

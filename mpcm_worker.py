@@ -20,6 +20,12 @@ import types
 PACKAGE = "mpcm"
 
 
+def use_path(path: list[str]) -> None:
+    """A local worker's start: the parent's ``sys.path`` as it was before ``bpy`` (see
+    ``batch._worker_sys_path``)."""
+    sys.path[:] = path
+
+
 def _package_root() -> str:
     """The folder of the package's files: this module's own folder in a checkout, its
     ``mpcm/`` sub-folder in the uploaded zip (a zip path, hence the string test)."""

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import CLI_ENTRY, ROOT, mocap_path, run_cli
+from conftest import CLI_ENTRY, ROOT, mocap_path, run_cli, save_mocap_blend
 
 # Small real clips in sub-folders (relative path in DIR -> shared mocap clip).
 CLIPS = {
@@ -131,6 +131,52 @@ def test_resume_skips_up_to_date_outputs_and_rebakes_a_touched_input(tmp_path):
     assert (out / "12_01_walk.bvh").stat().st_mtime_ns != stamps["12_01_walk.bvh"]
     # A skipped file keeps the figures of the bake that made its output.
     assert hand["metrics"] == first[(source / "hands/clenching.bvh").as_posix()]["metrics"]
+
+
+def test_a_blend_in_the_folder_bakes_as_its_single_file_bake(tmp_path):
+    import bpy
+
+    source, out = make_folder(tmp_path / "in", {"a.bvh": CLIPS["hands/clenching.bvh"]}, broken=False), tmp_path / "out"
+    (source / "scenes").mkdir()
+    save_mocap_blend(source / "scenes" / "hand.blend", CLIPS["hands/clenching.bvh"], "Hand")
+    run = run_cli("bake", source, "-o", out)
+    assert run.returncode == 0, run.stderr
+    entry = entries(out)[(source / "scenes/hand.blend").as_posix()]
+    assert entry["status"] == "ok" and entry["skeleton_kind"] == "hand"
+    single = run_cli("bake", source / "scenes" / "hand.blend", "-o", tmp_path / "single.blend",
+                     "--report", tmp_path / "single.json", "--quiet")
+    assert single.returncode == 0, single.stderr
+    figures = json.loads((tmp_path / "single.json").read_text())["bakes"][0]["metrics"]["result"]
+    assert entry["metrics"]["result"] == {name: figures[name] for name in METRICS}
+    bpy.ops.wm.open_mainfile(filepath=str(out / "scenes" / "hand.blend"), load_ui=False)
+    assert bpy.data.objects["Hand"].animation_data.action.name.endswith(".mpcm")
+
+
+def test_a_progress_bar_over_the_files_on_a_terminal_only(tmp_path):
+    import pty
+
+    clips = {k: CLIPS[k] for k in ("hands/clenching.bvh", "12_01_walk.bvh")}
+    source = make_folder(tmp_path / "in", clips, broken=False)
+    master, terminal = pty.openpty()
+    try:
+        run = subprocess.run([sys.executable, str(CLI_ENTRY), "bake", str(source), "-o", str(tmp_path / "out")],
+                             stdout=subprocess.PIPE, stderr=terminal, text=True, timeout=600)
+    finally:
+        os.close(terminal)
+    shown = b""
+    while True:  # what the terminal got, up to the end of the closed pty
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:
+            break
+        if not chunk:
+            break
+        shown += chunk
+    os.close(master)
+    assert run.returncode == 0
+    assert b"mpcm: baking 2 files [" in shown and b"100%" in shown
+    piped = run_cli("bake", source, "-o", tmp_path / "out2")  # stderr a pipe: no bar
+    assert piped.returncode == 0 and "baking" not in piped.stderr
 
 
 def usage_cases(tmp: Path) -> dict[str, tuple[list, str]]:
