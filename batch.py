@@ -99,6 +99,17 @@ def run_batch(args, argv: list[str]) -> int:
         raise CliError(f"no .bvh or .blend files under {source}")
     if args.cluster:
         _check_cluster_inputs(args, found)
+    # Connected before any folder is made: an unreachable scheduler leaves nothing behind.
+    client = _connect(args.cluster) if args.cluster else None
+    try:
+        return _bake_all(args, argv, source, target, found, client)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _bake_all(args, argv: list[str], source: Path, target: Path, found: list[Path], client) -> int:
+    """Make OUTDIR, skip what --resume finds up to date, bake the rest, write mpcm-batch.json."""
     make_output_folder(target)
     t0 = time.perf_counter()
     previous = _previous_entries(target / BATCH_JSON) if args.resume else {}
@@ -117,8 +128,8 @@ def run_batch(args, argv: list[str]) -> int:
                               "needs_bpy": _needs_bpy(args, relative.suffix.lower())}))
     with ProgressBar(f"{len(tasks)} file{'' if len(tasks) == 1 else 's'}", enabled=not args.quiet and sys.stderr.isatty()) as bar:
         bar.update(0.0)
-        run = _run_on_cluster if args.cluster else _run_locally
-        for done, (entry, result) in enumerate(run(args, tasks), start=1):
+        results = _run_on_cluster(client, tasks) if client is not None else _run_locally(args, tasks)
+        for done, (entry, result) in enumerate(results, start=1):
             entry.update(result)
             bar.update(done / max(len(tasks), 1))
     report = {"input": str(source), "output": str(target), "seconds": time.perf_counter() - t0,
@@ -205,37 +216,39 @@ def engine_zip(folder: Path) -> Path:
     return path
 
 
-def _run_on_cluster(args, tasks: list[tuple[dict, dict]]):
-    """Bake ``tasks`` on the Dask cluster at ``args.cluster``: each file's bytes go to a
-    worker with the engine (uploaded), its output's bytes come back and are written here.
-    A worker that dies loses nothing: the scheduler runs its tasks on another worker."""
+def _connect(address: str):
+    """A Dask client of the scheduler at ``address``; one line if it cannot be had."""
     try:
-        from distributed import Client, as_completed as finished
+        from distributed import Client
     except ImportError:
         raise CliError("--cluster needs Dask's 'distributed' (pip install -r requirements-dev.txt)") from None
     try:
-        client = Client(args.cluster, timeout="20s")
+        return Client(address, timeout="10s")
     except (OSError, TimeoutError, ValueError) as exc:
-        raise CliError(f"cannot reach the Dask scheduler at {args.cluster}: {' '.join(str(exc).split())}") from None
-    try:
-        if not tasks:
-            return
-        worker = _worker_module()
-        with tempfile.TemporaryDirectory(prefix="mpcm-ship-") as scratch:
-            client.upload_file(str(engine_zip(Path(scratch))))
-        futures = {}
-        for entry, task in tasks:
-            data = Path(task["input"]).read_bytes()
-            future = client.submit(worker.bake_shipped, task, data, pure=False, retries=CLUSTER_RETRIES)
-            futures[future] = entry
-        for future in finished(futures):
-            try:
-                result, output = future.result()
-                if output is not None:
-                    _write_whole(Path(futures[future]["output"]), output)
-            except Exception as exc:  # noqa: BLE001 - lost for good (KilledWorker) or unwritable
-                result = {"status": "error", "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}",
-                          "seconds": 0.0}
-            yield futures[future], result
-    finally:
-        client.close()
+        raise CliError(f"cannot reach the Dask scheduler at {address}: {' '.join(str(exc).split())}") from None
+
+
+def _run_on_cluster(client, tasks: list[tuple[dict, dict]]):
+    """Bake ``tasks`` on the Dask cluster of ``client``: each file's bytes go to a worker
+    with the engine (uploaded), its output's bytes come back and are written here.
+    A worker that dies loses nothing: the scheduler runs its tasks on another worker."""
+    from distributed import as_completed as finished
+
+    if not tasks:
+        return
+    worker = _worker_module()
+    with tempfile.TemporaryDirectory(prefix="mpcm-ship-") as scratch:
+        client.upload_file(str(engine_zip(Path(scratch))))
+    futures = {}
+    for entry, task in tasks:
+        data = Path(task["input"]).read_bytes()
+        futures[client.submit(worker.bake_shipped, task, data, pure=False, retries=CLUSTER_RETRIES)] = entry
+    for future in finished(futures):
+        try:
+            result, output = future.result()
+            if output is not None:
+                _write_whole(Path(futures[future]["output"]), output)
+        except Exception as exc:  # noqa: BLE001 - lost for good (KilledWorker) or unwritable
+            result = {"status": "error", "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}",
+                      "seconds": 0.0}
+        yield futures[future], result

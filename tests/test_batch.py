@@ -192,10 +192,13 @@ def usage_cases(tmp: Path) -> dict[str, tuple[list, str]]:
         "file input": (["bake", source / "a.bvh", "-o", tmp / "o.bvh", "--resume"], "for folder bakes"),
         "report": (["bake", source, "-o", tmp / "o3", "--report", tmp / "r.json"], "--report"),
         "empty": (["bake", tmp / "empty", "-o", tmp / "o4"], "no .bvh or .blend files"),
+        "no scheduler": (["bake", source, "-o", tmp / "o5", "--cluster", f"tcp://127.0.0.1:{free_port()}"],
+                         "cannot reach the Dask scheduler"),
     }
 
 
-@pytest.mark.parametrize("case", ["missing", "same", "inside", "file", "jobs", "file input", "report", "empty"])
+@pytest.mark.parametrize("case", ["missing", "same", "inside", "file", "jobs", "file input", "report", "empty",
+                                  "no scheduler"])
 def test_usage_errors_exit_2_with_one_line(tmp_path, case):
     argv, words = usage_cases(tmp_path)[case]
     before = files_under(tmp_path)
