@@ -126,7 +126,8 @@ def _bake_all(args, argv: list[str], source: Path, target: Path, found: list[Pat
         out.parent.mkdir(parents=True, exist_ok=True)
         tasks.append((entry, {"argv": argv, "input": str(inp.resolve()), "output": str(out.resolve()),
                               "needs_bpy": _needs_bpy(args, relative.suffix.lower())}))
-    with ProgressBar(f"{len(tasks)} file{'' if len(tasks) == 1 else 's'}", enabled=not args.quiet and sys.stderr.isatty()) as bar:
+    label = f"{len(tasks)} file{'' if len(tasks) == 1 else 's'}"
+    with ProgressBar(label, enabled=not args.quiet and sys.stderr.isatty()) as bar:
         bar.update(0.0)
         results = _run_on_cluster(client, tasks) if client is not None else _run_locally(args, tasks)
         for done, (entry, result) in enumerate(results, start=1):

@@ -57,7 +57,7 @@ def _load_for(task: dict) -> None:
 
 
 def bake(task: dict) -> dict:
-    """Bake one file of a folder bake (``mpcm.batch.bake_task``); its batch entry."""
+    """Bake one file of a folder bake (``mpcm.batch_task.bake_task``); its batch entry."""
     _load_for(task)
     return importlib.import_module(f"{PACKAGE}.batch_task").bake_task(task)
 
