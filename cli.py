@@ -281,6 +281,10 @@ def build_parser() -> argparse.ArgumentParser:
                             "(positive: counter-clockwise seen from above)")
     graph.add_argument("--seed", type=_seed, default=None, metavar="N",
                        help="with --extend: seed of the graph walk (default 0)")
+    graph.add_argument("--graph-clip", action="append", default=[], metavar="FILE",
+                       help="with --extend, .bvh input: add FILE's frames to the motion graph (a clip "
+                            "of the same skeleton: the same joint names; the input's offsets are used; "
+                            "repeatable). Each transition in the report names its from_clip and to_clip")
     graph.add_argument("--graph-threshold", type=_positive_float, default=None, metavar="T",
                        help="with --extend: largest transition distance, in body sizes (default "
                             f"{DEFAULT_THRESHOLD}); higher finds more transitions")
@@ -366,7 +370,8 @@ SHOWN_TRANSITIONS = 12  # transitions listed on stdout; the JSON report has them
 
 def _check_graph_flags(args) -> None:
     given = [flag for flag, value in (("--turn", args.turn), ("--seed", args.seed),
-                                      ("--graph-threshold", args.graph_threshold)) if value is not None]
+                                      ("--graph-threshold", args.graph_threshold),
+                                      ("--graph-clip", args.graph_clip or None)) if value is not None]
     if given and not args.extend:
         raise CliError(f"{', '.join(given)} need{'s' if len(given) == 1 else ''} --extend FRAMES")
 
@@ -384,8 +389,10 @@ def _graph_lines(info: dict | None, metrics: dict) -> list[str]:
         f"{info['capture']['discontinuity']:.4g})",
     ]
     used = info["transitions_used"]
+    clips = len(info.get("clip_names", [])) > 1
     lines += [f"  output frame {t['output_frame']}: source frame {t['from']} -> {t['to']} "
-              f"(distance {t['cost']:.3f})" for t in used[:SHOWN_TRANSITIONS]]
+              + (f"({t['from_clip']} -> {t['to_clip']}, " if clips else "(")
+              + f"distance {t['cost']:.3f})" for t in used[:SHOWN_TRANSITIONS]]
     if len(used) > SHOWN_TRANSITIONS:
         lines.append(f"  ... {len(used) - SHOWN_TRANSITIONS} more (every transition is in --report)")
     return lines
@@ -503,6 +510,42 @@ def _preset_for(choice: str | None, skeleton, motion) -> tuple[str | None, dict 
     return (key, preset_settings(key, skeleton, info.helpers)) if key else (None, None)
 
 
+def read_graph_clips(paths: list[str], skeleton, input_path: str) -> list:
+    """``(file name, motion)`` of every ``--graph-clip``, in the input skeleton's bone order;
+    a clip whose joints are not the input's is an error naming both."""
+    from .mpcm_addon import BvhError, Motion, read_bvh
+
+    clips = []
+    for path in paths:
+        if not Path(path).is_file():
+            raise CliError(f"--graph-clip: no such file: {path}")
+        try:
+            bvh = read_bvh(path)
+        except BvhError as exc:
+            raise CliError(f"--graph-clip {path}: {exc}") from None
+        names = bvh.skeleton().names
+        if sorted(names) != sorted(skeleton.names):
+            missing = sorted(set(skeleton.names) - set(names))[:3] or sorted(set(names) - set(skeleton.names))[:3]
+            raise CliError(f"--graph-clip {path}: another skeleton than {Path(input_path).name}'s "
+                           f"(joints differ: {', '.join(missing)}); a motion graph needs clips of one skeleton")
+        order = [names.index(n) for n in skeleton.names]  # the clip's bones in the input's order
+        motion = bvh.motion()
+        clips.append((Path(path).name, Motion(motion.quats[:, order], motion.locs[:, order], motion.fps), bvh))
+    return clips
+
+
+def _near_rows(bvh, clips: list) -> np.ndarray:
+    """The channel rows of the input, then of every graph clip (in the graph's frame order):
+    the Euler references of the output. A clip laid out otherwise lends the input's first row."""
+    import numpy as np
+
+    rows = [bvh.values]
+    for _, motion, clip in clips:
+        same = [(j.name, tuple(j.channels)) for j in clip.joints] == [(j.name, tuple(j.channels)) for j in bvh.joints]
+        rows.append(clip.values if same else np.repeat(bvh.values[:1], motion.frame_count, axis=0))
+    return np.concatenate(rows)
+
+
 def bake_bvh(args, settings) -> dict:
     from .mpcm_addon import bake_iter, read_bvh, write_bvh
     from .mpcm_addon.report import BVH_UNITS, bake_report, command_report
@@ -520,11 +563,17 @@ def bake_bvh(args, settings) -> dict:
         if push.frame < 0:
             raise CliError(f"--push on {push.bone!r}: FRAME is a 0-based output frame for a .bvh, got {push.frame}")
     obstacles = _read_obstacles(args.obstacle)
+    from dataclasses import replace
+
+    graph_clips = read_graph_clips(args.graph_clip, skeleton, args.input)
+    if graph_clips:
+        settings = replace(settings, clip_name=Path(args.input).name)
     t1 = time.perf_counter()
     with _progress(args, Path(args.input).name) as bar:
-        result = _drive(bake_iter(skeleton, motion, rot, loc, settings, obstacles=obstacles), bar)
+        result = _drive(bake_iter(skeleton, motion, rot, loc, settings, obstacles=obstacles,
+                                  graph_clips=[(name, m) for name, m, _ in graph_clips]), bar)
     t2 = time.perf_counter()
-    near = bvh.values[result.source_frames]
+    near = _near_rows(bvh, graph_clips)[result.source_frames]
     # A motion graph turns the travelling root: its angles follow the motion, not the source rows.
     free = [skeleton.index(result.motion_graph["root_bone"])] if result.motion_graph else []
     write_bvh(args.output, bvh, bvh.values_for(result.motion, near, continuous=free))
@@ -734,6 +783,9 @@ def _run_bake(args) -> int:
     from .mpcm_addon import BvhError, SettingsError
 
     kind = _check_paths(args.input, args.output, args.report)
+    if kind == ".blend" and args.graph_clip:
+        raise CliError("--graph-clip is for .bvh inputs; a .blend bakes with its scene's Extend list "
+                       "(the sidebar's extra actions for the graph)")
     if kind == ".blend" and args.preset not in (None, "none"):
         raise CliError("--preset is for .bvh inputs; a .blend bakes with its scene's settings "
                        "(apply a preset with the sidebar's preset buttons and save the file)")

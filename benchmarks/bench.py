@@ -232,7 +232,82 @@ def constraints() -> None:
           f"{full:.3f} ms: {verdict(full <= 0.5)}")
 
 
+LIBRARY_CLIPS = ("cmu/12_01_walk.bvh", "cmu/01_01_forward_jumps.bvh", "cmu/05_06_dance_cartwheel_jete.bvh",
+                 "pfnn/LocomotionFlat09_000.bvh")  # one skeleton: cgspeed's 31 joints
+
+
+def graph_library(frames: int):
+    """``(skeleton, clips, loc_bones)``: the shared clips of one skeleton, then time-warped
+    copies of them (speeds 0.8-1.25, nearest frame) until the library has ``frames`` frames."""
+    from mpcm_addon import Motion
+
+    bvhs = [b for b in map(load_clip, LIBRARY_CLIPS) if b is not None]
+    if not bvhs:
+        return None
+    skeleton, loc = bvhs[0].skeleton(), bvhs[0].animated_bones()[1]
+    base = [b.motion() for b in bvhs]
+    clips, total, rng = [], 0, np.random.default_rng(0)
+    while total < frames:
+        m = base[len(clips) % len(base)]
+        speed = 1.0 if len(clips) < len(base) else float(rng.uniform(0.8, 1.25))
+        idx = np.round(np.arange(0.0, m.frame_count - 1, speed)).astype(np.int64)[:frames - total]
+        clips.append(Motion(m.quats[idx], m.locs[idx], base[0].fps))
+        total += len(idx)
+    return skeleton, clips, loc
+
+
+def graph_library_child(frames: int) -> None:
+    """One library build in this process: its time and this process's peak memory, as JSON."""
+    from mpcm_addon import motion_graph as mg
+
+    skeleton, clips, loc = graph_library(frames)
+    graph = mg.build(skeleton, clips, loc)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(json.dumps({"frames": graph.frame_count, "clips": len(clips), "seconds": graph.build_seconds,
+                      "peak_mb": peak, "transitions": int(len(graph.transitions)),
+                      "component": graph.component_frames, "stride": graph.candidate_stride}))
+
+
+def graph_library_bench() -> None:
+    """Library builds at 10k, 30k and 100k frames (one process each), and the KD-tree build's
+    transitions against the dense build's on a small library."""
+    from mpcm_addon import motion_graph as mg
+
+    print("\n== Motion graph over a library: every frame a candidate, KD-tree on reduced features ==")
+    print(f"{'frames':>8} | {'clips':>5} | {'build s':>8} | {'peak RSS MB':>11} | {'transitions':>11} | "
+          f"{'component':>9} | {'all frames':>10}")
+    for frames in (10_000, 30_000, 100_000):
+        out = subprocess.run([sys.executable, __file__, "_graphlib", str(frames)], capture_output=True, text=True)
+        if out.returncode != 0:
+            print(f"{frames:8d} | failed: {(out.stderr.strip().splitlines() or ['?'])[-1]}")
+            continue
+        row = json.loads(out.stdout.strip().splitlines()[-1])
+        print(f"{row['frames']:8d} | {row['clips']:5d} | {row['seconds']:8.2f} | {row['peak_mb']:11.0f} | "
+              f"{row['transitions']:11d} | {row['component']:9d} | {verdict(row['stride'] == 1):>10}")
+        if frames == 100_000:
+            print(f"  100k frames: build <= 60 s: {verdict(row['seconds'] <= 60.0)}, "
+                  f"peak <= 2 GiB: {verdict(row['peak_mb'] <= 2048.0)}")
+    lib = graph_library(2_900)  # below MAX_CANDIDATES: the dense build is exact too
+    if lib is None:
+        return
+    skeleton, clips, loc = lib
+    dense, tree = mg.build(skeleton, clips, loc, method="dense"), mg.build(skeleton, clips, loc, method="kdtree")
+    matched = _matched(dense.transitions, tree.transitions)
+    print(f"quality, {dense.frame_count}-frame library: dense {len(dense.transitions)} transitions "
+          f"({dense.build_seconds:.2f} s), KD-tree {len(tree.transitions)} ({tree.build_seconds:.2f} s); "
+          f"{matched} of the dense ones found within 1 frame: {verdict(matched == len(dense.transitions))}")
+
+
+def _matched(reference: np.ndarray, found: np.ndarray) -> int:
+    """How many of ``reference``'s transitions ``found`` has within 1 frame (both ends)."""
+    if not len(reference) or not len(found):
+        return 0
+    gap = np.abs(reference[:, None, :] - found[None, :, :]).max(axis=-1)
+    return int((gap.min(axis=1) <= 1).sum())
+
+
 def motion_graph() -> None:
+    graph_library_bench()
     print("\n== Motion graph: build time and acceptance figures (walks extended to 3,000 frames) ==")
     from mpcm_addon import Motion
     from mpcm_addon import motion_graph as mg
@@ -588,6 +663,9 @@ SECTIONS = {"sources": sources, "smoothing": smoothing, "table3": table3, "table
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "_scale":
         scaling_child(int(sys.argv[2]))
+        sys.exit(0)
+    if len(sys.argv) == 3 and sys.argv[1] == "_graphlib":
+        graph_library_child(int(sys.argv[2]))
         sys.exit(0)
     chosen = sys.argv[1:] or list(SECTIONS)
     unknown = [c for c in chosen if c not in SECTIONS]

@@ -106,6 +106,10 @@ class BakeSettings:
     turn: float = 0.0  # degrees per second of output
     seed: int = 0  # the graph walk's random seed
     graph_threshold: float | None = None  # largest transition distance, body sizes (None: default)
+    # Names of the extra clips of the same skeleton in the graph (their motions are bake_iter's
+    # ``graph_clips``: the settings stay JSON); ``clip_name`` names the input's own frames.
+    graph_clips: list[str] = field(default_factory=list)
+    clip_name: str = "capture"
     path: list[tuple[float, float, float]] | None = None  # polyline to walk along, skeleton space
     speed_curve: list[float] | None = None  # speed per output frame (0.5-2.0); overrides speed
 
@@ -143,6 +147,7 @@ class BakeSettings:
                  "a path must be at least two finite 3D points")
         if not self.extend:
             need(self.turn == 0.0 and self.path is None, "turn and path need extend (a motion graph bake)")
+            need(not self.graph_clips, "graph clips need extend (a motion graph bake)")
         for bone, value in self.bone_weights.items():
             need(bool(np.isfinite(value) and 0.0 < value <= MAX_BUNDLE_VALUE),
                  f"weight of bone {bone!r} must be positive and at most {MAX_BUNDLE_VALUE:g}, got {value}")
@@ -279,16 +284,22 @@ def bake_iter(
     loc_bones,
     settings: BakeSettings,
     obstacles: list | None = None,
+    graph_clips: list[tuple[str, Motion]] | None = None,
 ) -> Generator[float, None, BakeResult]:
     """Bake ``motion``; yields progress in [0, 1), returns a ``BakeResult``.
 
-    ``obstacles`` are ``obstacles.MeshObstacle`` in the skeleton's space.
+    ``obstacles`` are ``obstacles.MeshObstacle`` in the skeleton's space. ``graph_clips``:
+    ``(name, motion)`` of more clips of ``skeleton`` (its bone order) that join the motion
+    graph of an ``extend`` bake; their names are recorded in ``settings.graph_clips``.
     """
+    if graph_clips:
+        settings = replace(settings, graph_clips=[name for name, _ in graph_clips])
     settings.validate(skeleton.names)
+    _check_graph_clips(skeleton, graph_clips or [])
     t0 = time.perf_counter()
     source, graph, walk, constraint_settings = motion, None, None, settings.constraints
     if settings.extend:
-        graph, walk = _extend(skeleton, motion, rot_bones, loc_bones, settings)
+        graph, walk = _extend(skeleton, [motion] + [m for _, m in graph_clips or []], rot_bones, loc_bones, settings)
         motion = walk.motion  # the plain motion graph's walk is what the bake now plays
         constraint_settings = _walk_constraints(settings.constraints, walk.frames)
     info = analyse(skeleton, motion)  # body bones, kind, jumps and floor of what is played
@@ -348,7 +359,8 @@ def bake_iter(
     graph_info = None
     if graph is not None:
         yield last_fraction
-        graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, figures, stamps, scores)
+        graph_info = _graph_report(skeleton, layout, graph, walk, source, poses, points, figures, stamps, scores,
+                                   settings)
         nearest = walk.frames[nearest]
     worst = metrics.worst_report(figures)
     capture = dict(info.report(skeleton), **_output_breaks(info, stamps), ground={
@@ -397,12 +409,22 @@ def push_notes(env: Environment, stamps: np.ndarray, provider: Provider) -> list
     return out
 
 
-def _extend(skeleton: Skeleton, motion: Motion, rot_bones, loc_bones, settings: BakeSettings):
-    """The capture's motion graph and a walk through it long enough for ``extend`` output frames."""
+def _check_graph_clips(skeleton: Skeleton, clips: list[tuple[str, Motion]]) -> None:
+    """Every extra graph clip is a motion of ``skeleton``'s bones."""
+    for name, clip in clips:
+        if clip.quats.shape[1:] != (skeleton.bone_count, 4) or clip.locs.shape[1:] != (skeleton.bone_count, 3):
+            raise SettingsError(f"graph clip {name!r} is not a motion of this skeleton's "
+                                f"{skeleton.bone_count} bones")
+
+
+def _extend(skeleton: Skeleton, clips: list[Motion], rot_bones, loc_bones, settings: BakeSettings):
+    """The motion graph of the capture (``clips[0]``) and any extra clips, and a walk through
+    it long enough for ``extend`` output frames."""
     from .motion_graph import MotionGraphError, build, synthesize
 
+    motion = clips[0]
     try:
-        graph = build(skeleton, motion, loc_bones, settings.graph_threshold)
+        graph = build(skeleton, clips, loc_bones, settings.graph_threshold)
     except MotionGraphError as exc:
         raise SettingsError(str(exc)) from None
     if graph.root not in set(int(b) for b in np.asarray(rot_bones).reshape(-1)):
@@ -447,7 +469,8 @@ def transition_half_width(fps: float) -> int:
     return max(2, int(round(TRANSITION_SECONDS * fps)))
 
 
-def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_frame, stamps, scores) -> dict:
+def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_frame, stamps, scores,
+                  settings: BakeSettings) -> dict:
     """Graph size, transitions used (with their output frames) and the figures a motion graph
     bake is judged by; the per-track figures are added to ``scores``, the capture's returned.
 
@@ -457,11 +480,13 @@ def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_fram
     fps, size, root = source.fps, skeleton.size(), graph.root
     frames = len(stamps)
     used = []
+    names = [settings.clip_name] + list(settings.graph_clips)
     for t in walk.transitions:
         # The first output frame that shows any of the frame jumped to.
         out = int(np.searchsorted(stamps, t["frame"] - 1 + 1e-9, side="right"))
         if out < frames:
-            used.append(dict(t, output_frame=out))
+            ends = graph.clip_of(np.array([t["from"], t["to"]]))
+            used.append(dict(t, output_frame=out, from_clip=names[ends[0]], to_clip=names[ends[1]]))
     near = np.zeros(frames, dtype=bool)
     half = transition_half_width(fps)
     for t in used:
@@ -489,7 +514,7 @@ def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_fram
     capture = figures(source, pts)
     capture["discontinuity"] = metrics.discontinuity(layout.encode(source))
     capture["position_discontinuity"] = metrics.discontinuity(pts)
-    return dict(graph.summary(), output_frames=frames, transitions_used=used, capture=capture)
+    return dict(graph.summary(), clip_names=names, output_frames=frames, transitions_used=used, capture=capture)
 
 
 def crossed(stamps: np.ndarray, restarts: np.ndarray) -> np.ndarray:
@@ -684,10 +709,11 @@ def evaluate(
 
 
 def bake(
-    skeleton: Skeleton, motion: Motion, rot_bones, loc_bones, settings: BakeSettings, obstacles: list | None = None
+    skeleton: Skeleton, motion: Motion, rot_bones, loc_bones, settings: BakeSettings, obstacles: list | None = None,
+    graph_clips: list[tuple[str, Motion]] | None = None,
 ) -> BakeResult:
     """Run ``bake_iter`` to completion."""
-    gen = bake_iter(skeleton, motion, rot_bones, loc_bones, settings, obstacles)
+    gen = bake_iter(skeleton, motion, rot_bones, loc_bones, settings, obstacles, graph_clips)
     while True:
         try:
             next(gen)

@@ -21,8 +21,11 @@ is), and a turn rate adds a heading offset over time. The bundles and matchers o
 bake then smooth what is left of each jump, which is why the threshold can be looser
 than a plain motion graph could afford.
 
-Numpy and scipy only; the distance matrix is computed with a few matrix products on
-the candidate frames (subsampled for very long inputs), never a loop over frames.
+Numpy and scipy only, never a loop over frames. Every frame is a candidate: the
+windows' features are reduced to ``PCA_DIMS`` principal axes, a KD-tree gives each
+window its ``NEIGHBOURS`` nearest, and only those pairs get an exact distance, so a
+library of 100,000+ frames builds whole (``method="dense"`` keeps the full distance
+matrix, subsampled above ``MAX_CANDIDATES`` frames, as the reference).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
+from scipy.spatial import cKDTree
 
 from .rotations import matrix_to_quat
 from .skeleton import Motion, Skeleton
@@ -42,7 +46,12 @@ WINDOW_SECONDS = 0.1  # the window of frames compared for a transition
 VELOCITY_SECONDS = 0.1  # a velocity counts like the distance it covers in this time
 MIN_JUMP_SECONDS = 0.5  # a transition skips at least this much of its own clip
 DEFAULT_THRESHOLD = 0.04  # body sizes (RMS point distance over the window)
-MAX_CANDIDATES = 3000  # frames in the dense distance matrix; longer inputs are subsampled
+MAX_CANDIDATES = 3000  # frames in the dense distance matrix (method 'dense'); longer inputs are subsampled
+PCA_DIMS = 24  # reduced window features the nearest-neighbour search runs on
+NEIGHBOURS = 32  # nearest windows of each window (beyond its own clip's neighbours) that are candidates
+PAIR_CHUNK = 50_000  # frame pairs whose exact distance is computed at once
+LOOP_TARGETS = 256  # transition targets whose shortest loop is measured
+LOOP_CHUNK = 128  # breadth-first searches run at once (each a row of F distances)
 MIN_DWELL_SECONDS = 0.5  # a walk plays at least this long between optional transitions
 TAKE_PROBABILITY = 0.5  # a random walk takes an optional transition this often
 STEER_GAIN = 2.0  # 1/s: how fast the heading turns toward a path's look-ahead point
@@ -129,6 +138,7 @@ class MotionGraph:
     loop_frames: np.ndarray  # (T,) length of the shortest loop through each transition
     threshold: float
     candidates_found: int  # transitions found before pruning
+    candidate_stride: int = 1  # 1: every frame was a candidate window start (no subsampling)
     build_seconds: float = 0.0
     _first_out: np.ndarray = field(default=None, repr=False)  # CSR start of each frame's transitions
 
@@ -190,7 +200,7 @@ class MotionGraph:
 
 def _concatenate(motions: list[Motion]) -> tuple[Motion, np.ndarray]:
     fps = motions[0].fps
-    if any(abs(m.fps - fps) > 1e-6 * fps for m in motions):
+    if any(abs(m.fps - fps) > 1e-3 * fps for m in motions):  # 0.008333 and .0083333 s are one rate
         raise MotionGraphError("all clips of a motion graph need the same frame rate")
     if any(m.quats.shape[1:] != motions[0].quats.shape[1:] for m in motions):
         raise MotionGraphError("all clips of a motion graph need the same skeleton")
@@ -203,12 +213,19 @@ def build(
     motions: Motion | list[Motion],
     loc_bones,
     threshold: float | None = None,
+    method: str = "auto",
 ) -> MotionGraph:
     """The motion graph of ``motions`` (one clip or several of ``skeleton``).
 
     ``threshold`` is the largest transition distance, in body sizes (default
-    ``DEFAULT_THRESHOLD``). Raises :class:`MotionGraphError` when no loop can be made.
+    ``DEFAULT_THRESHOLD``). ``method``: ``"kdtree"`` (every frame a candidate, pairs
+    from a nearest-neighbour search; libraries of 100,000+ frames), ``"dense"`` (the
+    full distance matrix, subsampled above ``MAX_CANDIDATES`` frames) or ``"auto"``
+    (dense while every frame fits the matrix, the KD-tree beyond). Raises
+    :class:`MotionGraphError` when no loop can be made.
     """
+    if method not in ("auto", "kdtree", "dense"):
+        raise MotionGraphError(f"method must be 'auto', 'kdtree' or 'dense', got {method!r}")
     t0 = time.perf_counter()
     motion, starts = _concatenate(list(motions) if isinstance(motions, (list, tuple)) else [motions])
     threshold = DEFAULT_THRESHOLD if threshold is None else float(threshold)
@@ -259,33 +276,19 @@ def build(
     feats = feats.astype(np.float32)
     points = pts.shape[1]
 
-    # Candidate window starts: the window lies inside one clip; subsampled if very many.
+    # Candidate window starts: the window lies inside one clip (a loop over clips, not frames).
     start_ok = np.zeros(frames, dtype=bool)
     for s, e in zip(starts[:-1], starts[1:]):
         start_ok[s:e - window + 1] = True
     cand = np.flatnonzero(start_ok)
-    stride = max(1, int(np.ceil(len(cand) / MAX_CANDIDATES)))
-    cand = cand[::stride]
     offsets = np.unique(np.round(np.linspace(0, window - 1, min(window, 4))).astype(np.int64))
-    dist = np.zeros((len(cand), len(cand)), dtype=np.float32)
-    for w in offsets:
-        x = feats[cand + w]
-        sq = np.einsum("ij,ij->i", x, x)
-        dist += sq[:, None] + sq[None, :] - 2.0 * (x @ x.T)
-    cost = np.sqrt(np.maximum(dist, 0.0) / (len(offsets) * points))
-    # Row = window after the transition's source (i + 1), column = its target j.
-    # Valid: the source window follows a frame of its clip, and the jump skips at least min_jump of it.
-    ca = clip[cand]
     min_jump = max(window, int(round(MIN_JUMP_SECONDS * fps)))
-    same = ca[:, None] == ca[None, :]
-    valid = (cand > starts[ca])[:, None] & ~(same & (np.abs(cand[:, None] - cand[None, :]) < min_jump))
-    cost[~valid] = np.inf
-    del dist
-    radius = max(1, window // stride)
-    low = ndimage.minimum_filter(cost, size=2 * radius + 1, mode="constant", cval=np.inf)
-    rows, cols = np.nonzero((cost <= low) & (cost < threshold))
+    if method == "auto":  # the dense matrix is exact and quick while it needs no subsampling
+        method = "dense" if len(cand) <= MAX_CANDIDATES else "kdtree"
+    search = _dense_minima if method == "dense" else _kdtree_minima
+    rows, cols, found_cost, stride = search(feats, cand, offsets, points, threshold, clip, starts, window, min_jump)
     found = np.stack((cand[rows] - 1, cand[cols]), axis=1)
-    found_cost = cost[rows, cols].astype(np.float64)
+    del feats
 
     # Largest strongly connected component of natural playback + transitions.
     nat_from = np.flatnonzero(~last_of_clip)
@@ -305,13 +308,7 @@ def build(
     order = np.lexsort((trans[:, 1], trans[:, 0]))
     trans, tcost = trans[order], tcost[order]
 
-    # The loop each transition closes: itself plus the shortest way from its target back.
-    inner = component[src] & component[dst]
-    sub = coo_matrix((np.ones(int(inner.sum())), (src[inner], dst[inner])), shape=(frames, frames)).tocsr()
-    targets, back = np.unique(trans[:, 1], return_inverse=True)
-    hops = shortest_path(sub, directed=True, unweighted=True, indices=targets)
-    loops = hops[back, trans[:, 0]] + 1.0
-    loops = np.where(np.isfinite(loops), loops, 0).astype(np.int64)
+    loops = _loop_frames(src, dst, component, trans, frames)
 
     parents = skeleton.parents[root]
     parent_world = world[:, parents] if parents >= 0 else np.broadcast_to(np.eye(4), (frames, 4, 4)).copy()
@@ -320,11 +317,172 @@ def build(
         heading=heading, ground=ground, step=step, turn=turn,
         root_world=world[:, root].copy(), parent_world=np.array(parent_world),
         component=component, transitions=trans, costs=tcost, loop_frames=loops,
-        threshold=threshold, candidates_found=len(found),
+        threshold=threshold, candidates_found=len(found), candidate_stride=stride,
         _first_out=np.searchsorted(trans[:, 0], np.arange(frames + 1)),
     )
     graph.build_seconds = time.perf_counter() - t0
     return graph
+
+
+def _dense_minima(feats, cand, offsets, points, threshold, clip, starts, window, min_jump):
+    """Transitions from the dense window-distance matrix of the candidates (subsampled to
+    ``MAX_CANDIDATES``): ``(rows, cols, costs, stride)``, rows and cols indexing ``cand``."""
+    stride = max(1, int(np.ceil(len(cand) / MAX_CANDIDATES)))
+    cand = cand[::stride]
+    dist = np.zeros((len(cand), len(cand)), dtype=np.float32)
+    for w in offsets:
+        x = feats[cand + w]
+        sq = np.einsum("ij,ij->i", x, x)
+        dist += sq[:, None] + sq[None, :] - 2.0 * (x @ x.T)
+    cost = np.sqrt(np.maximum(dist, 0.0) / (len(offsets) * points))
+    del dist
+    # Row = window after the transition's source (i + 1), column = its target j.
+    cost[~_valid(cand, cand, clip, starts, min_jump, outer=True)] = np.inf
+    radius = max(1, window // stride)
+    low = ndimage.minimum_filter(cost, size=2 * radius + 1, mode="constant", cval=np.inf)
+    rows, cols = np.nonzero((cost <= low) & (cost < threshold))
+    return rows * stride, cols * stride, cost[rows, cols].astype(np.float64), stride
+
+
+def _valid(r: np.ndarray, c: np.ndarray, clip, starts, min_jump: int, outer: bool = False) -> np.ndarray:
+    """Window starts ``r -> c`` that make a transition: the source window follows a frame of its
+    clip, and a jump inside one clip skips at least ``min_jump`` frames (``outer``: every pair)."""
+    if outer:
+        r, c = r[:, None], c[None, :]
+    same = clip[r] == clip[c]
+    return (r > starts[clip[r]]) & ~(same & (np.abs(r - c) < min_jump))
+
+
+def _window_features(feats: np.ndarray, cand: np.ndarray, offsets: np.ndarray, dims: int) -> np.ndarray:
+    """Every candidate window's features, projected onto their ``dims`` principal axes.
+
+    Each frame is projected first (an orthonormal projection shrinks every distance, so
+    the reduced distance never exceeds the exact one), then the stacked window again."""
+    def principal(x: np.ndarray, d: int) -> np.ndarray:
+        mean = x.mean(axis=0, dtype=np.float64)
+        cov = (x.T @ x).astype(np.float64) / len(x) - np.outer(mean, mean)
+        vals, vecs = np.linalg.eigh(cov)
+        axes = vecs[:, ::-1][:, :min(d, x.shape[1])].astype(np.float32)
+        return x @ axes - (mean.astype(np.float32) @ axes)
+
+    per_frame = principal(feats, dims)
+    stacked = np.concatenate([per_frame[cand + w] for w in offsets], axis=1)
+    return principal(stacked, dims)
+
+
+def _pair_costs(feats, a, b, offsets, points) -> np.ndarray:
+    """Exact window distance (body sizes) of frame pairs ``a -> b``, in chunks to bound memory."""
+    out = np.empty(len(a), dtype=np.float64)
+    for lo in range(0, len(a), PAIR_CHUNK):
+        ra, rb = a[lo:lo + PAIR_CHUNK], b[lo:lo + PAIR_CHUNK]
+        acc = np.zeros(len(ra), dtype=np.float64)
+        for w in offsets:
+            d = feats[ra + w] - feats[rb + w]
+            acc += np.einsum("ij,ij->i", d, d)
+        out[lo:lo + PAIR_CHUNK] = np.sqrt(acc / (len(offsets) * points))
+    return out
+
+
+def _kdtree_minima(feats, cand, offsets, points, threshold, clip, starts, window, min_jump):
+    """Transitions over every candidate window: ``(rows, cols, costs, 1)`` as ``_dense_minima``.
+
+    Each window's ``NEIGHBOURS`` nearest windows (beyond its own clip's neighbours) in reduced features (within the reduced
+    distance the threshold allows) are the candidate pairs; their exact distances below
+    the threshold, local minima among them, are the transitions."""
+    z = _window_features(feats, cand, offsets, PCA_DIMS)
+    bound = threshold * np.sqrt(len(offsets) * points) * (1.0 + 1e-4)
+    # A window's own clip neighbours (closer than min_jump, never transitions) can fill
+    # up to 2 min_jump of its nearest: ask for that many more.
+    k = min(NEIGHBOURS + 2 * min_jump, len(cand))
+    dist, nb = cKDTree(z).query(z, k=k, distance_upper_bound=bound, workers=-1)
+    del z, dist
+    nb = nb.reshape(len(cand), -1)
+    hit = nb < len(cand)
+    r, c = np.nonzero(hit)[0], nb[hit]
+    del nb, hit
+    # Distances are symmetric: each unordered pair is measured once, then taken both ways.
+    n = len(cand)
+    keys = np.unique(np.minimum(r, c).astype(np.int64) * n + np.maximum(r, c))
+    r, c = keys // n, keys % n
+    del keys
+    far = (clip[cand[r]] != clip[cand[c]]) | (np.abs(cand[r] - cand[c]) >= min_jump)  # the symmetric part of _valid
+    r, c = r[far], c[far]
+    cost = _pair_costs(feats, cand[r], cand[c], offsets, points).astype(np.float32)
+    keep = cost < threshold
+    r, c, cost = np.concatenate((r[keep], c[keep])), np.concatenate((c[keep], r[keep])), np.tile(cost[keep], 2)
+    ok = _valid(cand[r], cand[c], clip, starts, min_jump)
+    order = np.argsort(r[ok] * n + c[ok], kind="stable")
+    r, c, cost = r[ok][order], c[ok][order], cost[ok][order]
+    low = _sparse_window_min(r, c, cost, n, window)
+    mins = cost <= low
+    return r[mins], c[mins], cost[mins].astype(np.float64), 1
+
+
+def _beaten_nearby(key: np.ndarray, cost: np.ndarray, n: int) -> np.ndarray:
+    """(M,) bool: a pair of the 8 next to each pair (sorted row-major keys) costs less:
+    a cheap first screen, so the full window minimum runs on few pairs."""
+    beaten = np.zeros(len(key), dtype=bool)
+    beaten[1:] |= (key[:-1] == key[1:] - 1) & (cost[:-1] < cost[1:])  # left in the row
+    beaten[:-1] |= (key[1:] == key[:-1] + 1) & (cost[1:] < cost[:-1])  # right
+    for dr in (-1, 1):
+        pos = np.searchsorted(key, key + (dr * n - 1))
+        for step in range(3):
+            at = np.minimum(pos + step, len(key) - 1)
+            near = np.abs(key[at] - (key + dr * n)) <= 1
+            beaten |= near & (cost[at] < cost)
+    return beaten
+
+
+def _sparse_window_min(r, c, cost, n: int, radius: int) -> np.ndarray:
+    """For every pair, the least cost of the pairs within ``radius`` rows and columns
+    (missing pairs count as infinite), as ``ndimage.minimum_filter`` on the dense matrix;
+    pairs a neighbour beats get ``-inf`` (they are no local minimum either way).
+
+    ``r, c`` are sorted row-major (unique). Each row's column range is answered with a
+    sparse-table range minimum (a range holds at most ``2 radius + 1`` pairs, so a few
+    levels do): one vectorised query per row offset."""
+    key = r * n + c
+    row_start = np.searchsorted(key, np.arange(n + 1, dtype=np.int64) * n)
+    table = [cost]
+    while 2 ** len(table) <= min(len(cost), 2 * radius + 1):
+        prev, half = table[-1], 2 ** (len(table) - 1)
+        table.append(np.minimum(prev[:-half], prev[half:]))
+    low = np.full(len(cost), -np.inf, dtype=cost.dtype)
+    ask = np.flatnonzero(~_beaten_nearby(key, cost, n))
+    low[ask] = np.inf
+    for dr in range(-radius, radius + 1):
+        row = r[ask] + dr
+        inside = (row >= 0) & (row < n)
+        row = np.clip(row, 0, n - 1)
+        lo = np.maximum(np.searchsorted(key, key[ask] + (dr * n - radius), side="left"), row_start[row])
+        hi = np.minimum(np.searchsorted(key, key[ask] + (dr * n + radius), side="right"), row_start[row + 1])
+        ok = inside & (hi > lo)
+        level = np.floor(np.log2(np.where(ok, hi - lo, 1))).astype(np.int64)
+        for lv in np.unique(level[ok]):
+            pick = np.flatnonzero(ok & (level == lv))
+            t, at = table[lv], ask[pick]
+            low[at] = np.minimum(low[at], np.minimum(t[lo[pick]], t[hi[pick] - 2 ** lv]))
+    return low
+
+
+def _loop_frames(src, dst, component, trans, frames: int) -> np.ndarray:
+    """The loop each transition closes: itself plus the shortest way from its target back
+    to its source (breadth-first, in chunks of targets to bound memory). Past
+    ``LOOP_TARGETS`` targets only that many, evenly spread, are measured; the others are 0."""
+    inner = component[src] & component[dst]
+    sub = coo_matrix((np.ones(int(inner.sum())), (src[inner], dst[inner])), shape=(frames, frames)).tocsr()
+    targets, back = np.unique(trans[:, 1], return_inverse=True)
+    measured = np.unique(np.linspace(0, len(targets) - 1, min(len(targets), LOOP_TARGETS)).astype(np.int64))
+    loops = np.zeros(len(trans), dtype=np.int64)
+    for lo in range(0, len(measured), LOOP_CHUNK):
+        chunk = measured[lo:lo + LOOP_CHUNK]
+        hops = shortest_path(sub, directed=True, unweighted=True, indices=targets[chunk])
+        row = np.full(len(targets), -1)
+        row[chunk] = np.arange(len(chunk))
+        mine = row[back] >= 0
+        length = hops[row[back[mine]], trans[mine, 0]] + 1.0
+        loops[mine] = np.where(np.isfinite(length), length, 0).astype(np.int64)
+    return loops
 
 
 # -----------------------------------------------------------------------------
