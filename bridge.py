@@ -12,7 +12,7 @@ Keys are read and written in bulk (``foreach_get`` / ``foreach_set``), never one
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Generator
 
 import bpy
@@ -75,6 +75,36 @@ class SourceClip:
     @property
     def bone_names(self) -> list[str]:
         return self.skeleton.names
+
+
+def _graph_action(name: str) -> Action:
+    action = bpy.data.actions.get(name)
+    if action is None:
+        raise BridgeError(f"the motion graph's action '{name}' no longer exists")
+    return action
+
+
+def read_other_action(obj: Object, action: Action, clip: SourceClip) -> Motion:
+    """The motion of ``action`` on armature ``obj`` (``clip``'s bones), read without changing
+    what is assigned: the action and slot are assigned for the read, then put back."""
+    anim_data = obj.animation_data
+    old_action, old_slot = anim_data.action, anim_data.action_slot
+    try:
+        anim_data.action = action
+        if anim_data.action_slot is None:  # an action made for another object: take its first slot
+            slots = [s for s in action.slots if s.target_id_type == 'OBJECT']
+            if slots:
+                anim_data.action_slot = slots[0]
+        other = read_armature(obj)
+    except BridgeError as ex:
+        raise BridgeError(f"motion graph action '{action.name}': {ex}") from None
+    finally:
+        anim_data.action = old_action
+        if old_slot is not None:
+            anim_data.action_slot = old_slot
+    if other.skeleton.names != clip.skeleton.names:
+        raise BridgeError(f"motion graph action '{action.name}' animates other bones than '{obj.name}'")
+    return other.motion
 
 
 # -----------------------------------------------------------------------------
@@ -612,10 +642,13 @@ def bake_object_iter(
     must not pass through. Every user-fixable problem raises :class:`BridgeError`.
     """
     clip = read_armature(obj)
+    graph_clips = [(name, read_other_action(obj, _graph_action(name), clip)) for name in settings.graph_clips]
+    if graph_clips:
+        settings = replace(settings, clip_name=clip.action.name)
     meshes = obstacles_from_objects(list(obstacles), obj) if obstacles else None
     try:
         result = yield from bake_iter(clip.skeleton, clip.motion, clip.rot_bones, clip.loc_bones, settings,
-                                      obstacles=meshes)
+                                      obstacles=meshes, graph_clips=graph_clips)
     except DivergedError as ex:  # frames as the baked action numbers them
         raise BridgeError(ex.message(clip.frame_start)) from ex
     except SettingsError as ex:

@@ -25,7 +25,7 @@ from bpy.props import (
     PointerProperty,
     StringProperty,
 )
-from bpy.types import Collection, Object, PropertyGroup
+from bpy.types import Action, Collection, Object, PropertyGroup
 
 from .live import MPCM_PG_live
 
@@ -71,6 +71,16 @@ class MPCM_PG_push(PropertyGroup):
             "ten body heights per second squared"
         ),
         subtype='XYZ', size=3, default=(0.0, 0.0, 0.0),
+    )
+
+
+class MPCM_PG_graph_action(PropertyGroup):
+    """An extra action of the same armature whose frames join the motion graph."""
+
+    action: PointerProperty(
+        type=Action,
+        name="Action",
+        description="Another capture of the same armature (the same bones) for the motion graph",
     )
 
 
@@ -151,6 +161,11 @@ class MPCM_PG_settings(PropertyGroup):
         ),
         default=GRAPH_THRESHOLD, min=1e-4, soft_max=0.2, precision=3, step=0.1,
     )
+    graph_actions: CollectionProperty(
+        type=MPCM_PG_graph_action, name="Graph Actions",
+        description="More actions of the same armature whose frames join the motion graph (a library)",
+    )
+    active_graph_action_index: IntProperty(name="Active Graph Action", default=0, options={'HIDDEN'})
     path_curve: PointerProperty(
         type=Object,
         name="Path",
@@ -483,6 +498,11 @@ def constraint_settings(pg: MPCM_PG_settings, obj: Object | None = None,
     return localize_constraints(scene_space, obj)
 
 
+def graph_action_names(pg: MPCM_PG_settings) -> list[str]:
+    """The Extend list's actions (empty rows left out, each action once), by name."""
+    return list(dict.fromkeys(item.action.name for item in pg.graph_actions if item.action is not None))
+
+
 def to_settings(pg: MPCM_PG_settings, obj: Object | None = None, overrides: dict | None = None) -> "BakeSettings":
     """Engine settings from the scene's property group, with ``obj``'s bone overrides.
 
@@ -530,6 +550,7 @@ def to_settings(pg: MPCM_PG_settings, obj: Object | None = None, overrides: dict
         turn=float(overrides.get("turn", pg.turn)) if extend and path is None else 0.0,
         seed=int(pg.seed),
         graph_threshold=float(pg.graph_threshold),
+        graph_clips=graph_action_names(pg) if extend else [],
         path=path,
         speed_curve=speed_curve,
     )
@@ -543,7 +564,7 @@ def to_settings(pg: MPCM_PG_settings, obj: Object | None = None, overrides: dict
 # Registration
 
 POSE_BONE_PROPERTIES = ("mpcm_weight", "mpcm_contact", "mpcm_contact_frames", "mpcm_radius")
-classes = (MPCM_PG_push, MPCM_PG_live, MPCM_PG_settings)
+classes = (MPCM_PG_push, MPCM_PG_graph_action, MPCM_PG_live, MPCM_PG_settings)
 
 
 def register() -> None:

@@ -7,6 +7,7 @@ from .compare import VIEW3D_PT_mpcm_compare
 from .live import VIEW3D_PT_mpcm_live
 from .metrics import VIEW3D_PT_mpcm_metrics, VIEW3D_PT_mpcm_worst_frames
 from .sidebar import (
+    MPCM_UL_graph_actions,
     MPCM_UL_pushes,
     VIEW3D_PT_mpcm,
     VIEW3D_PT_mpcm_bone,
@@ -18,6 +19,7 @@ from .sidebar import (
 
 # Sub-panels appear in registration order.
 classes = (
+    MPCM_UL_graph_actions,
     MPCM_UL_pushes,
     VIEW3D_PT_mpcm,
     VIEW3D_PT_mpcm_environment,

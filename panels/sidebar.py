@@ -135,8 +135,22 @@ class VIEW3D_PT_mpcm_extend(_MPCMPanel, Panel):
         sub.prop(settings, "turn")
         col.prop(settings, "seed")
         col.prop(settings, "graph_threshold")
+        col.label(text="More actions for the graph:")
+        row = col.row()
+        row.template_list("MPCM_UL_graph_actions", "", settings, "graph_actions", settings,
+                          "active_graph_action_index", rows=3 if settings.graph_actions else 2)
+        ops = row.column(align=True)
+        ops.operator("mpcm.graph_action_add", icon='ADD', text="")
+        ops.operator("mpcm.graph_action_remove", icon='REMOVE', text="")
         if settings.extend == 0:
             layout.label(text="Length 0 bakes the capture as it is", icon='INFO')
+
+
+class MPCM_UL_graph_actions(UIList):
+    """The motion graph's extra actions (of the same armature)."""
+
+    def draw_item(self, context, layout, _data, item, _icon, _active_data, _active_propname, _index):
+        layout.prop(item, "action", text="", emboss=item.action is None, icon='ACTION')
 
 
 class VIEW3D_PT_mpcm_environment(_MPCMPanel, Panel):

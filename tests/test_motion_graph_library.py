@@ -111,3 +111,40 @@ def test_a_30k_frame_library_builds_without_subsampling():
     exits = np.zeros(graph.frame_count, dtype=bool)
     exits[graph.transitions[:, 0]] = True
     assert np.all((natural | exits)[graph.component])
+
+
+# -----------------------------------------------------------------------------
+# Blender: the Extend panel's list of extra actions
+
+
+def test_blender_extend_list_adds_an_action_and_the_report_names_both_clips(ext):
+    import bpy
+
+    from conftest import import_mocap
+    from test_blender_operator import assert_same_snapshot, bake_with_operator, check_bake, snapshot
+
+    obj = import_mocap(WALK)
+    source = obj.animation_data.action
+    other = import_mocap(WALK)  # a second take of the same skeleton, on its own armature
+    extra, extra_slot = other.animation_data.action, other.animation_data.action_slot
+    assert extra != source
+    before, before_extra = snapshot(source), snapshot(extra)
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.mpcm.graph_action_add(action=extra.name) == {'FINISHED'}
+    scene = bpy.context.scene
+    assert [item.action for item in scene.mpcm.graph_actions] == [extra]
+    summary = bake_with_operator(obj, extend=900, seed=3)
+    new = check_bake(obj, source, before, summary)  # the source's keys, slot and fake user as promised
+    # The extra action was read on obj without staying assigned; its own armature keeps it and its slot.
+    assert obj.animation_data.action == new and obj.animation_data.action_slot == new.slots[0]
+    assert other.animation_data.action == extra and other.animation_data.action_slot == extra_slot
+    assert_same_snapshot(before_extra, snapshot(extra))
+    graph = new["mpcm"]["motion_graph"].to_dict()
+    assert graph["clips"] == 2 and graph["clip_names"] == [source.name, extra.name]
+    used = graph["transitions_used"]
+    assert used and {t["to_clip"] for t in used} <= {source.name, extra.name}
+    assert extra.name in {t["to_clip"] for t in used} | {t["from_clip"] for t in used}
+    assert new["mpcm"]["settings"]["graph_clips"] == [extra.name]
+    # The remove operator empties the list; with nothing selected it is not available.
+    assert bpy.ops.mpcm.graph_action_remove() == {'FINISHED'}
+    assert len(scene.mpcm.graph_actions) == 0 and not bpy.ops.mpcm.graph_action_remove.poll()

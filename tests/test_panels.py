@@ -338,6 +338,7 @@ def test_every_panel_draws_for_each_preset_before_and_after_a_bake(ext, key):
     obj = demo_rig()
     assert bpy.ops.mpcm.apply_preset(preset=key) == {'FINISHED'}
     bpy.ops.mpcm.push_add()  # the pushes list has a row to draw
+    bpy.ops.mpcm.graph_action_add()  # so has the Extend panel's graph actions (an empty row: not baked)
     settings = bpy.context.scene.mpcm
     settings.pushes[0].bone = "LeftForeArm"
     settings.pushes[0].force = (0.0, 5.0, 0.0)
@@ -658,7 +659,8 @@ def test_metrics_table_lists_every_reported_metric(ext):
 
 NEW_TYPES = ("MPCM_OT_apply_preset", "MPCM_OT_contacts_mark_selected", "MPCM_OT_contacts_clear",
              "MPCM_OT_jump_to_frame", "MPCM_UL_bones", "VIEW3D_PT_mpcm_bones", "VIEW3D_PT_mpcm_metrics",
-             "VIEW3D_PT_mpcm_worst_frames")
+             "VIEW3D_PT_mpcm_worst_frames", "MPCM_OT_graph_action_add", "MPCM_OT_graph_action_remove",
+             "MPCM_UL_graph_actions")
 
 
 def test_new_types_register_and_unregister_cleanly():
@@ -669,7 +671,7 @@ def test_new_types_register_and_unregister_cleanly():
         module.register()
         try:
             assert all(hasattr(bpy.types, name) for name in NEW_TYPES)
-            assert {"bone_index", "worst_track"} <= set(bpy.types.Scene.bl_rna.properties["mpcm"].fixed_type.properties.keys())
+            assert {"bone_index", "worst_track", "graph_actions"} <= set(bpy.types.Scene.bl_rna.properties["mpcm"].fixed_type.properties.keys())
         finally:
             module.unregister()
         assert not any(hasattr(bpy.types, name) for name in NEW_TYPES)
