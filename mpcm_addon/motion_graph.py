@@ -260,6 +260,11 @@ def build(
     ends = world[:, tipped]
     tips = ends[..., :3, 3] + np.matmul(ends[..., :3, :3], skeleton.tips[tipped, :, None])[..., 0]
     pts = np.concatenate((world[:, inside][..., :3, 3], tips), axis=1)  # (F, Q, 3)
+    # Only the root's and its parent's transforms are kept: a library's FK is the largest array.
+    parents = skeleton.parents[root]
+    parent_world = world[:, parents].copy() if parents >= 0 else np.broadcast_to(np.eye(4), (frames, 4, 4)).copy()
+    root_world = world[:, root].copy()
+    del world, ends, rot
     vel = (pts[nxt] - pts) * (fps * VELOCITY_SECONDS)
     prev = np.flatnonzero(last_of_clip & (np.arange(frames) > 0))
     vel[prev] = vel[prev - 1]
@@ -275,6 +280,7 @@ def build(
     feats = np.concatenate((to_ground(local), to_ground(vel)), axis=1).reshape(frames, -1) / size
     feats = feats.astype(np.float32)
     points = pts.shape[1]
+    del pts, vel, local, tips
 
     # Candidate window starts: the window lies inside one clip (a loop over clips, not frames).
     start_ok = np.zeros(frames, dtype=bool)
@@ -310,12 +316,10 @@ def build(
 
     loops = _loop_frames(src, dst, component, trans, frames)
 
-    parents = skeleton.parents[root]
-    parent_world = world[:, parents] if parents >= 0 else np.broadcast_to(np.eye(4), (frames, 4, 4)).copy()
     graph = MotionGraph(
         skeleton=skeleton, motion=motion, clip_starts=starts, root=root, heading_axis=axis,
         heading=heading, ground=ground, step=step, turn=turn,
-        root_world=world[:, root].copy(), parent_world=np.array(parent_world),
+        root_world=root_world, parent_world=parent_world,
         component=component, transitions=trans, costs=tcost, loop_frames=loops,
         threshold=threshold, candidates_found=len(found), candidate_stride=stride,
         _first_out=np.searchsorted(trans[:, 0], np.arange(frames + 1)),
@@ -398,7 +402,7 @@ def _kdtree_minima(feats, cand, offsets, points, threshold, clip, starts, window
     del z, dist
     nb = nb.reshape(len(cand), -1)
     hit = nb < len(cand)
-    r, c = np.nonzero(hit)[0], nb[hit]
+    r, c = np.nonzero(hit)[0].astype(np.int32), nb[hit].astype(np.int32)  # int32: half the memory
     del nb, hit
     # Distances are symmetric: each unordered pair is measured once, then taken both ways.
     n = len(cand)
