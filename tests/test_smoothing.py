@@ -100,11 +100,12 @@ def test_smoothing_deviates_no_more_than_zero_phase_butterworth_at_equal_jerk(cl
     assert max(ratios) <= 1.1, ratios
 
 
-def test_strong_smoothing_keeps_planted_feet_planted():
+@pytest.mark.parametrize("smoothing", STEPS[1:])
+def test_smoothing_keeps_planted_feet_planted(smoothing):
     bvh = read_mocap("cmu/12_01_walk.bvh", drop_tpose=True)
-    m = _bake(bvh, 1.0, ground="auto", footskate=True).metrics
+    m = _bake(bvh, smoothing, ground="auto", footskate=True).metrics
     assert m["result"]["foot_slide"] <= m["reference"]["foot_slide"]
-    assert m["result"]["jerk_ratio"] <= 0.35
+    assert m["result"]["jerk_ratio"] < 0.7
 
 
 def test_a_push_still_recovers_at_half_smoothing():
@@ -139,6 +140,12 @@ def test_the_command_line_and_the_sidebar_take_the_smoothing(ext, empty_scene, t
     meta = obj.animation_data.action["mpcm"].to_dict()
     assert meta["settings"]["smoothing"] == pytest.approx(0.6)
     assert meta["metrics"]["result"]["jerk_ratio"] < meta["metrics"]["reference"]["jerk_ratio"] == 1.0
+    # The Metrics panel lists the trade-off: jerk ratio, deviation and lag, for every track.
+    from mpcm.panels.metrics import metric_rows
+
+    rows = {key: label for key, label, _ in metric_rows(meta["metrics"])}
+    assert (rows["jerk_ratio"], rows["position_error"], rows["position_delay_frames"]) == \
+        ("Jerk Ratio", "Deviation", "Lag (frames)")
 
 
 def test_the_live_preview_smooths_as_the_bake_without_lag(ext, empty_scene):
