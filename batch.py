@@ -21,6 +21,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from .cli import EXIT_OK, CliError, ProgressBar
+from .mpcm_addon.files import write_whole
 
 EXIT_FAILED = 1
 SUFFIXES = (".bvh", ".blend")
@@ -69,18 +70,6 @@ def _previous_entries(path: Path) -> dict[str, dict]:
         return {entry["input"]: entry for entry in json.loads(path.read_text(encoding="utf-8"))["files"]}
     except (OSError, ValueError, KeyError, TypeError):
         return {}
-
-
-def _write_whole(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` whole or not at all (beside it, then moved in)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.replace(tmp, path)
-    finally:
-        if os.path.lexists(tmp):
-            os.remove(tmp)
 
 
 def _needs_bpy(args, kind: str) -> bool:
@@ -136,7 +125,7 @@ def _bake_all(args, argv: list[str], source: Path, target: Path, found: list[Pat
     report = {"input": str(source), "output": str(target), "seconds": time.perf_counter() - t0,
               "counts": {status: sum(e["status"] == status for e in entries) for status in ("ok", "error", "skipped")},
               "files": entries}
-    _write_whole(target / BATCH_JSON, json.dumps(report, indent=2).encode("utf-8"))
+    write_whole(target / BATCH_JSON, json.dumps(report, indent=2).encode("utf-8"))
     return _summarise(report, target)
 
 
@@ -248,7 +237,7 @@ def _run_on_cluster(client, tasks: list[tuple[dict, dict]]):
         try:
             result, output = future.result()
             if output is not None:
-                _write_whole(Path(futures[future]["output"]), output)
+                write_whole(Path(futures[future]["output"]), output)
         except Exception as exc:  # noqa: BLE001 - lost for good (KilledWorker) or unwritable
             result = {"status": "error", "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}",
                       "seconds": 0.0}

@@ -15,6 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from .cli import CliError, build_parser, one_line, run_bake
+
 # The figures of a bake's report kept in mpcm-batch.json (per kind of motion).
 METRIC_KINDS = ("result", "baseline", "reference")
 METRIC_NAMES = ("discontinuity", "delay_frames", "position_error", "jerk_ratio")
@@ -30,17 +32,10 @@ def headline(report: dict) -> dict:
     return {"metrics": metrics, "skeleton_kind": capture.get("skeleton_kind"), "cuts": list(capture.get("cuts", []))}
 
 
-def one_line(exc: BaseException) -> str:
-    """An error as one line: its message, or its type when it has none."""
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
 def bake_task(task: dict) -> dict:
     """Bake ``task["input"]`` into ``task["output"]`` as ``mpcm bake`` would with the
     batch's flags (``task["argv"]``, parsed again here so every flag means the same).
     Never raises: a failure is the entry's one-line ``error``."""
-    from .cli import CliError, build_parser, run_bake
-
     t0 = time.perf_counter()
     entry: dict = {"status": "error", "error": ""}
     with tempfile.TemporaryDirectory(prefix="mpcm-batch-") as scratch:

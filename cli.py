@@ -31,6 +31,11 @@ class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
 
+def one_line(exc: BaseException) -> str:
+    """An error as one line: its message with the line breaks folded, or its type when it has none."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 class ProgressBar:
     """A one-line bar on stderr, redrawn in place as the engine's ``bake_iter`` yields; it
     draws only when ``enabled`` (stderr is a terminal and not ``--quiet``), so logs and
@@ -645,8 +650,7 @@ def _read_obstacles(paths: list[str]):
     try:
         return bridge.obstacles_from_files(list(paths))
     except (OSError, ValueError) as exc:
-        message = " ".join(str(exc).split()) or type(exc).__name__  # one line
-        raise CliError(f"cannot read obstacles: {message}") from None
+        raise CliError(f"cannot read obstacles: {one_line(exc)}") from None
 
 
 @contextlib.contextmanager
@@ -757,30 +761,24 @@ def _save_blend(out: Path) -> None:
     failure or Ctrl-C removes the half-saved file."""
     import bpy
 
-    tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}.blend")
+    from .mpcm_addon.files import whole_file
+
     try:
-        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=False)
-        os.replace(tmp, out)
+        with whole_file(out, suffix=".blend") as tmp:  # Blender saves .blend names only
+            bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, compress=False)
     except (RuntimeError, OSError) as exc:
         message = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
         raise CliError(f"cannot write {out}: {message}") from None
-    finally:
-        if os.path.lexists(tmp):  # only when the save or the move failed
-            os.remove(tmp)
 
 
 def _write_report(path: str, report: dict) -> None:
     """The JSON report, whole or not at all (written beside ``path`` and moved in)."""
-    tmp = f"{path}.tmp{os.getpid()}"
+    from .mpcm_addon.files import write_whole
+
     try:
-        with open(tmp, "w", encoding="utf-8") as handle:
-            json.dump(report, handle, indent=2)
-        os.replace(tmp, path)
+        write_whole(path, json.dumps(report, indent=2).encode("utf-8"))
     except OSError as exc:
         raise CliError(f"cannot write the report {path}: {exc.strerror or exc}") from None
-    finally:
-        if os.path.lexists(tmp):
-            os.remove(tmp)
 
 
 BATCH_FLAGS = (("--jobs", "jobs"), ("--resume", "resume"), ("--cluster", "cluster"))

@@ -26,7 +26,7 @@ from scipy.signal import butter, filtfilt, lfilter
 
 from mpcm_addon import BakeSettings, bake, read_bvh
 from mpcm_addon.constraints import ConstraintSettings
-from mpcm_addon.metrics import delay
+from mpcm_addon.metrics import away_from_restarts, delay
 
 CLIPS = ("cmu/12_01_walk.bvh", "leap-hand/clenching.bvh", "kinect/sample01.bvh",
          "bandai-namco/dataset-1_walk_normal_001.bvh")
@@ -130,13 +130,10 @@ def _mpcm(bvh, capture: np.ndarray) -> tuple[list, dict[float, float], np.ndarra
 
 
 def _away_from_cuts(capture: dict, frames: int) -> np.ndarray:
-    """``(F - 2,)`` bool: second differences not straddling a cut or tracking loss the bake found."""
-    keep = np.ones(max(frames - 2, 0), dtype=bool)
-    starts = list(capture["cuts"]) + [a for a, b in capture["tracking_loss"]]
-    ends = list(capture["cuts"]) + [b + 1 for a, b in capture["tracking_loss"]]
-    for a, b in zip(starts, ends):
-        keep[max(0, a - 2):max(0, b)] = False
-    return keep
+    """``(F - 2,)`` bool: second differences not straddling a frame where the bake restarted
+    (a cut, every frame of tracking loss and the one after it: ``cuts.Breaks.restarts``)."""
+    restarts = list(capture["cuts"]) + [f for a, b in capture["tracking_loss"] for f in range(a, b + 2)]
+    return away_from_restarts(restarts, frames)
 
 
 def _ratio_at_equal_jerk(rows: list, reference: list) -> list[float]:

@@ -313,9 +313,11 @@ def bake_iter(
     if env is None:
         stamps = provider.time_stamps()
         obs = provider.observe(stamps)  # (T, 2, n)
-        tracks = yield from _run(steppers, obs, crossed(stamps, restarts), bone_jump_frames(stamps, provider.bone_jumps))
+        cut_frames = crossed(stamps, restarts)
+        tracks = yield from _run(steppers, obs, cut_frames, bone_jump_frames(stamps, provider.bone_jumps))
     else:
         stamps, obs, tracks = yield from _run_constrained(steppers, provider, env, restarts)
+        cut_frames = crossed(stamps, restarts)  # the output frames where the loop restarted
     frames = len(stamps)
     notes = [] if env is None else push_notes(env, stamps, provider)
     t2 = time.perf_counter()
@@ -337,12 +339,11 @@ def bake_iter(
     last_fraction = max(0.99, (frames - 1) / frames)
     yield last_fraction
     poses = {name: layout.decode(track, motion) for name, track in own.items()}  # one track at a time
-    check_diverged(np.concatenate((poses["result"].quats, poses["result"].locs), axis=-1), reference, settings)
     poses.setdefault("baseline", poses["result"])
     poses.setdefault("reference", motion)
     yield last_fraction
     figures: dict[str, dict] = {}
-    scores, points = evaluate(skeleton, poses, named, reference, figures, crossed(stamps, restarts))
+    scores, points = evaluate(skeleton, poses, named, reference, figures, cut_frames)
     if env is not None:
         yield last_fraction
         per_frame: dict[str, dict[str, np.ndarray]] = {}
@@ -545,14 +546,14 @@ def _passed(jumps: dict, before: float, now: float) -> np.ndarray | None:
 
 def bone_jump_frames(stamps: np.ndarray, jumps: dict) -> dict[int, np.ndarray]:
     """``{output frame: (n,) bool}``: the DOFs of bones that jump (``provider.bone_jumps``)
-    at each output frame of the time stamps ``stamps``."""
-    if not jumps:
-        return {}
-    out = {}
-    for t in range(1, len(stamps)):
-        mask = _passed(jumps, stamps[t - 1], stamps[t]) if int(stamps[t]) > int(stamps[t - 1]) else None
-        if mask is not None:
-            out[t] = mask
+    at each output frame of the (non-decreasing) time stamps ``stamps``: the first whose
+    time stamp reaches the jump's frame, as :func:`_passed` finds it frame by frame."""
+    reached = np.floor(np.asarray(stamps) + 1e-9).astype(np.int64)
+    out: dict[int, np.ndarray] = {}
+    for frame, mask in jumps.items():  # a handful per take
+        t = int(np.searchsorted(reached, frame, side="left"))
+        if 0 < t < len(reached):
+            out[t] = out[t] | mask if t in out else mask
     return out
 
 
@@ -659,10 +660,11 @@ def evaluate(
     names = list(tracks)
     fps = poses["reference"].fps
     frames = len(reference)
-    first = skeleton.points(poses[names[0]].quats[:1], poses[names[0]].locs[:1]).reshape(1, -1)
-    points = np.empty((len(names), frames, first.shape[1]))  # filled track by track: no stacked copies
+    points = None  # filled track by track: no stacked copies of every track's points
     for k, n in enumerate(names):
-        points[k] = skeleton.points(poses[n].quats, poses[n].locs).reshape(frames, -1)
+        track = skeleton.points(poses[n].quats, poses[n].locs).reshape(frames, -1)
+        points = np.empty((len(names),) + track.shape) if points is None else points
+        points[k] = track
     points /= skeleton.size()
     ref_points = points[names.index("reference")]
     # The reference is its own zero-delay alignment; the others share its spectrum.
@@ -695,12 +697,7 @@ def evaluate(
     # Smoothness against the capture's own: the joints' second difference (what a viewer
     # sees as jitter) as a fraction of the capture's; with position_error (the deviation,
     # body sizes) and position_delay_frames (the lag) it places a bake on the trade-off.
-    keep = np.ones(max(frames - 2, 0), dtype=bool)  # index i: the second difference at frame i + 1
-    if restarts is not None and restarts.any():
-        at = np.flatnonzero(restarts[:frames])
-        for shift in (1, 2):  # a restart at c raises the second differences at frames c - 1 and c
-            hit = at - shift
-            keep[hit[(hit >= 0) & (hit < len(keep))]] = False
+    keep = metrics.away_from_restarts(np.flatnonzero(restarts[:frames]) if restarts is not None else [], frames)
     own = mean(per_frame["reference"]["position_discontinuity"][0][keep])
     for name in names:
         mine = mean(per_frame[name]["position_discontinuity"][0][keep])

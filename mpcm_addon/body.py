@@ -24,14 +24,14 @@ import re
 
 import numpy as np
 
+from .presets import FINGERS, bare_name
 from .skeleton import Skeleton
 
-KINDS = ("human", "quadruped", "hand", "other")
 RIGID_TOLERANCE = 0.01  # body sizes: a link whose length varies less than this is rigid
 FLOOR_MARKER_HEIGHT = 0.1  # body sizes above the lowest body point: still "at floor level"
 LEVEL_SPINE_DEGREES = 55.0  # hips-to-head further from vertical than this: a level spine
 
-_FINGER = re.compile(r"thumb|index|middle|mid\d|ring|pinky|pinkie|little|finger", re.IGNORECASE)
+_FINGER = re.compile(FINGERS)  # the presets' finger names (matched on lower-case bare names)
 _LEG = re.compile(r"thigh|upleg|up_leg|upperleg|leg|knee|shin|calf|foot|toe|ankle|hip(?!s)", re.IGNORECASE)
 _TAIL = re.compile(r"tail", re.IGNORECASE)
 _HEAD = re.compile(r"head(?!nub|_?end)|skull", re.IGNORECASE)
@@ -66,7 +66,7 @@ def skeleton_kind(skeleton: Skeleton, heads: np.ndarray, helpers: list[int] = ()
     """``"human"``, ``"quadruped"``, ``"hand"`` or ``"other"`` for the capture's bone heads ``(F, B, 3)``."""
     body = [b for b in range(skeleton.bone_count) if b not in set(helpers)]
     names = [skeleton.names[b] for b in body]
-    bare = [re.split(r"[:|]", n)[-1] for n in names]
+    bare = [bare_name(n) for n in names]
     fingers = sum(bool(_FINGER.search(n)) for n in bare)
     legs = sum(bool(_LEG.search(n)) for n in bare)
     if fingers >= 8 and legs == 0:

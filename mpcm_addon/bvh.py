@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .files import write_whole
 from .rotations import euler_nearest, quat_from_euler
 from .skeleton import Motion, Skeleton
 
@@ -361,13 +362,7 @@ def write_bvh(path: str, bvh: BvhFile, values: np.ndarray) -> None:
     if os.path.isdir(path):
         raise _fail(path, "cannot write: it is a folder")
     data = _file_bytes(bvh, values)
-    tmp = f"{path}.tmp{os.getpid()}"
     try:
-        with open(tmp, "wb") as handle:
-            handle.write(data)
-        os.replace(tmp, path)
+        write_whole(path, data)
     except OSError as exc:
         raise _fail(path, f"cannot write ({exc.strerror or exc})") from None
-    finally:
-        if os.path.lexists(tmp):  # only when the write or the move failed
-            os.remove(tmp)

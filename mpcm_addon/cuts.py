@@ -22,6 +22,7 @@ positions in body sizes, so rotations, translations and skeleton scale weigh ali
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -106,3 +107,28 @@ def _return_frame(points: np.ndarray, t: int, jump: float) -> int:
 
 def _returns(points: np.ndarray, t: int, jump: float) -> bool:
     return _return_frame(points, t, jump) > 0
+
+
+def per_stretch(values: np.ndarray, restarts: np.ndarray | None, bone_jumps: dict | None,
+                apply: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """``apply`` (``(m, k) -> (m, k)``) on each stretch of ``values`` ``(F, n)`` between the
+    capture's ``restarts`` (``(F,)`` bool), and, for the DOFs of ``bone_jumps``
+    (``{frame: (n,) bool}``, ``DofLayout.bone_jumps``), also between their own jumps: what
+    is differentiated or smoothed never reaches across a jump."""
+    out = _stretches(values, restarts, apply)
+    if bone_jumps:
+        for column in np.flatnonzero(np.any(list(bone_jumps.values()), axis=0)):  # the few DOFs that jump
+            own = np.zeros(len(values), dtype=bool) if restarts is None else restarts.copy()
+            own[[f for f, mask in bone_jumps.items() if mask[column]]] = True
+            out[:, column] = _stretches(values[:, column:column + 1], own, apply)[:, 0]
+    return out
+
+
+def _stretches(values: np.ndarray, restarts: np.ndarray | None, apply) -> np.ndarray:
+    if restarts is None or not np.any(restarts[1:]):
+        return apply(values)
+    out = np.empty(values.shape)
+    bounds = np.concatenate(([0], np.flatnonzero(restarts[1:]) + 1, [len(values)]))
+    for start, stop in zip(bounds[:-1], bounds[1:]):  # once per stretch, at setup
+        out[start:stop] = apply(values[start:stop])
+    return out

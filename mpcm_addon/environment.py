@@ -187,7 +187,10 @@ class Environment:
         self._plan_x = np.arange(motion.frame_count, dtype=np.float64)
         # Contact points as homogeneous points in their bones' frames (one matmul per query).
         self._contact_h = np.concatenate((self.contacts.offsets, np.ones((self.contacts.count, 1))), axis=1)[:, :, None]
-        self.chain_masks = np.array([self._chain_mask(int(b)) for b in self.contacts.bones]).reshape(-1, n)
+        # The DOFs an IK step may move for a constraint on each bone, once for every bone.
+        self._bone_masks = np.array([self._chain_mask(b) for b in range(skeleton.bone_count)]).reshape(-1, n)
+        self._rootless = ~self._bone_masks.any(axis=1)  # (B,) bones no IK chain can move
+        self.chain_masks = self._bone_masks[self.contacts.bones]
 
         # Capsule proxies.
         self.cap_owner, self.cap_end_bone, end_is_tip = _capsules(skeleton)
@@ -198,9 +201,7 @@ class Environment:
         for name, value in settings.capsule_radii.items():
             radii[self.cap_owner == bone(name, "a capsule radius")] = value
         self.cap_radius = radii
-        self.cap_masks = np.array([self._chain_mask(int(b)) for b in self.cap_owner]).reshape(-1, n)
-        self._bone_masks = np.array([self._chain_mask(b) for b in range(skeleton.bone_count)]).reshape(-1, n)
-        self._rootless = ~self._bone_masks.any(axis=1)  # (B,) bones no IK chain can move
+        self.cap_masks = self._bone_masks[self.cap_owner]
         if self.obstacles is not None:  # broad phase: capsule boxes against the obstacles' box grown by each radius
             lo, hi = self.obstacles.bounds
             self._near_lo, self._near_hi = lo - radii[:, None], hi + radii[:, None]
@@ -247,10 +248,6 @@ class Environment:
             chain.append(b)
             b = self.sk.parents[b]
         return np.isin(self.kin.dof_bone, chain)
-
-    def _chain_masks_of(self, bones: np.ndarray) -> np.ndarray:
-        """``(k, n)`` chain masks (:meth:`_chain_mask`) of ``bones``."""
-        return self._bone_masks[bones]
 
     def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""
@@ -320,10 +317,10 @@ class Environment:
         world, _, _ = kin.frame(pos, directions=False)  # directions only if a row needs them
         delta = np.zeros_like(pos)
 
+        frame = min(max(int(round(xi)), 0), len(self._excused) - 1)  # the capture frame shown
         # Footskate: planted contacts keep their point where the contact began (their rows below).
         plant_idx = _NONE
         if self.settings.footskate and self.contacts.count:
-            frame = min(max(int(round(xi)), 0), len(self.contacts.planted) - 1)
             planted = self.contacts.planted[frame]
             fresh = planted & np.isnan(self.anchors[:, 0])
             if fresh.any():
@@ -381,7 +378,7 @@ class Environment:
         # The floor: a limb the other corrections took below it (a landing foot still bent
         # by the last plant's reach) is lifted by its own chain's IK, not the whole body.
         floors = 0
-        if plant_floor is not None and not self._excused[min(max(int(round(xi)), 0), len(self._excused) - 1)]:
+        if plant_floor is not None and not self._excused[frame]:
             skip = self._rootless  # bones no chain moves, and the planted feet (their own rows)
             if len(plant_idx):
                 skip = skip.copy()
@@ -394,7 +391,7 @@ class Environment:
                 rows_pts.append(low_pts)
                 rows_bones.append(low_bones)
                 rows_err.append(err)
-                rows_mask.append(self._chain_masks_of(low_bones))
+                rows_mask.append(self._bone_masks[low_bones])
 
         # Push points join the constraint points: one Jacobian serves the IK rows and
         # the force map.

@@ -179,7 +179,7 @@ class PoseKinematics:
               ) -> tuple[np.ndarray, np.ndarray]:
         """The body's heads and tips lower than ``height`` along ``up`` in the pose ``world``:
         ``(points (k, 3), owner bones (k,))``, leaving out the bones where ``skip`` ``(B,)`` is True.
-        Heights first (one product per point, as :meth:`lowest`): usually nothing is low."""
+        Heights first (one product per point): usually nothing is low."""
         heights = np.concatenate((world[self._body_heads, up, 3],
                                   (world[self._tip_bones, up, :] * self._tip_h).sum(axis=1)))
         low = heights < height

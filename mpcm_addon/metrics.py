@@ -220,3 +220,16 @@ def fidelity(reference_points: np.ndarray, result_points: np.ndarray, size: floa
     return {"rms_error": float(np.sqrt(np.mean(err * err))) if err.size else 0.0,
             "worst_frame_error": float(per_frame[worst]) if len(per_frame) else 0.0,
             "worst_frame": worst}
+
+
+def away_from_restarts(restarts, frames: int) -> np.ndarray:
+    """``(F - 2,)`` bool over the second differences of ``frames`` frames (index ``i``: the
+    one at frame ``i + 1``): False where one straddles a frame of ``restarts`` (a cut: a
+    restart at ``c`` raises the second differences at frames ``c - 1`` and ``c``). The
+    smoothness of a bake is judged without the jumps it follows on purpose."""
+    keep = np.ones(max(frames - 2, 0), dtype=bool)
+    at = np.asarray(restarts, dtype=np.int64)
+    for shift in (1, 2):
+        hit = at - shift
+        keep[hit[(hit >= 0) & (hit < len(keep))]] = False
+    return keep

@@ -25,7 +25,7 @@ from .skeleton import Skeleton
 
 # Bones that drive a rig rather than deform it: never contacts, never weighted.
 _HELPER_TOKENS = frozenset(("ik", "fk", "pole", "target", "mch", "ctrl", "ctl", "roll", "vis", "tweak", "helper"))
-_FINGERS = r"thumb|index|middle|mid\d|ring|pinky|pinkie|little|finger|digit|^f_"
+FINGERS = r"thumb|index|middle|mid\d|ring|pinky|pinkie|little|finger|digit|^f_"
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ PRESETS: dict[str, Preset] = {
                   ("ground", 'auto'), ("footskate", False)),
         contacts=r"foot|toe|ankle|heel",
         weights=(
-            (_FINGERS, 1.0),  # quick, small: a quarter of the default
+            (FINGERS, 1.0),  # quick, small: a quarter of the default
             (r"hand|wrist", 2.0),
             (r"hips?$|pelvis|^root$|^cog$", 8.0),  # the body's centre: twice the default
             (r"spine|chest|torso|abdomen|lowerback|upperback|waist", 6.0),
@@ -70,7 +70,7 @@ PRESETS: dict[str, Preset] = {
         root_weight=8.0,
         # Capsules derived from the body size are as thick as a forearm: far too thick for a
         # finger. A finger segment is about three times as long as it is thick.
-        radii=((_FINGERS, 0.3),),
+        radii=((FINGERS, 0.3),),
     ),
     "QUADRUPED": Preset(
         key="QUADRUPED",
@@ -102,13 +102,13 @@ PRESETS: dict[str, Preset] = {
         settings=(("weight", 2.0), ("spring", 1.0), ("damping", 0.3), ("velocity_weight", 0.5),
                   ("ground", 'off'), ("footskate", False)),
         contacts=r"tip$|tip\W|distal",
-        contact_leaves=_FINGERS,
+        contact_leaves=FINGERS,
         weights=(
             (r"forearm|arm|wrist", 6.0),  # the hand's base carries every finger
             (r"hand|palm|metacarpal|carpal", 4.0),
         ),
         root_weight=6.0,
-        radii=((_FINGERS, 0.3),),
+        radii=((FINGERS, 0.3),),
     ),
 }
 
@@ -130,7 +130,7 @@ def _matches(pattern: str, name: str) -> bool:
     return bool(pattern) and re.search(pattern, bare_name(name)) is not None
 
 
-KIND_PRESETS = {"human": "HUMAN", "quadruped": "QUADRUPED", "hand": "HAND"}  # body.KINDS -> preset key
+KIND_PRESETS = {"human": "HUMAN", "quadruped": "QUADRUPED", "hand": "HAND"}  # body.skeleton_kind -> preset key
 
 
 def _chain_leaves(bones: list[int], names: list[str], children: list[list[int]], pattern: str) -> list[str]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .cuts import per_stretch
 from .smoothing import smooth
 
 SPEED_RANGE = (0.5, 2.0)
@@ -23,17 +24,10 @@ def frame_steps(speed, count: int) -> np.ndarray:
     return curve[np.minimum(np.arange(count - 1), len(curve) - 1)]
 
 
-def _segment_rates(dofs: np.ndarray, restarts: np.ndarray | None) -> np.ndarray:
-    """d(dofs)/d(frame), central differences within each stretch that starts at a restart
-    (a one-frame stretch, as in tracking loss, stands still)."""
-    if restarts is None or not np.any(restarts[1:]):
-        return np.gradient(dofs, axis=0)
-    rates = np.zeros_like(dofs)
-    bounds = np.concatenate(([0], np.flatnonzero(restarts[1:]) + 1, [len(dofs)]))
-    for start, stop in zip(bounds[:-1], bounds[1:]):  # once per stretch, at setup
-        if stop - start >= 2:
-            rates[start:stop] = np.gradient(dofs[start:stop], axis=0)
-    return rates
+def _rates(stretch: np.ndarray) -> np.ndarray:
+    """d/d(frame) of one stretch, central differences (a one-frame stretch, as in tracking
+    loss, stands still)."""
+    return np.gradient(stretch, axis=0) if len(stretch) >= 2 else np.zeros_like(stretch)
 
 
 class Provider:
@@ -62,13 +56,7 @@ class Provider:
         self.speed = float(curve[0])  # the constant speed (the first, for a curve)
         self.frames = frames
         # d(theta)/d(source frame) * fps: velocity per second at speed 1.
-        self.rates = _segment_rates(self.dofs, restarts)
-        if self.bone_jumps:
-            for column in np.flatnonzero(np.any(list(self.bone_jumps.values()), axis=0)):  # the few DOFs that jump
-                own = np.zeros(len(self.dofs), dtype=bool) if restarts is None else restarts.copy()
-                own[[f for f, mask in self.bone_jumps.items() if mask[column]]] = True
-                self.rates[:, column] = _segment_rates(self.dofs[:, column:column + 1], own)[:, 0]
-        self.rates *= self.fps
+        self.rates = per_stretch(self.dofs, restarts, self.bone_jumps, _rates) * self.fps
         self._stamps = None
         self._stamp_speeds = None  # with a curve: the speed in effect at each time stamp
         if self.curve is not None or frames is not None:
@@ -118,12 +106,7 @@ class Provider:
 
     def capture_at(self, xi: np.ndarray) -> np.ndarray:
         """The capture's own DOF values ``(T, n)`` at time stamps ``xi`` (unsmoothed: the metrics' reference)."""
-        if self.capture is self.dofs:
-            return self.observe(xi)[..., 0, :]
-        xi = np.clip(np.asarray(xi, dtype=np.float64), 0.0, self.last)
-        i0 = np.minimum(np.floor(xi).astype(np.int64), len(self.dofs) - 2)
-        frac = (xi - i0)[..., None]
-        return self.capture[i0] * (1.0 - frac) + self.capture[i0 + 1] * frac
+        return self._lerp(self.capture, np.clip(np.asarray(xi, dtype=np.float64), 0.0, self.last))
 
     def speeds_at(self, xi: np.ndarray | float) -> np.ndarray | float:
         """The speed in effect at time stamps ``xi`` (the constant speed, or the curve's)."""
@@ -136,13 +119,17 @@ class Provider:
         if isinstance(xi, float) and self.curve is None:
             return self._observe_one(xi)
         xi = np.clip(np.asarray(xi, dtype=np.float64), 0.0, self.last)
-        i0 = np.minimum(np.floor(xi).astype(np.int64), len(self.dofs) - 2)
-        frac = (xi - i0)[..., None]
-        pos = self.dofs[i0] * (1.0 - frac) + self.dofs[i0 + 1] * frac
+        pos = self._lerp(self.dofs, xi)
         speed = self.speeds_at(xi)
         speed = speed[..., None] if np.ndim(speed) else speed
-        vel = (self.rates[i0] * (1.0 - frac) + self.rates[i0 + 1] * frac) * speed
+        vel = self._lerp(self.rates, xi) * speed
         return np.stack((pos, vel), axis=-2)
+
+    def _lerp(self, table: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """Rows of ``table`` (one per clip frame) at time stamps ``xi`` (already clipped), linearly."""
+        i0 = np.minimum(np.floor(xi).astype(np.int64), len(table) - 2)
+        frac = (xi - i0)[..., None]
+        return table[i0] * (1.0 - frac) + table[i0 + 1] * frac
 
     def _observe_one(self, xi: float) -> np.ndarray:
         """:meth:`observe` for one time stamp at constant speed: the online loop's case."""

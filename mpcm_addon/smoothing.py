@@ -24,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solveh_banded
 
+from .cuts import per_stretch
+
 SHARPEST_HZ = 15.0  # cutoff as S -> 0: all a 30 fps take holds (its Nyquist frequency)
 SMOOTHEST_HZ = 2.5  # cutoff at S = 1: a walk keeps its steps, loses its bounce
 
@@ -56,18 +58,6 @@ def _banded(frames: int, lam: float) -> np.ndarray:
     return out
 
 
-def _stretches(values: np.ndarray, lam: float, restarts: np.ndarray | None) -> np.ndarray:
-    """``values`` ``(F, k)`` smoothed with ``lam`` within each stretch between ``restarts``."""
-    bounds = [0, len(values)]
-    if restarts is not None and np.any(restarts[1:]):
-        bounds = [0, *(np.flatnonzero(restarts[1:]) + 1).tolist(), len(values)]
-    out = np.array(values, dtype=np.float64, copy=True)
-    for start, stop in zip(bounds[:-1], bounds[1:]):  # once per stretch, at setup
-        if stop - start >= 3:
-            out[start:stop] = solveh_banded(_banded(stop - start, lam), out[start:stop], check_finite=False)
-    return out
-
-
 def smooth(values: np.ndarray, smoothing: float, fps: float, restarts: np.ndarray | None = None,
            bone_jumps: dict | None = None) -> np.ndarray:
     """``values`` ``(F, n)`` smoothed with strength ``smoothing`` (0: ``values`` itself).
@@ -78,10 +68,10 @@ def smooth(values: np.ndarray, smoothing: float, fps: float, restarts: np.ndarra
     if not smoothing or len(values) < 3:
         return values
     lam = penalty(smoothing, fps)
-    out = _stretches(values, lam, restarts)
-    if bone_jumps:
-        for column in np.flatnonzero(np.any(list(bone_jumps.values()), axis=0)):  # the few DOFs that jump
-            own = np.zeros(len(values), dtype=bool) if restarts is None else restarts.copy()
-            own[[f for f, mask in bone_jumps.items() if mask[column]]] = True
-            out[:, column] = _stretches(values[:, column:column + 1], lam, own)[:, 0]
-    return out
+
+    def solve(stretch: np.ndarray) -> np.ndarray:
+        if len(stretch) < 3:
+            return np.array(stretch, dtype=np.float64)
+        return solveh_banded(_banded(len(stretch), lam), stretch, check_finite=False)
+
+    return per_stretch(np.asarray(values, dtype=np.float64), restarts, bone_jumps, solve)

@@ -69,9 +69,8 @@ class OnlineStepper:
         """Start on the capture: state = observation ``(2, n)``, no perturbation; with
         ``dofs`` (``(n,)`` bool), only those DOFs start again and the others go on."""
         if dofs is not None:
-            for part in (self.nominal, self.perturbation):
-                part[:, dofs] = 0.0
             self.nominal[:, dofs] = observation[:, dofs]
+            self.perturbation[:, dofs] = 0.0
             self.state = self.nominal + self.perturbation
             if self.matcher is not None:
                 self.matcher.offset[:, dofs] = 0.0
