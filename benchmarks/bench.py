@@ -232,6 +232,84 @@ def constraints() -> None:
           f"{full:.3f} ms: {verdict(full <= 0.5)}")
 
 
+def _exact_distance(p: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Exact unsigned point-mesh distances, independent of the engine: closest points by
+    Voronoi regions on candidates from a KD-tree over triangle centroids, certified by
+    the largest centroid-to-vertex radius; brute force for the points left."""
+    from scipy.spatial import cKDTree
+
+    s = v[f]
+    cen = s.mean(axis=1)
+    rho = np.linalg.norm(s - cen[:, None], axis=2).max()
+    tree = cKDTree(cen)
+
+    def nearest(q, a, b, c):  # Ericson, Real-Time Collision Detection 5.1.5
+        ab, ac, ap, bp, cp = b - a, c - a, q - a, q - b, q - c
+        d1, d2, d3, d4 = (ab * ap).sum(-1), (ac * ap).sum(-1), (ab * bp).sum(-1), (ac * bp).sum(-1)
+        d5, d6 = (ab * cp).sum(-1), (ac * cp).sum(-1)
+        va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            den = 1.0 / (va + vb + vc)
+            r = a + ab * (vb * den)[..., None] + ac * (vc * den)[..., None]
+            w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+            r = np.where(((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0))[..., None], b + w[..., None] * (c - b), r)
+            w = d2 / (d2 - d6)
+            r = np.where(((vb <= 0) & (d2 >= 0) & (d6 <= 0))[..., None], a + w[..., None] * ac, r)
+            r = np.where(((d6 >= 0) & (d5 <= d6))[..., None], c, r)
+            w = d1 / (d1 - d3)
+            r = np.where(((vc <= 0) & (d1 >= 0) & (d3 <= 0))[..., None], a + w[..., None] * ab, r)
+            r = np.where(((d3 >= 0) & (d4 <= d3))[..., None], b, r)
+            r = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, r)
+        return np.linalg.norm(q - r, axis=-1)
+
+    dist = np.full(len(p), np.inf)
+    todo = np.arange(len(p))
+    for k in (64, 1024):
+        k = min(k, len(f))
+        cd, ci = tree.query(p[todo], k=k)
+        dist[todo] = nearest(p[todo][:, None], s[ci, 0], s[ci, 1], s[ci, 2]).min(axis=1)
+        todo = todo[dist[todo] > cd[:, -1] - rho] if k < len(f) else todo[:0]
+    for i in todo:  # the few points near a medial axis: every triangle
+        dist[i] = nearest(p[i], s[:, 0], s[:, 1], s[:, 2]).min()
+    return dist
+
+
+def obstacles() -> None:
+    """Issue 12: preparing an obstacle (MeshObstacle) at production sizes, and what the
+    result answers against an exact point-triangle search."""
+    from mpcm_addon.obstacles import MeshObstacle
+    from sample_scenes.shapes import icosphere, torus_mesh
+
+    print("\n== Obstacles: preparation time (best of 3) and accuracy at 4,000 random points ==")
+    print("targets: <= 0.5 s at 5,000 triangles, <= 2 s at 100,000; errors against an exact search, "
+          "half the points uniform over the lattice, half within 2 cells of the surface")
+    print(f"{'mesh':<22} | {'triangles':>9} | {'prepare s':>9} | {'target':>10} | {'lattice':>14} | "
+          f"{'max error':>10} | {'% diag':>7} | {'exact':>6}")
+    rng = np.random.default_rng(0)
+    for name, (v, f), target in (("icosphere(4)", icosphere(4), 0.5), ("icosphere(5)", icosphere(5), None),
+                                 ("torus 320 x 160", torus_mesh(1.0, 0.3, 320, 160), 2.0)):
+        best = float("inf")
+        for _ in range(3):
+            start = time.perf_counter()
+            ob = MeshObstacle(v, f, name)
+            best = min(best, time.perf_counter() - start)
+        lo, hi = ob.bounds[0] - ob.margin, ob.bounds[1] + ob.margin
+        tri = rng.integers(0, len(ob.triangles), 2000)
+        corners = ob.vertices[ob.triangles[tri]]
+        surf = np.einsum("nk,nkc->nc", rng.dirichlet(np.ones(3), 2000), corners)
+        nrm = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        p = np.r_[rng.uniform(lo, hi, (2000, 3)), surf + nrm * rng.uniform(-2, 2, (2000, 1)) * ob.cell]
+        err = np.abs(np.abs(ob.signed_distance(p)[0]) - _exact_distance(p, ob.vertices, ob.triangles))
+        goal = f"{target:.1f} s {verdict(best <= target)}" if target else "-"
+        lattice = "x".join(str(int(n)) for n in ob._dims)
+        print(f"{name:<22} | {len(ob.triangles):9,d} | {best:9.2f} | {goal:>10} | {lattice:>14} | {err.max():10.2e} | "
+              f"{100 * err.max() / ob.diagonal:7.4f} | {100 * np.mean(err <= 1e-9):5.1f}%")
+    print("  (exact: the share of points answered to 1e-9. The others are near a medial axis or in voxels that "
+          "reach more triangles than their candidate list holds -- the dense torus has ~25 to a cell's square; "
+          "see the Limits in mpcm_addon/obstacles.py)")
+
+
 def motion_graph() -> None:
     print("\n== Motion graph: build time and acceptance figures (walks extended to 3,000 frames) ==")
     from mpcm_addon import Motion
@@ -582,6 +660,7 @@ def smoothing() -> None:
 
 
 SECTIONS = {"sources": sources, "smoothing": smoothing, "table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
+            "obstacles": obstacles,
             "motion_graph": motion_graph, "live": live, "extension_build": extension_build,
             "modal": modal, "worst_frames": worst_frames, "samples": samples}
 

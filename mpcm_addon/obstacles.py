@@ -6,8 +6,8 @@ the caller hands in vertices that are already in that space.
 
 Design
 ------
-A :class:`MeshObstacle` is built once per obstacle (about a second for 5,000
-triangles) and queried every frame.
+A :class:`MeshObstacle` is built once per obstacle (about 0.4 s for 5,000 triangles,
+1.4 s for 100,000 on two cores; ``./mpcm bench obstacles``) and queried every frame.
 
 *Construction*
 
@@ -23,21 +23,39 @@ triangles) and queried every frame.
    closest feature is exact for closed, consistently oriented meshes -- non-convex,
    thin or deep alike; no ray casting.
 3. A lattice of spacing ``cell`` over the mesh bounds plus ``margin``. At each lattice
-   point: the exact signed distance (the SDF grid), found with a scipy cKDTree over
-   triangle "pieces" (centroids; large triangles split barycentrically into pieces of
-   about a cell) and exact point-triangle distances, brute force for <= 64 triangles;
-   and the point's voxel's *candidate list*: its ``max_candidates`` nearest triangles
-   (10 by default, more for triangles smaller than a cell). Near the medial axis --
-   where the closest points of neighbouring lattice points lie more than 3 cells apart,
-   e.g. deep inside a box, around a sphere's centre -- a list of 64 gathers the nearest
-   triangles of the lattice points two steps around, so all directions are covered.
+   point: the exact signed distance (the SDF grid) and the point's voxel's *candidate
+   list*: its ``max_candidates`` nearest triangles (10 by default, more for triangles
+   smaller than a cell). Candidates are ranked by float32 point-triangle distances;
+   the lattice values are exact float64 distances to the nearest. Brute force for <= 64
+   triangles; otherwise:
+
+   - The band, the lattice points within a cell of the mesh: every triangle (one with
+     an edge longer than two cells: each of its pieces, strips cut along it) visits the
+     lattice points of its bounding box grown by a cell, so each of them ranks all the
+     triangles that near -- its nearest triangle is certain.
+   - Beyond the band a lattice point starts from the nearest band point's triangle and
+     walks down over the surface: to the nearest triangle sharing a vertex with it,
+     until none is nearer. Its list is ranked from the 2-ring around the triangle it
+     reached, its six lattice neighbours' triangles and, within 4 cells of the mesh,
+     the nearest band point's list; if one of those is nearer than its triangle, the
+     point moves there and walks again. (Band points with fewer triangles that near
+     than list places fill their lists the same way.) Every lattice point the tests
+     sample gets the exact distance this way, deep inside and far outside too.
+   - The passes over the lattice run on two threads where there are two cores (numpy
+     works unlocked), each on its half of the points; the result is the same.
+
+   Near the medial axis -- where the closest points of neighbouring lattice points lie
+   more than 3 cells apart, e.g. deep inside a box, around a sphere's centre -- a list
+   of 64 gathers the nearest triangles of the lattice points two steps around, so all
+   directions are covered.
 
 *Queries*
 
 * Grid (every point): trilinear interpolation of the SDF grid
-  (``scipy.ndimage.map_coordinates``). Its guaranteed error is ``error_bound``
-  (sqrt(3)/2 cell: the SDF is 1-Lipschitz); ``grid_tolerance`` is twice the largest
-  error measured at the cell centres near the surface, usually far smaller.
+  (``scipy.ndimage.map_coordinates``). Its error is at most ``error_bound``
+  (sqrt(3)/2 cell: the SDF is 1-Lipschitz and the lattice values exact);
+  ``grid_tolerance`` is twice the largest error measured at the cell centres near the
+  surface, usually far smaller.
 * Exact (only points that need it): the closest point on the voxel's candidates (one
   batched matrix product of per-triangle affine tables gives plane distance, inside
   tests and clamped edge parameters), sign from the pseudo-normal -- the exact
@@ -50,36 +68,53 @@ triangles) and queried every frame.
   bounding box (a lower bound, exact for an axis-aligned box). Pass a ``margin`` larger
   than the largest capsule radius so that contact depths never depend on it.
 
-Limits: candidate lists hold a fixed number of triangles, so where triangles are
-much smaller than a cell *and* crowded into a thin part (a finely tessellated pole
-thinner than two cells) the nearest triangle can be missed; pass a smaller ``cell``.
-Deep inside a finely curved mesh, near its medial axis, the distance can be off by
-up to ~0.1 % of the bounding-box diagonal (many triangles almost equally far). Every
-connected part is taken as a solid of its own, so a hollow shell modelled as an outer
-and an inner surface counts the cavity as solid.
+Limits: candidate lists hold a fixed number of triangles, so where a voxel reaches
+more triangles than that the nearest triangle of a point in it can be missing from
+its list, and its distance a little too large. That happens where triangles are much
+smaller than a cell *and* crowded into a thin part (a finely tessellated pole thinner
+than two cells), near long thin triangles (a finely segmented cylinder's sides: pass
+``max_candidates=32``), and on dense meshes generally: the 100,000-triangle torus of
+the benchmark (about 25 triangles to a cell's square) gets a fifth of the points near
+its surface up to ~0.4 % of the bounding-box diagonal too far; at two thirds of the
+default ``cell`` it is within 0.03 %. Deep inside a finely curved mesh, near its medial
+axis, the distance can be off by up to ~0.1 % of the diagonal (many triangles almost
+equally far). Every connected part is taken as a solid of its own, so a hollow shell
+modelled as an outer and an inner surface counts the cavity as solid.
 """
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
-from scipy.ndimage import map_coordinates
-from scipy.sparse import coo_matrix
+from scipy.ndimage import distance_transform_edt, map_coordinates
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components
-from scipy.spatial import cKDTree
 
 __all__ = ("MeshObstacle", "ObstacleSet")
 
 _TARGET_POINTS = 64_000  # default lattice size (points) when ``cell`` is not given
 _MARGIN_FRACTION = 0.1  # default margin as a fraction of the bounding-box diagonal
-_CHUNK = 1 << 13  # pairs per chunk in the construction's distances (cache-sized)
+_CHUNK = 1 << 14  # pairs per chunk in the construction's ranking distances (cache-sized)
+_SCATTER_CHUNK = 1 << 20  # lattice point-triangle pairs generated at a time (bounded memory)
 _QUERY_CHUNK = 4096  # points per chunk in exact queries
 _SQRT3_2 = float(np.sqrt(3.0) / 2.0)
-_SEARCH_K = 32  # nearest triangle pieces searched per lattice point
 _BRUTE_T = 64  # up to this many triangles the lattice distances are brute force
-_UNC_TOL = 0.05  # ... search wider where the nearest may be this many cells nearer
-_BAND = 4.0  # ... within this many cells of the surface
-_PIECE = 1.0  # largest piece (centroid-to-vertex radius) in cells
+_BRUTE_LIST = 32  # ... and the nearest this many of them feed the wide lists
+_BAND_CELLS = 1.0  # the band: every triangle within this many cells of a lattice point is ranked
+_PIECE = 2.0  # ... triangles with edges longer than this (cells) visit it in pieces
+_EXACT_LISTS = 4.0  # beyond the band, within this many cells: lists also draw on a band point's
+_DESCENT_STEPS = 64  # at most this many steps of a descent (it takes a handful)
+_WORKERS = 2  # threads for the construction's lattice passes (at most the cores)
 _MEDIAL_SPREAD = 3.0  # feet of neighbours this many cells apart: near the medial axis
+# The pseudo-normal of the closest feature on edge e, by (t > 0, t >= 1, inside): the
+# face when inside, else the edge's start vertex, the edge, or its end vertex (_exact).
+_ZPN_FEATURES = np.zeros((3, 2, 2, 2), dtype=np.int64)
+for _e in range(3):
+    for _s1, _s2, _feat in ((0, 0, 4 + _e), (1, 0, 1 + _e), (1, 1, 4 + (_e + 1) % 3), (0, 1, 1 + _e)):
+        _ZPN_FEATURES[_e, _s1, _s2, 0] = _feat
+del _e, _s1, _s2, _feat
 
 
 # -----------------------------------------------------------------------------
@@ -92,36 +127,38 @@ _MEDIAL_SPREAD = 3.0  # feet of neighbours this many cells apart: near the media
 # then the distance is the plane distance, else the nearest of the three segments.
 
 
-def _tri_tables(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Packed per-triangle data: ``geo`` (3, 10, T) = S, E, M (3 edges each) and N; ``il`` (3, T)."""
-    s = v[f]  # (T, 3 vertices, 3 coords)
-    e = s[:, [1, 2, 0]] - s
-    cr = np.cross(e[:, 0], -e[:, 2])
-    n = cr / np.linalg.norm(cr, axis=1, keepdims=True)
-    m = np.cross(n[:, None, :], e)
-    geo = np.concatenate([s, e, m, n[:, None, :]], axis=1)  # (T, 10, 3)
-    geo = np.ascontiguousarray(geo.transpose(2, 1, 0))  # (3, 10, T)
-    il = 1.0 / np.maximum(np.einsum("tec,tec->te", e, e), 1e-300)
-    return geo, np.ascontiguousarray(il.T)
-
-
-def _dist2(p: np.ndarray, g: np.ndarray, il: np.ndarray) -> np.ndarray:
-    """Squared distances; ``p`` (3, *X) or broadcastable, ``g`` (3, 10, *X), ``il`` (3, *X)."""
-    w = p[:, None] - g[:, 0:3]
-    ed = g[:, 3:6]
-    t = (w[0] * ed[0] + w[1] * ed[1] + w[2] * ed[2]) * il
-    np.maximum(t, 0.0, out=t)
-    np.minimum(t, 1.0, out=t)
-    r = w - t * ed
-    r *= r
-    dd = r[0] + r[1] + r[2]
-    de = np.minimum(np.minimum(dd[0], dd[1]), dd[2])
-    mm = g[:, 6:9]
-    side = w[0] * mm[0] + w[1] * mm[1] + w[2] * mm[2]
-    inside = (side[0] >= 0.0) & (side[1] >= 0.0) & (side[2] >= 0.0)
-    nn = g[:, 9]
-    pl = w[0, 0] * nn[0] + w[1, 0] * nn[1] + w[2, 0] * nn[2]
-    return np.where(inside, pl * pl, de)
+def _rank_d2(p: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """float32 squared point-triangle distances, one triangle per point: ``p`` (3, X),
+    ``g`` (27, X) gathered columns of ``_tables(...)["rank"]`` (or broadcastable shapes).
+    For ranking candidates only (the exact distances are :func:`_closest`'s, in float64)."""
+    wx, wy, wz = p[0] - g[0], p[1] - g[1], p[2] - g[2]  # p - S_0
+    pl = wx * g[12]
+    pl += wy * g[13]
+    pl += wz * g[14]
+    pl *= pl
+    best = inside = None
+    for k in range(3):  # the three edges; S_{k+1} = S_k + E_k
+        ex, ey, ez = g[3 + 3 * k], g[4 + 3 * k], g[5 + 3 * k]
+        side = wx * g[15 + 3 * k]
+        side += wy * g[16 + 3 * k]
+        side += wz * g[17 + 3 * k]
+        ins = side >= 0.0
+        inside = ins if inside is None else np.logical_and(inside, ins, out=inside)
+        t = wx * ex
+        t += wy * ey
+        t += wz * ez
+        t *= g[24 + k]
+        np.clip(t, 0.0, 1.0, out=t)
+        rx, ry, rz = wx - t * ex, wy - t * ey, wz - t * ez
+        rx *= rx
+        ry *= ry
+        rz *= rz
+        rx += ry
+        rx += rz
+        best = rx if best is None else np.minimum(best, rx, out=best)
+        if k < 2:
+            wx, wy, wz = wx - ex, wy - ey, wz - ez  # p - S_{k+1}
+    return np.where(inside, pl, best)
 
 
 def _closest(p: np.ndarray, g: np.ndarray, il: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -148,22 +185,33 @@ def _closest(p: np.ndarray, g: np.ndarray, il: np.ndarray) -> tuple[np.ndarray, 
     return d2, q, feat
 
 
-def _query_tables(v: np.ndarray, f: np.ndarray, center: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tables for the per-frame queries, in coordinates relative to ``center`` (keeps
-    the expanded squared distances well conditioned).
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` over the last axis (length 3), without its axis shuffling."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
+
+def _tables(v: np.ndarray, f: np.ndarray, center: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-triangle tables, in coordinates relative to ``center`` (keeps the expanded
+    squared distances well conditioned).
+
+    ``geo`` (3, 10, T) = S, E, M (3 edges each) and N, with ``il`` (3, T), for
+    :func:`_closest`; ``rank`` (27, T) float32 for :func:`_rank_d2`.
     ``aff`` (T, 13, 5): linear functions of (x, y, z, 1, |p|^2) whose values are, per
     triangle: the plane distance (1), the three inside tests (3), the three edge
     parameters before clamping (3), ``|p - S_e|^2`` (3) and ``|E_e|^2`` (3) -- one
     batched matrix product gives everything a candidate's distance needs.
     ``gw`` (T, 7, 3): S (3), E (3) and the unit normal, to rebuild the closest point."""
-    s = v[f] - center
+    s = v[f] - center  # (T, 3 vertices, 3 coords)
     e = s[:, [1, 2, 0]] - s
-    cr = np.cross(e[:, 0], -e[:, 2])
-    n = cr / np.linalg.norm(cr, axis=1, keepdims=True)
-    m = np.cross(n[:, None, :], e)
+    n = _cross(e[:, 0], -e[:, 2])
+    n /= np.sqrt(np.einsum("tc,tc->t", n, n))[:, None]
+    m = _cross(n[:, None, :], e)
     el = np.einsum("tec,tec->te", e, e)
     il = 1.0 / np.maximum(el, 1e-300)
+    geo = np.ascontiguousarray(np.concatenate([s, e, m, n[:, None, :]], axis=1).transpose(2, 1, 0))
+    rank = np.concatenate([s[:, 0], e.reshape(-1, 9), n, m.reshape(-1, 9), il], axis=1)
     aff = np.zeros((len(f), 13, 5))
     aff[:, 0, :3] = n
     aff[:, 0, 3] = -np.einsum("tc,tc->t", n, s[:, 0])
@@ -176,7 +224,8 @@ def _query_tables(v: np.ndarray, f: np.ndarray, center: np.ndarray) -> tuple[np.
     aff[:, 7:10, 4] = 1.0
     aff[:, 10:13, 3] = el
     gw = np.concatenate([s, e, n[:, None, :]], axis=1)
-    return aff, np.ascontiguousarray(gw)
+    return {"geo": geo, "il": np.ascontiguousarray(il.T), "rank": np.ascontiguousarray(rank.T, dtype=np.float32),
+            "aff": aff, "gw": np.ascontiguousarray(gw)}
 
 
 # -----------------------------------------------------------------------------
@@ -205,8 +254,9 @@ def _edge_pairs(f: np.ndarray, n_vertices: int, name: str) -> tuple[np.ndarray, 
     return pairs, edge_id
 
 
-def _orient(v: np.ndarray, f: np.ndarray, name: str) -> np.ndarray:
-    """Consistently oriented copy of ``f`` with every connected part facing outward."""
+def _orient(v: np.ndarray, f: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Consistently oriented copy of ``f`` with every connected part facing outward, and
+    its half-edge pairs (see :func:`_edge_pairs`)."""
     t_count = len(f)
     pairs, _ = _edge_pairs(f, len(v), name)
     a = f.ravel()
@@ -240,7 +290,7 @@ def _orient(v: np.ndarray, f: np.ndarray, name: str) -> np.ndarray:
     f = f.copy()
     flip = acc.astype(bool)
     f[flip] = f[flip][:, [0, 2, 1]]
-    pairs, _ = _edge_pairs(f, len(v), name)  # corners moved: pair the half-edges again
+    pairs = _flip_half_edges(pairs, flip)
     a = f.ravel()
     if np.any(a[pairs[:, 0]] == a[pairs[:, 1]]):
         raise ValueError(f"obstacle '{name}' cannot be oriented consistently (non-orientable surface)")
@@ -249,54 +299,90 @@ def _orient(v: np.ndarray, f: np.ndarray, name: str) -> np.ndarray:
     comp_vol = np.bincount(labels, weights=vol, minlength=n_comp)
     inward = comp_vol[labels] < 0.0
     f[inward] = f[inward][:, [0, 2, 1]]
-    return f
+    return f, _flip_half_edges(pairs, inward)
 
 
-def _pseudo_normals(v: np.ndarray, f: np.ndarray, degenerate: np.ndarray) -> np.ndarray:
-    """(T, 7, 3) unit pseudo-normals per feature: face, edges 0..2, vertices 0..2."""
+def _flip_half_edges(pairs: np.ndarray, flip: np.ndarray) -> np.ndarray:
+    """Half-edge ``pairs`` after the triangles ``flip`` (bool, T) had corners 1 and 2
+    swapped: their half-edges 0 (a->b), 1 (b->c), 2 (c->a) are now 2, 1, 0 (reversed)."""
+    h = np.arange(3 * len(flip))
+    moved = np.repeat(flip, 3)
+    h[moved] = 3 * (h[moved] // 3) + (2 - h[moved] % 3)
+    return h[pairs]
+
+
+def _pseudo_normals(v: np.ndarray, f: np.ndarray, degenerate: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """(T, 7, 3) unit pseudo-normals per feature: face, edges 0..2, vertices 0..2
+    (``pairs``: the half-edge pairs of ``f``, see :func:`_edge_pairs`)."""
     s = v[f]
-    cr = np.cross(s[:, 1] - s[:, 0], s[:, 2] - s[:, 0])
-    ln = np.linalg.norm(cr, axis=1, keepdims=True)
-    n = np.where(degenerate[:, None], 0.0, cr / np.maximum(ln, 1e-300))
+    cr = _cross(s[:, 1] - s[:, 0], s[:, 2] - s[:, 0])
+    ln = np.sqrt(np.einsum("tc,tc->t", cr, cr))
+    n = np.where(degenerate[:, None], 0.0, cr / np.maximum(ln, 1e-300)[:, None])
     # Edge pseudo-normals: sum of the two adjacent face normals.
-    _, edge_id = _edge_pairs(f, len(v), "")
-    n_rep = np.repeat(n, 3, axis=0)
-    esum = np.stack([np.bincount(edge_id, weights=n_rep[:, c]) for c in range(3)], axis=1)
-    en = esum[edge_id].reshape(-1, 3, 3)
-    # Vertex pseudo-normals: face normals weighted by the incident angle.
+    other = np.empty(3 * len(f), dtype=np.int64)  # the triangle across each half-edge
+    other[pairs[:, 0]] = pairs[:, 1] // 3
+    other[pairs[:, 1]] = pairs[:, 0] // 3
+    en = n[:, None, :] + n[other.reshape(-1, 3)]
+    # Vertex pseudo-normals: face normals weighted by the incident angle (|u x w| is
+    # twice the area at every corner).
     u = s[:, [1, 2, 0]] - s
     w = s[:, [2, 0, 1]] - s
-    ang = np.arctan2(np.linalg.norm(np.cross(u, w), axis=2), np.einsum("tkc,tkc->tk", u, w))
+    ang = np.arctan2(ln[:, None], np.einsum("tkc,tkc->tk", u, w))
     contrib = (ang[:, :, None] * n[:, None, :]).reshape(-1, 3)
     vid = f.ravel()
     vsum = np.stack([np.bincount(vid, weights=contrib[:, c], minlength=len(v)) for c in range(3)], axis=1)
     vn = vsum[f]
     pn = np.concatenate([n[:, None, :], en, vn], axis=1)
-    ln = np.linalg.norm(pn, axis=2, keepdims=True)
-    fallback = np.broadcast_to(n[:, None, :], pn.shape)
-    return np.where(ln > 1e-12, pn / np.maximum(ln, 1e-300), fallback)
+    ln = np.sqrt(np.einsum("tkc,tkc->tk", pn, pn))
+    pn /= np.maximum(ln, 1e-300)[:, :, None]
+    weak = ln <= 1e-12
+    if weak.any():  # features whose normals cancel: the face normal
+        pn[weak] = np.broadcast_to(n[:, None, :], pn.shape)[weak]
+    return pn
 
 
-def _pieces(v: np.ndarray, f: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """Centroids of barycentric sub-triangles no larger than ``size`` (centroid-to-vertex
-    radius), their parent triangle, and the largest piece radius."""
-    s = v[f]
-    cen = s.mean(axis=1)
-    rho = np.linalg.norm(s - cen[:, None], axis=2).max(axis=1)
-    level = np.maximum(1, np.ceil(rho / size)).astype(np.int64)
-    points, parents = [], []
-    for n in np.unique(level):  # a loop over subdivision levels, not triangles
-        sel = np.flatnonzero(level == n)
-        i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-        up = i + j <= n - 1
-        dn = i + j <= n - 2
-        bu = np.r_[i[up] + 1.0 / 3.0, i[dn] + 2.0 / 3.0] / n
-        bv = np.r_[j[up] + 1.0 / 3.0, j[dn] + 2.0 / 3.0] / n
-        a = s[sel, 0][:, None]
-        points.append((a + bu[None, :, None] * (s[sel, 1] - s[sel, 0])[:, None]
-                       + bv[None, :, None] * (s[sel, 2] - s[sel, 0])[:, None]).reshape(-1, 3))
-        parents.append(np.repeat(sel, len(bu)))
-    return np.concatenate(points), np.concatenate(parents), float((rho / level).max())
+def _split(s: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bounding boxes of pieces of the triangles ``s`` (T, 3 vertices, 3) no longer than
+    about ``size``: low and high corners (P, 3) and the parent triangles (P,). A triangle
+    is cut into strips parallel to its shortest edge, each strip into pieces along it --
+    a long thin triangle becomes a row of pieces, a large one a grid."""
+    e = np.einsum("tkc,tkc->tk", s[:, [2, 0, 1]] - s[:, [1, 2, 0]], s[:, [2, 0, 1]] - s[:, [1, 2, 0]])
+    k = np.argmin(e, axis=1)  # vertex k faces the shortest edge
+    n = np.arange(len(s))
+    a, b, c = s[n, k], s[n, (k + 1) % 3], s[n, (k + 2) % 3]
+    long = np.sqrt(np.maximum(np.einsum("tc,tc->t", b - a, b - a), np.einsum("tc,tc->t", c - a, c - a)))
+    strips = np.maximum(np.ceil(long / size), 1).astype(np.int64)
+    t = np.repeat(n, strips)  # one row per strip
+    i = np.arange(len(t)) - np.repeat(np.cumsum(strips) - strips, strips)
+    across = np.sqrt(e[n, k])[t] * (i + 1) / strips[t]  # the strip's wider end
+    cuts = np.maximum(np.ceil(across / size), 1).astype(np.int64)
+    t2 = np.repeat(t, cuts)  # one row per piece
+    j = (np.arange(len(t2)) - np.repeat(np.cumsum(cuts) - cuts, cuts)).astype(np.float64)
+    u = (np.repeat(i, cuts) + np.array([0.0, 1.0])[:, None]) / strips[t2]  # (2, P): along a -> b, c
+    v = (j + np.array([0.0, 1.0])[:, None]) / np.repeat(cuts, cuts)  # (2, P): across, b -> c
+    ab, ac = (b - a)[t2], (c - a)[t2]
+    corners = [a[t2] + uu[:, None] * ((1.0 - vv)[:, None] * ab + vv[:, None] * ac) for uu in u for vv in v]
+    return np.minimum.reduce(corners), np.maximum.reduce(corners), t2
+
+
+def _morton_order(p: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """An order of the points ``p`` (N, 3) along a Z-order curve over ``bounds`` (points
+    near each other mostly near each other in the order: cache-friendly gathers)."""
+    q = ((p - bounds[0]) / np.maximum(bounds[1] - bounds[0], 1e-300) * 1023.0).astype(np.int64)
+    q = np.clip(q, 0, 1023)
+    code = np.zeros(len(p), dtype=np.int64)
+    for bit in range(10):  # ten bits per axis, interleaved
+        for axis in range(3):
+            code |= ((q[:, axis] >> bit) & 1) << (3 * bit + axis)
+    return np.argsort(code, kind="stable")
+
+
+def _halves(idx: np.ndarray, pool) -> list[np.ndarray]:
+    """``idx`` in two contiguous halves for two worker threads (one part without them
+    or when there is little to share)."""
+    if pool is None or len(idx) < 2 * _QUERY_CHUNK:
+        return [idx]
+    return [idx[:len(idx) // 2], idx[len(idx) // 2:]]
 
 
 def _offsets(radius: int) -> np.ndarray:
@@ -321,6 +407,51 @@ def _dedupe_rows(a: np.ndarray, k: int) -> np.ndarray:
     rows, cols = np.nonzero(keep & (pos < k))
     out[rows, pos[rows, cols]] = a[rows, cols]
     return out
+
+
+def _padded_rows(r: csr_matrix, cap: int, cen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The column indices of each row ``t`` of ``r`` (which holds ``t``) as a (rows, width)
+    int32 array padded with ``t`` itself, and the row lengths; rows longer than ``cap``
+    keep the ``cap`` columns whose centroids ``cen`` are nearest the row's own."""
+    cnt = np.diff(r.indptr)
+    width = min(int(cnt.max()), cap)
+    if np.all(cnt == width):
+        return r.indices.reshape(-1, width).astype(np.int32), cnt
+    out = np.repeat(np.arange(len(cnt), dtype=np.int32)[:, None], width, axis=1)
+    fits = cnt <= cap
+    rows = np.repeat(np.arange(len(cnt)), cnt)
+    pos = np.arange(len(rows)) - np.repeat(r.indptr[:-1], cnt)
+    ok = fits[rows]
+    out[rows[ok], pos[ok]] = r.indices[ok]
+    long = np.flatnonzero(~fits)
+    if len(long):  # high-valence neighbourhoods: the nearest ``cap`` (a few rows)
+        sub = r[long]
+        c2 = np.diff(sub.indptr)
+        wide = np.repeat(long[:, None].astype(np.int32), int(c2.max()), axis=1)
+        rr = np.repeat(np.arange(len(long)), c2)
+        wide[rr, np.arange(len(rr)) - np.repeat(sub.indptr[:-1], c2)] = sub.indices
+        d = cen[wide] - cen[long][:, None, :]
+        d = np.einsum("twc,twc->tw", d, d)
+        d[np.arange(wide.shape[1]) >= c2[:, None]] = np.inf  # the padding
+        out[long] = np.take_along_axis(wide, np.argpartition(d, cap - 1, axis=1)[:, :cap], axis=1)
+    return out, np.minimum(cnt, cap)
+
+
+def _rings(f: np.ndarray, n_vertices: int, width: int, cen: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Surface neighbourhoods of the triangles ``f``, (T, R) int32, each row holding its
+    own triangle and padded with it: ``ring1`` -- the triangles sharing a vertex with it
+    -- and ``ring2`` (sharing a vertex with those); and the lengths of ring2's rows.
+    Rows are capped at ``max(2 width, 16)`` (high-valence vertices, fans)."""
+    t = len(f)
+    vt = csr_matrix((np.ones(3 * t, dtype=np.int32), (f.ravel(), np.repeat(np.arange(t), 3))),
+                    shape=(n_vertices, t))
+    cap = max(2 * width, 16)
+    ring1, _ = _padded_rows((vt.T @ vt).tocsr(), cap, cen)
+    # The 2-ring from the (capped) 1-ring: the padding repeats a row's own triangle.
+    c1 = csr_matrix((np.ones(ring1.size, dtype=np.int32), (np.repeat(np.arange(t), ring1.shape[1]), ring1.ravel())),
+                    shape=(t, t))
+    ring2, n2 = _padded_rows((c1 @ c1).tocsr(), cap, cen)
+    return ring1, ring2, n2
 
 
 # -----------------------------------------------------------------------------
@@ -366,7 +497,13 @@ class MeshObstacle:
         if f.min() < 0 or f.max() >= len(v):
             raise ValueError(f"obstacle '{label}' has triangle indices out of range")
         # Weld exact duplicates (e.g. STL soups) and drop triangles repeating a vertex.
-        _, first, inv = np.unique(v, axis=0, return_index=True, return_inverse=True)
+        srt = np.lexsort(v.T[::-1])
+        vs = v[srt]
+        new = np.ones(len(v), dtype=bool)
+        new[1:] = np.any(vs[1:] != vs[:-1], axis=1)
+        first = srt[new]  # the lowest index of each distinct point (lexsort is stable)
+        inv = np.empty(len(v), dtype=np.int64)
+        inv[srt] = np.cumsum(new) - 1
         order = np.argsort(first)
         rank = np.empty_like(order)
         rank[order] = np.arange(len(order))
@@ -375,7 +512,7 @@ class MeshObstacle:
         f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
         if len(f) == 0:
             raise ValueError(f"obstacle '{label}' has no non-degenerate triangles")
-        f = _orient(v, f, label)
+        f, pairs = _orient(v, f, label)
         self.vertices = v
         self.triangles = f
         self.bounds = np.stack([v.min(axis=0), v.max(axis=0)])
@@ -391,15 +528,16 @@ class MeshObstacle:
         keep = np.flatnonzero(~degenerate)
         if len(keep) == 0:
             raise ValueError(f"obstacle '{label}' has only zero-area triangles")
-        pn = _pseudo_normals(v, f, degenerate)
+        pn = _pseudo_normals(v, f, degenerate, pairs)
+        keep = keep[_morton_order(s[keep].mean(axis=1), self.bounds)]  # neighbours stored together
         fk = f[keep]
-        self._geo, self._il = _tri_tables(v, fk)
         self._pn = np.ascontiguousarray(pn[keep])  # (Tk, 7, 3)
         self._fk = fk
-        self._geo32 = self._il32 = None
         self._center = 0.5 * (self.bounds[0] + self.bounds[1])
         self._half = 0.5 * (self.bounds[1] - self.bounds[0])
-        self._aff, self._gw = _query_tables(v, fk, self._center)
+        tables = _tables(v, fk, self._center)
+        self._geo, self._il, self._rank32 = tables["geo"], tables["il"], tables["rank"]
+        self._aff, self._gw = tables["aff"], tables["gw"]
 
         # Lattice over bounds + margin.
         self.margin = float(margin) if margin is not None else _MARGIN_FRACTION * diag
@@ -434,121 +572,352 @@ class MeshObstacle:
         axes = [self._origin[i] + self.cell * np.arange(self._dims[i]) for i in range(3)]
         return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
-    def _pair_dist2(self, pts: np.ndarray, rows: np.ndarray, tris: np.ndarray) -> np.ndarray:
-        """Squared distances of the pairs (pts[rows], triangle tris), in float32 (the
-        construction only ranks candidates with them), in cache-sized chunks."""
-        if self._geo32 is None:
-            self._geo32 = self._geo.astype(np.float32)
-            self._il32 = self._il.astype(np.float32)
-        pt = np.ascontiguousarray(pts.T, dtype=np.float32)
-        out = np.empty(len(rows))
+    def _pair_d2(self, rows: np.ndarray, tris: np.ndarray) -> np.ndarray:
+        """float32 squared distances of the lattice points ``rows`` (flat indices) to the
+        triangles ``tris``, in cache-sized chunks -- for ranking candidates only."""
+        out = np.empty(len(rows), dtype=np.float32)
         for s in range(0, len(rows), _CHUNK):  # chunks of pairs, bounded memory
-            r, t = rows[s:s + _CHUNK], tris[s:s + _CHUNK]
-            out[s:s + _CHUNK] = _dist2(pt[:, r], self._geo32[:, :, t], self._il32[:, t])
+            out[s:s + _CHUNK] = _rank_d2(self._pts32.take(rows[s:s + _CHUNK], axis=1),
+                                         self._rank32.take(tris[s:s + _CHUNK], axis=1))
         return out
 
-    def _search(self, tree, parent, rho, pts, kq):
-        """The ``kq`` nearest triangle pieces of ``pts``: their distinct parent triangles
-        sorted by exact distance (-1 padded), the squared distances, and how much the
-        true nearest distance may lie below the first (a triangle not found lies at
-        least k-th piece distance - piece radius away)."""
-        m = len(pts)
-        cd, ci = tree.query(pts, k=kq, workers=-1)
-        cd = cd.reshape(m, kq)
-        par = np.sort(parent[ci.reshape(m, kq)], axis=1)
-        first = np.ones(par.shape, dtype=bool)
-        first[:, 1:] = par[:, 1:] != par[:, :-1]
+    def _rank_block(self, p32: np.ndarray, cand: np.ndarray) -> np.ndarray:
+        """float32 squared distances (n, R) of the points ``p32`` (3, n) float32 (relative
+        to the bounds centre) to their candidate triangles ``cand`` (n, R), in cache-sized
+        chunks of points."""
+        n, width = cand.shape
+        out = np.empty((n, width), dtype=np.float32)
+        step = max(1, _CHUNK // width)
+        for s in range(0, n, step):  # chunks of points, bounded memory
+            out[s:s + step] = _rank_d2(p32[:, s:s + step, None], self._rank32.take(cand[s:s + step], axis=1))
+        return out
+
+    def _signed_exact(self, pc: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact (float64) signed distances (P,) of the points ``pc`` (P, 3, relative to the
+        bounds centre) to their nearest triangles ``tri`` (P,), sign from the closest
+        feature's pseudo-normal, and the closest points (P, 3)."""
+        sd = np.empty(len(pc))
+        foot = np.empty((len(pc), 3))
+
+        def chunk(s):  # writes its own slice
+            t = tri[s:s + _QUERY_CHUNK]
+            p = pc[s:s + _QUERY_CHUNK].T
+            d2, q, feat = _closest(p, self._geo[:, :, t], self._il[:, t])
+            sign = np.where(((p - q) * self._pn[t, feat].T).sum(0) < 0.0, -1.0, 1.0)
+            sd[s:s + _QUERY_CHUNK] = sign * np.sqrt(d2)
+            foot[s:s + _QUERY_CHUNK] = q.T
+
+        for _ in self._map(chunk, range(0, len(pc), _QUERY_CHUNK)):  # chunks of points, cache-sized
+            pass
+        return sd, foot
+
+    def _rank_rows(self, rows: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate triangles ``cand`` (n, C) of the lattice points ``rows``, sorted per row,
+        and their float32 squared distances (n, C) -- inf for -1 and for repeats."""
+        cand = np.sort(cand, axis=1)
+        first = cand >= 0
+        first[:, 1:] &= cand[:, 1:] != cand[:, :-1]
         rr, cc = np.nonzero(first)
-        d2 = np.full(par.shape, np.inf)
-        d2[rr, cc] = self._pair_dist2(pts, rr, par[rr, cc])
-        order = np.argsort(d2, axis=1)
-        d2 = np.take_along_axis(d2, order, axis=1)
-        par = np.where(np.isfinite(d2), np.take_along_axis(par, order, axis=1), -1)
-        if kq >= len(parent):
-            return par, d2, np.zeros(m)
-        return par, d2, np.maximum(0.0, np.sqrt(d2[:, 0]) - (cd[:, -1] - rho))
+        dd = np.full(cand.shape, np.inf, dtype=np.float32)
+        dd[rr, cc] = self._pair_d2(rows[rr], cand[rr, cc])
+        return cand, dd
+
+    def _scatter(self, w: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """Every (lattice point, triangle) pair closer than ``w``: flat point indices,
+        triangles and float32 squared distances, and whether a pair can come twice. Each
+        triangle -- or each piece of one with an edge longer than ``_PIECE`` cells
+        (:func:`_split`) -- visits the lattice points of its bounding box grown by ``w``."""
+        c, dims = self.cell, self._dims
+        s = self.vertices[self._fk]
+        big = np.einsum("tkc,tkc->tk", s[:, [1, 2, 0]] - s, s[:, [1, 2, 0]] - s).max(axis=1) > (_PIECE * c) ** 2
+        lo, hi, tri = s.min(axis=1), s.max(axis=1), np.arange(len(s))
+        if big.any():  # a triangle with an edge longer than _PIECE cells: its pieces
+            plo, phi, parent = _split(s[big], _PIECE * c)
+            small = np.flatnonzero(~big)
+            lo, hi = np.concatenate([lo[small], plo]), np.concatenate([hi[small], phi])
+            tri = np.concatenate([small, np.flatnonzero(big)[parent]])
+        i0 = np.maximum(np.ceil((lo - w - self._origin) * self._inv_cell), 0).astype(np.int64)
+        i1 = np.minimum(np.floor((hi + w - self._origin) * self._inv_cell), dims - 1).astype(np.int64)
+        n3 = np.maximum(i1 - i0 + 1, 0)
+        count = n3[:, 0] * n3[:, 1] * n3[:, 2]
+        base = i0 @ self._strides
+        total = np.cumsum(count)
+        w2 = np.float32(w * w * (1.0 + 1e-5))
+        # Chunks of boxes, about _SCATTER_CHUNK pairs each (at least a box).
+        cuts = np.unique(np.r_[0, np.searchsorted(total, np.arange(1, total[-1] // _SCATTER_CHUNK + 1)
+                                                  * _SCATTER_CHUNK), len(count)])
+
+        def pairs(start, stop):
+            cnt = count[start:stop]
+            box = np.repeat(np.arange(start, stop), cnt)
+            loc = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+            nyz = (n3[:, 1] * n3[:, 2])[box]
+            nz = n3[box, 2]
+            ii = loc // nyz
+            loc -= ii * nyz
+            jj = loc // nz
+            pid = base[box] + ii * self._strides[0] + jj * self._strides[1] + (loc - jj * nz)
+            pt = tri[box]
+            d2 = self._pair_d2(pid, pt)
+            keep = d2 <= w2
+            return pid[keep], pt[keep], d2[keep]
+
+        out = list(self._map(pairs, cuts[:-1], cuts[1:]))
+        return (np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]),
+                np.concatenate([o[2] for o in out]), bool(big.any()))
+
+    def _band(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate lists (M, k) int32 of the lattice points within ``_BAND_CELLS`` of the
+        mesh: all the triangles that near, the ``k`` nearest, nearest first (-1 padded);
+        and each point's number of them (0: beyond the band)."""
+        m = len(self._pts32[0])
+        pid, tri, d2, split = self._scatter(_BAND_CELLS * self.cell)
+        if split:  # a triangle met by several of its pieces counts once
+            _, first = np.unique(pid * len(self._fk) + tri, return_index=True)
+            pid, tri, d2 = pid[first], tri[first], d2[first]
+        # Sort by (point, distance): a non-negative float32 orders as its bits.
+        order = np.argsort((pid << 32) | d2.view(np.uint32).astype(np.int64))
+        pid, tri = pid[order], tri[order]
+        new = np.ones(len(pid), dtype=bool)
+        new[1:] = pid[1:] != pid[:-1]
+        starts = np.flatnonzero(new)
+        size = np.diff(np.r_[starts, len(pid)])
+        rank = np.arange(len(pid)) - np.repeat(starts, size)
+        top = rank < k
+        lists = np.full((m, k), -1, dtype=np.int32)
+        lists[pid[top], rank[top]] = tri[top]
+        count = np.zeros(m, dtype=np.int64)
+        count[pid[starts]] = size
+        return lists, count
+
+    def _walk(self, rows: np.ndarray, cur: np.ndarray, pad_of: np.ndarray, ring1: np.ndarray,
+              me: np.ndarray) -> np.ndarray:
+        """Move each lattice point's triangle ``cur`` (padded layout) to the nearest of the
+        triangles sharing a vertex with it (``ring1``; triangle t at ``me[t]`` in its own
+        row), until none is nearer: a descent over the surface. Returns the float32 squared
+        distances of the final triangles."""
+        act = np.arange(len(rows))
+        out = np.empty(len(rows), dtype=np.float32)
+        for _ in range(_DESCENT_STEPS):  # descent steps (a handful), over the points still moving
+            r = rows[act]
+            now = cur[pad_of[r]]
+            cand = ring1[now]
+            dd = self._rank_block(self._pts32[:, r], cand)
+            n = np.arange(len(r))
+            j = np.argmin(dd, axis=1)
+            out[act] = dd[n, j]
+            moved = dd[n, j] < dd[n, me[now]]  # strictly nearer: no ties
+            act = act[moved]
+            cur[pad_of[rows[act]]] = cand[n, j][moved]
+            if len(act) == 0:
+                break
+        return out
+
+    def _listed(self, rows: np.ndarray, cand: np.ndarray, dd: np.ndarray, lists: np.ndarray,
+                d2: np.ndarray | None) -> np.ndarray:
+        """Store the ``k`` nearest candidates ``cand`` (n, C; squared distances ``dd``, inf:
+        not a candidate) as the lists of the lattice points ``rows``; return the nearest
+        candidate where it is strictly nearer than ``d2`` (else -1; all -1 without d2)."""
+        k = lists.shape[1]
+        if cand.shape[1] > k:
+            sel = np.argpartition(dd, k - 1, axis=1)[:, :k]
+            lists[rows] = np.where(np.isfinite(np.take_along_axis(dd, sel, axis=1)),
+                                   np.take_along_axis(cand, sel, axis=1), -1)
+        else:  # fewer candidates than list places
+            lists[rows] = -1
+            lists[rows, :cand.shape[1]] = np.where(np.isfinite(dd), cand, -1)
+        if d2 is None:
+            return np.full(len(rows), -1)
+        j = np.argmin(dd, axis=1)
+        n = np.arange(len(rows))
+        return np.where(dd[n, j] < d2, cand[n, j], -1)
+
+    def _ring_lists(self, rows: np.ndarray, d2: np.ndarray, cur: np.ndarray, pad_of: np.ndarray,
+                    dnb: np.ndarray, ring: np.ndarray, ring_len: np.ndarray, lists: np.ndarray) -> np.ndarray:
+        """Lists of the lattice points ``rows``: the ``k`` nearest of the ``ring`` around
+        their nearest triangle ``cur`` (padded layout; squared distance ``d2``) and their
+        neighbours' (``dnb``) nearest triangles. Returns, per point, a candidate nearer than
+        its triangle, or -1 (see :meth:`_listed`)."""
+        cols = np.arange(ring.shape[1])
+        below = np.tri(len(dnb), k=-1, dtype=bool)  # (i, j): j < i
+        out = np.empty(len(rows), dtype=np.int64)
+        for s in range(0, len(rows), _QUERY_CHUNK):  # chunks of points, bounded memory
+            r = rows[s:s + _QUERY_CHUNK]
+            now = cur[pad_of[r]]
+            cand = ring[now]
+            nb = cur[pad_of[r][:, None] + dnb]
+            again = (nb < 0) | (nb[:, :, None] == cand[:, None, :]).any(axis=2)  # or seen
+            again |= ((nb[:, :, None] == nb[:, None, :]) & below).any(axis=2)
+            cand = np.concatenate([cand, np.where(again, now[:, None], nb)], axis=1)
+            dd = self._rank_block(self._pts32[:, r], cand)
+            dd[np.concatenate([cols >= ring_len[now][:, None], again], axis=1)] = np.inf
+            out[s:s + _QUERY_CHUNK] = self._listed(r, cand, dd, lists, d2[s:s + _QUERY_CHUNK])
+        return out
+
+    def _complete(self, rows: np.ndarray, d2: np.ndarray | None, more: np.ndarray, cur: np.ndarray,
+                  pad_of: np.ndarray, dnb: np.ndarray, ring: np.ndarray, lists: np.ndarray) -> np.ndarray:
+        """Lists of the lattice points ``rows``: the nearest ``k`` of the triangles ``more``
+        (their own list or a band point's), the ``ring`` around their nearest triangle
+        ``cur`` (padded layout) and their neighbours' (``dnb``) nearest triangles. Returns,
+        per point, a candidate nearer than its triangle (squared distance ``d2``), or -1."""
+        out = np.empty(len(rows), dtype=np.int64)
+        for s in range(0, len(rows), _QUERY_CHUNK):  # chunks of points, bounded memory
+            r = rows[s:s + _QUERY_CHUNK]
+            cand, dd = self._rank_rows(r, np.concatenate(
+                [more[s:s + _QUERY_CHUNK], ring[cur[pad_of[r]]], cur[pad_of[r][:, None] + dnb]], axis=1))
+            out[s:s + _QUERY_CHUNK] = self._listed(r, cand, dd, lists, None if d2 is None else d2[s:s + _QUERY_CHUNK])
+        return out
+
+    def _nearest_lists(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per lattice point: ``k`` candidate triangles (M, k), -1 padded, and the nearest
+        triangle (M,). Within the band, exhaustive (:meth:`_band`). Beyond it each point
+        starts from the nearest band point's triangle and walks down over the surface
+        (:meth:`_walk`); its list is ranked from the 2-ring around the triangle reached,
+        its lattice neighbours' triangles and, near the mesh, the nearest band point's
+        list; where one of those is nearer than the triangle, the point moves there and
+        goes round again."""
+        dims = self._dims
+        lists, count = self._band(k)
+        band = count > 0
+        # Neighbours in a lattice padded by one point all round (no bounds checks; -1 there).
+        dp = dims + 2
+        pad_of = np.arange(int(np.prod(dp))).reshape(tuple(dp))[1:-1, 1:-1, 1:-1].reshape(-1)
+        dnb = (_offsets(1) @ np.array([dp[1] * dp[2], dp[2], 1]))[:6]  # the 6 face neighbours
+        cur = np.full(int(np.prod(dp)), -1, dtype=np.int32)
+        cur[pad_of] = lists[:, 0]
+        cen = self.vertices[self._fk].mean(axis=1)
+        ring1, ring2, len2 = _rings(self._fk, len(self.vertices), k, cen)
+        me = np.argmax(ring1 == np.arange(len(ring1))[:, None], axis=1)  # each in its own row
+        short = np.flatnonzero(band & (count < k))
+        far = np.flatnonzero(~band)
+        if len(far):
+            d3 = tuple(dims)
+            near = distance_transform_edt(~band.reshape(d3), return_distances=False, return_indices=True)
+            near = np.ravel_multi_index(tuple(near.reshape(3, -1)[:, far]), d3)  # nearest band points
+            cur[pad_of[far]] = lists[near, 0]  # start: that point's nearest triangle
+        if len(short):  # their triangle is the nearest already
+            for _ in self._map(lambda part: self._complete(short[part], None, lists[short[part]], cur, pad_of,
+                                                           dnb, ring2, lists),
+                               _halves(np.arange(len(short)), self._pool)):
+                pass
+        todo = np.arange(len(far))
+        limit = np.float32((_EXACT_LISTS * self.cell) ** 2)
+
+        def walk(part):  # reads and moves the triangles of its own points only
+            return self._walk(far[part], cur, pad_of, ring1, me)
+
+        def listed(part, d2):  # reads the triangles (not moving now), writes its own lists
+            rows, close = far[part], d2 <= limit
+            nearer = np.empty(len(rows), dtype=np.int64)
+            nearer[close] = self._complete(rows[close], d2[close], lists[near[part[close]]], cur, pad_of,
+                                           dnb, ring2, lists)
+            nearer[~close] = self._ring_lists(rows[~close], d2[~close], cur, pad_of, dnb, ring2, len2, lists)
+            return nearer
+
+        for _ in range(_DESCENT_STEPS if len(far) else 0):  # rounds (one or two), over the points still moving
+            rows = far[todo]
+            parts = _halves(todo, self._pool)
+            d2s = list(self._map(walk, parts))
+            nearer = np.concatenate(list(self._map(listed, parts, d2s)))
+            moved = nearer >= 0
+            cur[pad_of[rows[moved]]] = nearer[moved]
+            todo = todo[moved]
+            if len(todo) == 0:
+                break
+        return lists, cur[pad_of].astype(np.int64)
+
+    def _medial(self, foot: np.ndarray) -> np.ndarray:
+        """Lattice points whose closest point ``foot`` (M, 3) lies more than
+        ``_MEDIAL_SPREAD`` cells from one of its 26 neighbours'."""
+        dims = tuple(self._dims)
+        f3 = foot.reshape(dims + (3,))
+        spread = np.zeros(dims)
+        for o in _offsets(1):
+            if tuple(o) < (0, 0, 0):
+                continue  # 13 offsets: each pair of neighbours once
+            a = tuple(slice(0, n - d) if d >= 0 else slice(-d, n) for n, d in zip(dims, o))
+            b = tuple(slice(d, n) if d >= 0 else slice(0, n + d) for n, d in zip(dims, o))
+            df = f3[a] - f3[b]
+            dist = np.sqrt(np.einsum("...c,...c->...", df, df))
+            np.maximum(spread[a], dist, out=spread[a])
+            np.maximum(spread[b], dist, out=spread[b])
+        return np.flatnonzero(spread.reshape(-1) > _MEDIAL_SPREAD * self.cell)
+
+    def _map(self, fn, *args):
+        """``map(fn, *args)`` on the construction's worker threads (numpy runs unlocked,
+        so the two halves of a lattice pass share the cores), or in this thread."""
+        return self._pool.map(fn, *args) if self._pool is not None else map(fn, *args)
 
     def _build(self, max_k: int, wide_k: int) -> None:
+        workers = min(_WORKERS, os.cpu_count() or 1)
+        self._pool = ThreadPoolExecutor(workers) if workers > 1 else None
+        try:
+            self._build_lattice(max_k, wide_k)
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown()
+            del self._pool
+
+    def _build_lattice(self, max_k: int, wide_k: int) -> None:
         pts = self._lattice_points()
         m = len(pts)
         tk = self._geo.shape[2]
         self._wide_slot = None
         self._wide = None
+        self.medial_fraction = 0.0
+        pc = pts - self._center
+        self._pts32 = np.ascontiguousarray(pc.T, dtype=np.float32)
         if tk <= max_k:
             # Small mesh: every triangle is a candidate everywhere; exact brute force.
-            rows = np.repeat(np.arange(m), tk)
-            tris = np.tile(np.arange(tk), m)
-            d2 = self._pair_dist2(pts, rows, tris).reshape(m, tk)
+            d2 = self._pair_d2(np.repeat(np.arange(m), tk), np.tile(np.arange(tk), m)).reshape(m, tk)
             best = np.argmin(d2, axis=1)
             lists = np.broadcast_to(np.arange(tk, dtype=np.int64), (m, tk))
-            unc_pt = np.zeros(m)
-            self.medial_fraction = 0.0
         else:
             if tk <= _BRUTE_T:
                 # Few triangles: exact distances to all of them, sorted.
-                rows = np.repeat(np.arange(m), tk)
-                d2 = self._pair_dist2(pts, rows, np.tile(np.arange(tk), m)).reshape(m, tk)
-                order = np.argsort(d2, axis=1)
-                par = order[:, :_SEARCH_K]
-                unc_pt = np.zeros(m)
+                d2 = self._pair_d2(np.repeat(np.arange(m), tk), np.tile(np.arange(tk), m)).reshape(m, tk)
+                par = np.argsort(d2, axis=1)[:, :_BRUTE_LIST]
+                best = par[:, 0]
+                lists = par[:, :max_k].copy()
+                if lists.shape[1] < max_k:
+                    lists = np.concatenate([lists, np.full((m, max_k - lists.shape[1]), -1)], axis=1)
             else:
-                cent, parent, rho = _pieces(self.vertices, self._fk, _PIECE * self.cell)
-                tree = cKDTree(cent)
-                kq = min(_SEARCH_K, len(cent))
-                par, d2, unc_pt = self._search(tree, parent, rho, pts, kq)
-                # Near the surface, where contacts are decided, search wider where the
-                # nearest triangle is not certified (small triangles crowding the search).
-                for wide in (8 * kq,):
-                    redo = np.flatnonzero((unc_pt > _UNC_TOL * self.cell)
-                                          & (d2[:, 0] < (_BAND * self.cell) ** 2))
-                    if len(redo) == 0 or kq >= len(cent):
-                        break
-                    p2, d22, u2 = self._search(tree, parent, rho, pts[redo], min(wide, len(cent)))
-                    par[redo], d2[redo], unc_pt[redo] = p2[:, :kq], d22[:, :kq], u2
-            best = par[:, 0]
-            lists = par[:, :max_k].copy()
-            if lists.shape[1] < max_k:
-                lists = np.concatenate([lists, np.full((m, max_k - lists.shape[1]), -1)], axis=1)
+                par = None
+                lists, best = self._nearest_lists(max_k)
+            grid, foot = self._signed_exact(pc, best)
             # Near the medial axis (the feet of neighbouring lattice points far apart) the
             # nearest triangles all lie on one side; there a wide list gathers the nearest
             # triangles of the lattice points around (directions all around).
-            bt = best.astype(np.int64)
-            _, foot, _ = _closest(pts.T, self._geo[:, :, bt], self._il[:, bt])
-            foot = foot.T
-            ijk = np.stack(np.unravel_index(np.arange(m), tuple(self._dims)), axis=1)
-            off1 = _offsets(1)
-            spread = np.zeros(m)
-            for o in off1:  # 26 neighbour offsets
-                nb = np.minimum(np.maximum(ijk + o, 0), self._dims - 1) @ self._strides
-                np.maximum(spread, np.linalg.norm(foot[nb] - foot, axis=1), out=spread)
-            medial = np.flatnonzero(spread > _MEDIAL_SPREAD * self.cell)
+            medial = self._medial(foot)
             self.medial_fraction = len(medial) / m
             if len(medial):
-                off2 = _offsets(2)
-                nb = (np.minimum(np.maximum(ijk[medial, None, :] + off2[None], 0), self._dims - 1)
+                if par is None:  # the lists of those points, nearest first
+                    pm = lists[medial]
+                    dd = np.full(pm.shape, np.inf, dtype=np.float32)
+                    ok = pm >= 0
+                    dd[ok] = self._pair_d2(np.repeat(medial, pm.shape[1])[ok.reshape(-1)], pm[ok])
+                    pm = np.take_along_axis(pm, np.argsort(dd, axis=1), axis=1)
+                else:
+                    pm = par[medial]
+                ijk = np.stack(np.unravel_index(medial, tuple(self._dims)), axis=1)
+                nb = (np.minimum(np.maximum(ijk[:, None, :] + _offsets(2)[None], 0), self._dims - 1)
                       @ self._strides)
                 head = min(8, max_k)
-                merged = np.concatenate([par[medial, :head], best[nb], par[medial, head:]], axis=1)
-                self._wide = np.ascontiguousarray(_dedupe_rows(merged, wide_k), dtype=np.int32)
-                self._wide = np.where(self._wide < 0, self._wide[:, :1], self._wide)
+                merged = np.concatenate([pm[:, :head], best[nb], pm[:, head:]], axis=1)
+                wide = np.concatenate(list(self._map(lambda part: _dedupe_rows(merged[part], wide_k),
+                                                     _halves(np.arange(len(merged)), self._pool))))
+                self._wide = np.ascontiguousarray(np.where(wide < 0, wide[:, :1], wide), dtype=np.int32)
                 self._wide_slot = np.full(m, -1, dtype=np.int32)
                 self._wide_slot[medial] = np.arange(len(medial), dtype=np.int32)
-            lists = np.where(lists < 0, lists[:, :1], lists)
+            lists = np.where(lists < 0, best[:, None], lists)
         self._lists = np.ascontiguousarray(lists, dtype=np.int32)
+        if tk <= max_k:
+            grid = self._signed_exact(pc, best)[0]
         # Exact signed values at the lattice points (sign from the pseudo-normals).
-        bt = np.asarray(best, dtype=np.int64)
-        d2, q, feat = _closest(pts.T, self._geo[:, :, bt], self._il[:, bt])
-        sign = np.where(((pts.T - q) * self._pn[bt, feat].T).sum(0) < 0.0, -1.0, 1.0)
-        dist = np.sqrt(d2)
-        # Grid values are the lower end of each lattice value's interval: outside, the
-        # true distance may be up to ``unc`` below the nearest triangle found.
-        self._grid = np.where(sign > 0.0, np.maximum(dist - unc_pt, 0.0), -dist)
-        # |trilinear - exact| <= sqrt(3)/2 cell for a 1-Lipschitz function, plus the
-        # largest uncertainty of a lattice value near the surface (deep inside, where
-        # many triangles are about as far, lattice values can be a little too deep).
+        self._grid = grid
+        # |trilinear - exact| <= sqrt(3)/2 cell for a 1-Lipschitz function.
         self._e_low = _SQRT3_2 * self.cell
-        band = np.abs(self._grid) <= 4.0 * self.cell
-        self.error_bound = self._e_low + (float(np.max(unc_pt[band])) if band.any() else 0.0)
+        self.error_bound = self._e_low
         self._grid3 = self._grid.reshape(tuple(self._dims))
         self._buffers: dict[tuple[int, int], tuple] = {}
         self._lat0 = -self._origin * self._inv_cell  # lattice coordinates of the origin
@@ -561,13 +930,9 @@ class MeshObstacle:
         gw, pn = self._gw, self._pn
         self._zse = np.ascontiguousarray(np.concatenate(
             [gw[:, 0:3], gw[:, 3:6], np.repeat(gw[:, None, 6], 3, axis=1)], axis=2))
-        zpn = np.empty((len(gw), 3, 2, 2, 2, 3))
-        for e in range(3):
-            zpn[:, e, :, :, 1] = pn[:, None, None, 0]
-            for s1, s2, feat in ((0, 0, 4 + e), (1, 0, 1 + e), (1, 1, 4 + (e + 1) % 3), (0, 1, 1 + e)):
-                zpn[:, e, s1, s2, 0] = pn[:, feat]
-        self._zpn = zpn
+        self._zpn = pn[:, _ZPN_FEATURES.reshape(-1)].reshape(len(pn), 3, 2, 2, 2, 3)
         self.grid_tolerance = min(self._interpolation_error(), self.error_bound)
+        del self._rank32, self._pts32  # construction only
 
     def _interpolation_error(self) -> float:
         """Twice the largest trilinear error at the centres of the cells near the surface
@@ -582,8 +947,19 @@ class MeshObstacle:
         if len(cells) > 20_000:  # a subset is plenty
             cells = cells[np.random.default_rng(0).choice(len(cells), 20_000, replace=False)]
         u = cells + 0.5
-        p = self._origin + u * self.cell
-        exact = self._exact_chunked(p - self._center, u)[0]
+        pc = self._origin + u * self.cell - self._center
+        # The exact distances there from the voxels' candidates (as :meth:`_exact` finds
+        # them; ranked in float32 here, exact in float64).
+        vox = (u + 0.5).astype(np.intp) @ self._strides
+        p32 = np.ascontiguousarray(pc.T, dtype=np.float32)
+        cand = self._lists[vox]
+        best = cand[np.arange(len(vox)), np.argmin(self._rank_block(p32, cand), axis=1)]
+        if self._wide_slot is not None:
+            w = np.flatnonzero(self._wide_slot[vox] >= 0)
+            if len(w):
+                cand = self._wide[self._wide_slot[vox[w]]]
+                best[w] = cand[np.arange(len(w)), np.argmin(self._rank_block(p32[:, w], cand), axis=1)]
+        exact = self._signed_exact(pc, best)[0]
         interp = map_coordinates(self._grid3, u.T, order=1, prefilter=False)
         return 2.0 * float(np.max(np.abs(interp - exact))) + 1e-9 * self.diagonal
 

@@ -62,3 +62,17 @@ def cylinder_mesh(centre=(0.0, 0.0, 0.0), axis: int = 0, radius: float = 0.1, le
         np.column_stack((np.full(sides, bottom), j, i)), np.column_stack((np.full(sides, top), sides + i, sides + j)),
     ))
     return v, f.astype(np.int64)
+
+
+def torus_mesh(major: float = 1.0, minor: float = 0.3, around: int = 48,
+               tube: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """Closed torus about the z axis, outward triangles: ``2 * around * tube`` of them
+    (``around=320, tube=160``: 102,400, a production-size prop for the benchmarks)."""
+    u, w = np.meshgrid(np.arange(around) * 2 * np.pi / around, np.arange(tube) * 2 * np.pi / tube, indexing="ij")
+    ring = major + minor * np.cos(w)
+    v = np.stack([ring * np.cos(u), ring * np.sin(u), minor * np.sin(w)], axis=-1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(around), np.arange(tube), indexing="ij")
+    a, b = i * tube + j, ((i + 1) % around) * tube + j
+    c, d = ((i + 1) % around) * tube + (j + 1) % tube, i * tube + (j + 1) % tube
+    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return v, f.astype(np.int64)
