@@ -208,6 +208,7 @@ def constraints() -> None:
     sphere = MeshObstacle(verts * 0.12 * size + knee + np.array([0.1 * size, -0.05 * size, 0.0]), faces, "sphere")
     cases = {
         "no constraints": (ConstraintSettings(), None),
+        "ground auto (the default bake)": (ConstraintSettings(ground="auto"), None),
         "ground + footskate": (ConstraintSettings(ground="auto", footskate=True), None),
         "ground + footskate + 5,120-tri obstacle": (ConstraintSettings(ground="auto", footskate=True), [sphere]),
         "push on Spine1": (ConstraintSettings(pushes=[Push("Spine1", 150, (120.0 * size, 0.0, 0.0), 12)]), None),
@@ -228,6 +229,9 @@ def constraints() -> None:
               f"{r.get('recovery_frames', '-')}")
     full = per_frame["ground + footskate + 5,120-tri obstacle"]
     print("  (ms/frame covers both steppers, MPCM and the baseline, and the environment)")
+    default, free = per_frame["ground auto (the default bake)"], per_frame["no constraints"]
+    print(f"  target <= 0.25 ms per frame for the default bake (ground auto, 31 bones): {default:.3f} ms "
+          f"({default / free:.2f}x the unconstrained {free:.3f} ms): {verdict(default <= 0.25)}")
     print(f"  target <= 0.5 ms per frame with ground, footskate and one 5,000-triangle obstacle: "
           f"{full:.3f} ms: {verdict(full <= 0.5)}")
 
@@ -734,8 +738,15 @@ def smoothing() -> None:
     smoothing_bench.run(MOCAP, ROOT / "out" / "bench")
 
 
+def long_takes() -> None:
+    """Issue 12: a 99,000-frame default bake in bounded memory, at the time per frame of a 9,900-frame one."""
+    from benchmarks import long_take
+
+    long_take.run(MOCAP, ROOT / "out" / "bench")
+
+
 SECTIONS = {"sources": sources, "smoothing": smoothing, "table3": table3, "table1": table1, "e2e": e2e,
-            "scaling": scaling, "constraints": constraints, "obstacles": obstacles, "motion_graph": motion_graph, "live": live, "extension_build": extension_build,
+            "scaling": scaling, "long_takes": long_takes, "constraints": constraints, "obstacles": obstacles, "motion_graph": motion_graph, "live": live, "extension_build": extension_build,
             "modal": modal, "worst_frames": worst_frames, "samples": samples}
 
 if __name__ == "__main__":

@@ -310,11 +310,15 @@ def bake_iter(
     if constraint_settings.active or obstacles:
         env = make_environment(skeleton, layout, motion, constraint_settings, obstacles, bundles.weights, info)
     t1 = time.perf_counter()
-    if env is None:
+    if env is None or not env.answers_bundles:
         stamps = provider.time_stamps()
         obs = provider.observe(stamps)  # (T, 2, n)
         cut_frames = crossed(stamps, restarts)
-        tracks = yield from _run(steppers, obs, cut_frames, bone_jump_frames(stamps, provider.bone_jumps))
+        if env is not None:  # the corrections depend on the capture alone: all frames first
+            for done in env.corrections(stamps, obs, cut_frames):
+                yield 0.5 * done
+        steps = _run(steppers, obs, cut_frames, bone_jump_frames(stamps, provider.bone_jumps))
+        tracks = yield from (steps if env is None else _scaled(steps, 0.5, 0.5))
     else:
         stamps, obs, tracks = yield from _run_constrained(steppers, provider, env, restarts)
         cut_frames = crossed(stamps, restarts)  # the output frames where the loop restarted
@@ -555,6 +559,17 @@ def bone_jump_frames(stamps: np.ndarray, jumps: dict) -> dict[int, np.ndarray]:
         if 0 < t < len(reached):
             out[t] = out[t] | mask if t in out else mask
     return out
+
+
+def _scaled(steps: Generator[float, None, np.ndarray], start: float, share: float
+            ) -> Generator[float, None, np.ndarray]:
+    """``steps``' progress mapped to ``start + share * fraction``; returns what it returns."""
+    while True:
+        try:
+            fraction = next(steps)
+        except StopIteration as stop:
+            return stop.value
+        yield start + share * fraction
 
 
 def _run(steppers: list[OnlineStepper], obs: np.ndarray, restart: np.ndarray | None = None,

@@ -27,7 +27,7 @@ the return, so the feet stay put), so drift from planted feet stays bounded over
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +50,8 @@ DAMPING = 0.01  # IK damping, body sizes
 COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
 MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time stamp
 LIFT_SECONDS = 0.2  # a planned ground lift rises (and falls) over this long: no pop
+SNAP = 1e-9  # radians, or body sizes: a correction faded below this is gone (the state is clean again)
+FIRST_WINDOW = 64  # frames of the first FK window a quiet stretch checks (doubling up to FK_CHUNK)
 
 
 # The Cholesky factor and solve behind scipy's cho_factor / cho_solve, called directly:
@@ -430,6 +432,7 @@ class Environment:
         released = self.obstacles is not None and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
         self.offset *= np.where(fade, self.release, 1.0)  # x * 1.0 is x: the same as scaling offset[fade]
         self.offset += delta
+        self._snap(fade)
 
         # A fast limb swept into an obstacle is not cleared by one linearised step
         # (the contact moves along a curved surface), and a limb let go of may sink back
@@ -468,6 +471,128 @@ class Environment:
         if not starting:  # later, the correction's change is motion
             corrected[1] += (self.offset - before) * self.fps
         return corrected
+
+    def _snap(self, faded: np.ndarray) -> None:
+        """Let go of what a fade has all but removed: faded DOFs below ``SNAP``, and a root
+        drift below ``SNAP`` body sizes, are zero again, so the state can be clean
+        (:meth:`_clean`) and the whole-take path (:meth:`corrections`) take over again."""
+        gone = faded & (np.abs(self.offset) < SNAP)
+        if gone.any():
+            self.offset[gone] = 0.0
+        if self._root is not None:
+            drift = self.root_frame @ self.offset[self._root]
+            lift = drift[self.up]
+            drift[self.up] = 0.0
+            if drift.any() and np.abs(drift).max() < SNAP * self.size:
+                self.offset[self._root] = self.root_up * lift
+
+    # --- the whole take at once ----------------------------------------------------
+    @property
+    def answers_bundles(self) -> bool:
+        """Whether the environment reacts to the bundles: pushes (they push, and hold the
+        time stamp while a pushed chain recovers) and obstacles (their reaction answers
+        the bundles' lag). Without either, the corrections depend on the capture alone
+        and no force ever acts (nothing moves the bundles off their targets), so
+        :meth:`corrections` computes them for the whole take before the bundles run."""
+        return bool(self.pushes) or self.obstacles is not None
+
+    def _clean(self) -> bool:
+        """Nothing but the ground's lift is held: no anchor, no IK offset, no root drift."""
+        if not np.isnan(self.anchors).all():
+            return False
+        if self._root is None:
+            return not self.offset.any()
+        rest = self.offset.copy()
+        rest[self._root] -= self.root_up * self.lift
+        return np.abs(rest).max(initial=0.0) <= SNAP * self.size
+
+    def corrections(self, stamps: np.ndarray, obs: np.ndarray, restarts: np.ndarray | None = None
+                    ) -> Generator[float, None, None]:
+        """Correct the observations ``obs`` ``(T, 2, n)`` at time stamps ``stamps`` for the
+        constraints, in place, as :meth:`target` does frame by frame, starting again at
+        the output frames ``restarts`` marks (cuts). Only for an environment that does
+        not answer the bundles (:attr:`answers_bundles`). Yields the fraction done.
+
+        Stretches where nothing needs correcting but the planned lift (no planted
+        contact held, nothing below the floor) are done as arrays, their poses checked
+        in windows by one batched FK; the rest (planted feet, a limb kept out of the
+        floor, and the fade after it) goes frame by frame through :meth:`target`.
+        """
+        frames = len(stamps)
+        starts = [0] + [int(f) for f in np.flatnonzero(restarts[:frames])] if restarts is not None else [0]
+        bounds = sorted(set(starts)) + [frames]
+        shown = np.clip(np.rint(stamps).astype(np.int64), 0, len(self._excused) - 1)  # capture frame shown
+        held = self.contacts.planted[shown].any(axis=1) if self.settings.footskate and self.contacts.count \
+            else np.zeros(frames, bool)
+        chunk = max(1, frames // 100)
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            self.reset()
+            t = a
+            while t < b:
+                t = self._quiet_stretch(t, b, stamps, obs, shown, held)
+                if t < b:
+                    obs[t] = self.target(t, float(stamps[t]), obs[t])
+                    t += 1
+                    if t % chunk == 0:
+                        yield t / frames
+            yield b / frames
+
+    def _quiet_stretch(self, t: int, stop: int, stamps: np.ndarray, obs: np.ndarray, shown: np.ndarray,
+                       held: np.ndarray) -> int:
+        """Correct frames ``t, t+1, ...`` (before ``stop``) that need nothing but the
+        planned lift, in place, while the state is clean; returns the first frame that
+        needs :meth:`target` (or ``stop``)."""
+        if not self._clean() or held[t]:
+            return t
+        later = np.flatnonzero(held[t:stop])
+        stop = t + int(later[0]) if len(later) else stop  # a planted contact ends the stretch
+        floors = self.ground is not None and self._root is not None
+        window = FIRST_WINDOW
+        while t < stop:
+            end = min(stop, t + window)
+            window = min(2 * window, FK_CHUNK)
+            starting = self.geometry is None
+            lifts = self._lifts(stamps[t:end]) if floors else None
+            if floors:
+                # The pose target() sees: the capture with the last frame's lift; it needs
+                # a floor row where a body point is below the ground less this frame's rise.
+                before = np.concatenate(([self.lift], lifts[:-1]))
+                x = obs[t:end, 0].copy()
+                x[:, self._root] += before[:, None] * self.root_up
+                heights = self.kin.heights_many(self.kin.world_many(x), self.up)
+                floor = self.ground - (lifts - before) - 1e-4 * self.size
+                low = ((heights < floor[:, None]) & ~self._rootless[self.kin.point_bones]).any(axis=1)
+                low &= ~self._excused[shown[t:end]]
+                need = np.flatnonzero(low)
+                if len(need):
+                    end = t + int(need[0])
+                    lifts, before = lifts[:end - t], before[:end - t]
+                if end > t:
+                    obs[t:end, 0, self._root] += lifts[:, None] * self.root_up
+                    rise = (lifts - before) * self.fps
+                    if starting:
+                        rise[0] = 0.0  # the first frame after a (re)start: the correction is where it starts
+                    obs[t:end, 1, self._root] += rise[:, None] * self.root_up
+                    self.lift = float(lifts[-1])
+                    self.offset[self._root] = self.root_up * self.lift
+            if end > t:
+                self.geometry = FrameGeometry()
+            if floors and len(need):
+                return end
+            t = end
+        return stop
+
+    def _lifts(self, stamps: np.ndarray) -> np.ndarray:
+        """The running lift at each of ``stamps`` after ``self.lift``:
+        ``lift_k = max(planned_k, release * lift_(k-1))`` (:meth:`target`), in closed
+        form: ``lift_k = r^k max(lift r, max_(j <= k) planned_j r^-j)``, in logs."""
+        planned = np.zeros(len(stamps)) if self._lift_plan is None else np.interp(stamps, self._plan_x, self._lift_plan)
+        log_r = np.log(self.release)
+        k = np.arange(len(stamps))
+        with np.errstate(divide="ignore"):
+            scaled = np.log(planned) - k * log_r
+            scaled[0] = max(scaled[0], np.log(self.lift * self.release))
+        return np.exp(np.maximum.accumulate(scaled) + k * log_r)
 
     def forces(self, t: int, perturbations: list[np.ndarray],
                lags: list[np.ndarray] | None = None) -> list[np.ndarray | None]:

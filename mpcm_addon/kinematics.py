@@ -190,6 +190,25 @@ class PoseKinematics:
         tips = (world[self._tip_bones, :3, :] @ self._tip_h[:, :, None])[..., 0]
         return np.concatenate((world[self._body_heads, :3, 3], tips))[low], self._point_bones[low]
 
+    @property
+    def point_bones(self) -> np.ndarray:
+        """``(P,)`` the owner bone of each body point of :meth:`below` and :meth:`heights_many`."""
+        return self._point_bones
+
+    def world_many(self, x: np.ndarray) -> np.ndarray:
+        """World transforms ``(F, B, 4, 4)`` for DOF values of many frames ``(F, n)``
+        (:meth:`frame`'s poses, batched; the caller keeps ``F`` to a chunk)."""
+        quats = np.repeat(self.quats[None], len(x), axis=0)
+        locs = np.repeat(self.locs[None], len(x), axis=0)
+        quats[:, self.layout.rot_bones], locs[:, self.layout.loc_bones] = self.layout.decode_pose(x)
+        return self.skeleton.world_transforms(quats, locs)
+
+    def heights_many(self, world: np.ndarray, up: int) -> np.ndarray:
+        """Heights along ``up`` ``(F, P)`` of the body points of :meth:`below` (heads of the
+        body bones, then their tips) for world transforms ``(F, B, 4, 4)``."""
+        tips = (world[:, self._tip_bones, up, :] * self._tip_h).sum(axis=-1)
+        return np.concatenate((world[:, self._body_heads, up, 3], tips), axis=1)
+
     def points_many(self, world: np.ndarray) -> np.ndarray:
         """Heads of all bones then tips of tipped bones ``(F, P, 3)`` (the metrics' points,
         as :meth:`Skeleton.points`) for world transforms of many frames ``(F, B, 4, 4)``."""
