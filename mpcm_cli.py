@@ -29,7 +29,21 @@ def load_package():
     return sys.modules[PACKAGE]
 
 
+def engine_only(args: list[str]) -> bool:
+    """Whether ``args`` are a plain ``.bvh`` bake, which needs the engine (numpy, SciPy)
+    and not Blender: no ``.blend``, no obstacle meshes (Blender's importers read those).
+    Such a bake skips importing ``bpy``: a long take has its memory, a batch its time."""
+    return (len(args) >= 2 and args[0] == "bake" and args[1].lower().endswith(".bvh")
+            and not any(a.startswith("--ob") for a in args))  # --obstacle, or argparse's abbreviation of it
+
+
 if __name__ == "__main__":
     args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-    load_package()
+    if engine_only(args) and "bpy" not in sys.modules:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import mpcm_worker
+
+        mpcm_worker.load_engine()
+    else:
+        load_package()
     sys.exit(importlib.import_module(f"{PACKAGE}.cli").main(args))

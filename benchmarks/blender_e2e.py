@@ -58,17 +58,40 @@ def _io_floor(rig: bpy.types.Object) -> float:
     return best
 
 
-def compare_with_butterworth(path: str) -> tuple[float, float, float, str]:
-    """Best-of-N seconds for the MPCM bake, for the I/O alone, and for Butterworth on
-    the same F-curves."""
+def _click(rig: bpy.types.Object) -> float:
+    """Best-of-N seconds of one Bake MPCM click with the scene's default settings: the
+    operator itself (``execute``, as the sidebar's button runs it without a window)."""
+    from .. import register
+
+    register()
+    source, slot = rig.animation_data.action, rig.animation_data.action_slot
+    best = float("inf")
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        outcome = bpy.ops.mpcm.bake()
+        best = min(best, time.perf_counter() - start)
+        if outcome != {'FINISHED'}:
+            raise RuntimeError(f"Bake MPCM did not run: {outcome}")
+        baked = rig.animation_data.action
+        assign(rig.animation_data, source, slot)
+        bpy.data.actions.remove(baked)
+    return best
+
+
+def compare_with_butterworth(path: str) -> tuple[float, float, float, float, str]:
+    """Best-of-N seconds for a Bake MPCM click (the operator, default settings), for the
+    bake through the bridge, for the I/O alone, and for Butterworth on the same F-curves."""
+    from ..mpcm_addon.constraints import ConstraintSettings
+
     rig = _import(path)
     source = rig.animation_data.action
     slot = rig.animation_data.action_slot
     floor = _io_floor(rig)
+    click = _click(rig)
     ours = float("inf")
     for _ in range(REPEATS):
         start = time.perf_counter()
-        action, result = bridge.bake_object(rig, BakeSettings())
+        action, result = bridge.bake_object(rig, BakeSettings(constraints=ConstraintSettings(ground="auto")))
         ours = min(ours, time.perf_counter() - start)
         assign(rig.animation_data, source, slot)
         bpy.data.actions.remove(action)
@@ -89,4 +112,4 @@ def compare_with_butterworth(path: str) -> tuple[float, float, float, str]:
         if outcome != {'FINISHED'}:
             raise RuntimeError(f"Butterworth smooth did not run: {outcome}")
         bpy.ops.ed.undo_push()
-    return ours, floor, theirs, detail
+    return click, ours, floor, theirs, detail

@@ -19,7 +19,7 @@ from .capture import CaptureInfo, analyse
 from .cuts import Breaks
 from .constraints import ConstraintSettings
 from .contacts import ContactError, true_runs
-from .dofs import DofLayout
+from .dofs import DofLayout, TrackPoses
 from .environment import ConstraintError, Environment, constraint_metrics
 from .matchers import SOLVERS, Matcher
 from .provider import SPEED_RANGE, Provider, frame_steps
@@ -325,29 +325,28 @@ def bake_iter(
     frames = len(stamps)
     notes = [] if env is None else push_notes(env, stamps, provider)
     t2 = time.perf_counter()
-    # The reference is the capture at the time stamps, before any smoothing or constraint correction.
-    reference = provider.capture_at(stamps) if env is not None or settings.smoothing else obs[:, 0].copy()
+    # The reference is the capture at the time stamps, before any smoothing or constraint
+    # correction: the capture itself where the stamps are its frames (no copy of a long take).
+    same_frames = frames == motion.frame_count and np.array_equal(stamps, np.arange(frames))
+    reference = provider.capture if same_frames else provider.capture_at(stamps)
     del obs  # the observations (positions and velocities) are done with: a long take needs the memory
+    provider.done_observing()
     # A diverged result must never reach a file: refuse it before decoding or scoring it.
     check_diverged(tracks[0], reference, settings)
     named = {"result": tracks[0], "baseline": tracks[-1], "reference": reference}
-    # One decode per track serves the result and the metrics. In baseline mode the result
-    # is the baseline; at speed 1 the reference poses are the source's own.
-    own = {"result": tracks[0]}
-    if len(steppers) > 1:
-        own["baseline"] = tracks[-1]
-    if not (frames == motion.frame_count and np.array_equal(stamps, np.arange(frames))):
-        own["reference"] = reference
     # The metrics are whole-take array work; yielding between their stages lets a
     # modal caller redraw (and see a cancel) between them. Progress holds at the loop's last.
     last_fraction = max(0.99, (frames - 1) / frames)
     yield last_fraction
-    poses = {name: layout.decode(track, motion) for name, track in own.items()}  # one track at a time
-    poses.setdefault("baseline", poses["result"])
-    poses.setdefault("reference", motion)
+    # The metrics decode the tracks a chunk at a time where they measure them; the result
+    # is decoded whole once they are done (it is written out). In baseline mode the result
+    # is the baseline; where the stamps are the capture's frames, the reference poses are its own.
+    poses = {"result": TrackPoses(layout, tracks[0], motion)}
+    poses["baseline"] = TrackPoses(layout, tracks[-1], motion) if len(steppers) > 1 else poses["result"]
+    poses["reference"] = motion if same_frames else TrackPoses(layout, reference, motion)
     yield last_fraction
     figures: dict[str, dict] = {}
-    scores, points = evaluate(skeleton, poses, named, reference, figures, cut_frames)
+    scores, points = evaluate(skeleton, poses, named, reference, figures, cut_frames, keep_points=graph is not None)
     if env is not None:
         yield last_fraction
         per_frame: dict[str, dict[str, np.ndarray]] = {}
@@ -370,9 +369,10 @@ def bake_iter(
         "height": None if env is None or env.ground is None else float(env.ground),
         "note": "" if env is None else env.ground_note,
     })
+    baked = layout.decode(tracks[0], motion)
     t3 = time.perf_counter()
     return BakeResult(
-        motion=poses["result"],
+        motion=baked,
         dofs=tracks[0],
         time_stamps=stamps,
         metrics=scores,
@@ -506,7 +506,8 @@ def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_fram
         }
 
     for name, pts in points.items():
-        fig = figures(poses[name], pts)
+        pose = poses[name]
+        fig = figures(pose.motion() if isinstance(pose, TrackPoses) else pose, pts)
         per, per_pos = per_frame[name]["discontinuity"][0], per_frame[name]["position_discontinuity"][0]
         pick = near[:len(per)]
         fig["transition_discontinuity"] = float(per[pick].mean()) if pick.any() else 0.0
@@ -656,38 +657,57 @@ def _run_constrained(
 
 def evaluate(
     skeleton: Skeleton,
-    poses: dict[str, Motion],
+    poses: dict,
     tracks: dict[str, np.ndarray],
     reference: np.ndarray,
     figures: dict | None = None,
     restarts: np.ndarray | None = None,
+    keep_points: bool = True,
 ) -> tuple[dict[str, dict[str, float]], dict[str, np.ndarray]]:
     """Discontinuity and delay of each DOF track, on DOFs and on joint positions.
 
-    ``restarts``: ``(F,)`` bool, output frames where the capture jumps (a cut): the
-    ``jerk_ratio`` leaves out the second differences that straddle one.
+    ``poses`` holds each track's poses: a :class:`Motion`, or a :class:`TrackPoses`
+    decoded chunk by chunk. ``restarts``: ``(F,)`` bool, output frames where the capture
+    jumps (a cut): the ``jerk_ratio`` leaves out the second differences that straddle one.
 
-    ``poses`` holds each track's decoded motion. Also returns each track's joint
-    positions ``(F, P, 3)`` in body sizes, for the other reports to reuse. The scores
-    are means of the per-frame figures (``metrics.frame_figures``), which are put in
-    ``figures`` if it is given (for the worst-frame report).
+    The tracks are measured one at a time against the reference, so a long take holds
+    the joint positions of two tracks at most. Also returns each track's joint positions
+    ``(F, P, 3)`` in body sizes, for the other reports to reuse (with ``keep_points``;
+    else ``{}``). The scores are means of the per-frame figures
+    (``metrics.track_figures``), which are put in ``figures`` if it is given (for the
+    worst-frame report).
     """
-    names = list(tracks)
     fps = poses["reference"].fps
     frames = len(reference)
-    points = None  # filled track by track: no stacked copies of every track's points
-    for k, n in enumerate(names):
-        track = skeleton.points(poses[n].quats, poses[n].locs).reshape(frames, -1)
-        points = np.empty((len(names),) + track.shape) if points is None else points
-        points[k] = track
-    points /= skeleton.size()
-    ref_points = points[names.index("reference")]
-    # The reference is its own zero-delay alignment; the others share its spectrum.
-    moving = [n for n in names if n != "reference"]
-    lag_dofs = dict(zip(moving, metrics.delays([tracks[n] for n in moving], reference)))
-    lag_points = dict(zip(moving, metrics.delays([points[names.index(n)] for n in moving], ref_points)))
-    joints = {name: pts.reshape(frames, -1, 3) for name, pts in zip(names, points)}
-    per_frame = metrics.frame_figures(tracks, joints)
+    size = skeleton.size()
+
+    def joints_of(pose) -> np.ndarray:
+        pts = skeleton.points_of(pose)
+        pts /= size
+        return pts
+
+    ref_points = joints_of(poses["reference"])
+    ref_flat = ref_points.reshape(frames, -1)
+    per_frame: dict[str, dict] = {}
+    kept: dict[str, np.ndarray] = {}
+    measured: dict[int, np.ndarray] = {}  # the points of a pose two tracks share (baseline mode)
+    lag_dofs, lag_points = {}, {}
+    for name, track in tracks.items():
+        pose = poses[name]
+        if name == "reference":
+            pts = ref_points
+        else:
+            pts = measured.get(id(pose))
+            if pts is None:
+                if not keep_points:
+                    measured.clear()  # the last track's points are done with: two tracks' at most
+                pts = measured[id(pose)] = joints_of(pose)
+            # The reference is its own zero-delay alignment; the others are measured against it.
+            lag_dofs[name] = metrics.delays([track], reference)[0]
+            lag_points[name] = metrics.delays([pts.reshape(frames, -1)], ref_flat)[0]
+        per_frame[name] = metrics.track_figures(track, pts, None if name == "reference" else ref_points)
+        if keep_points:
+            kept[name] = pts
     if figures is not None:
         figures.update(per_frame)
 
@@ -695,7 +715,7 @@ def evaluate(
         return float(values.mean()) if len(values) else 0.0
 
     out: dict[str, dict[str, float]] = {}
-    for name in names:
+    for name in tracks:
         lag_dof = lag_dofs.get(name, 0.0)
         lag_pos = lag_points.get(name, 0.0)
         figure = per_frame[name]
@@ -714,10 +734,10 @@ def evaluate(
     # body sizes) and position_delay_frames (the lag) it places a bake on the trade-off.
     keep = metrics.away_from_restarts(np.flatnonzero(restarts[:frames]) if restarts is not None else [], frames)
     own = mean(per_frame["reference"]["position_discontinuity"][0][keep])
-    for name in names:
+    for name in tracks:
         mine = mean(per_frame[name]["position_discontinuity"][0][keep])
         out[name]["jerk_ratio"] = mine / own if own > 0.0 else 1.0
-    return out, joints
+    return out, kept
 
 
 def bake(

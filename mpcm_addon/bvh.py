@@ -22,11 +22,12 @@ from __future__ import annotations
 import os
 import re
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .files import write_whole
+from .files import whole_file
 from .rotations import euler_nearest, quat_from_euler
 from .skeleton import Motion, Skeleton
 
@@ -337,16 +338,22 @@ def _hierarchy_text(bvh: BvhFile) -> str:
     return "\n".join(out) + "\n"
 
 
-def _file_bytes(bvh: BvhFile, values: np.ndarray) -> bytes:
-    """The whole output file: the original header bytes (or the hierarchy text), then MOTION."""
+WRITE_CHUNK = 8192  # motion rows formatted at a time: a long take's text is never whole in memory
+
+
+def _file_chunks(bvh: BvhFile, values: np.ndarray) -> Iterator[bytes]:
+    """The output file in pieces: the original header bytes (or the hierarchy text),
+    then MOTION, ``WRITE_CHUNK`` rows at a time."""
     nl = bvh.newline
+    yield bvh.header if bvh.header is not None else _hierarchy_text(bvh).encode("utf-8")
+    yield nl.join(["MOTION", f"Frames: {len(values)}", f"Frame Time: {bvh.frame_time_text}"]).encode("latin-1")
     # One C-level format per row (a million values a second), not one Python string per
     # value; + 0.0 turns the -0.0 that rounding leaves into 0.0 ("-0.000000" is noise).
     row = " ".join(["%.6f"] * values.shape[1])
-    lines = [row % tuple(r) for r in (np.round(values, 6) + 0.0).tolist()]
-    motion = nl.join(["MOTION", f"Frames: {len(values)}", f"Frame Time: {bvh.frame_time_text}"] + lines) + nl
-    header = bvh.header if bvh.header is not None else _hierarchy_text(bvh).encode("utf-8")
-    return header + motion.encode("latin-1")
+    for start in range(0, len(values), WRITE_CHUNK):
+        rows = (np.round(values[start:start + WRITE_CHUNK], 6) + 0.0).tolist()
+        yield (nl + nl.join([row % tuple(r) for r in rows])).encode("latin-1")
+    yield nl.encode("latin-1")
 
 
 def write_bvh(path: str, bvh: BvhFile, values: np.ndarray) -> None:
@@ -361,8 +368,8 @@ def write_bvh(path: str, bvh: BvhFile, values: np.ndarray) -> None:
         raise _fail(path, "the motion to write holds non-finite values; nothing was written")
     if os.path.isdir(path):
         raise _fail(path, "cannot write: it is a folder")
-    data = _file_bytes(bvh, values)
     try:
-        write_whole(path, data)
+        with whole_file(path) as tmp, open(tmp, "wb") as handle:
+            handle.writelines(_file_chunks(bvh, values))
     except OSError as exc:
         raise _fail(path, f"cannot write ({exc.strerror or exc})") from None

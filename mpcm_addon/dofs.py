@@ -177,3 +177,28 @@ class DofLayout:
             chunk = slice(start, start + CHUNK)
             quats[chunk, self.rot_bones], locs[chunk, self.loc_bones] = self.decode_pose(dofs[chunk])
         return Motion(quats, locs, template.fps)
+
+
+class TrackPoses:
+    """The poses of a DOF track, decoded ``CHUNK`` frames at a time when asked for:
+    what the metrics measure of a track that is not written out (the baseline, a
+    time-warped reference) never exists as a whole take of rotations and locations."""
+
+    def __init__(self, layout: DofLayout, dofs: np.ndarray, template: Motion) -> None:
+        self.layout, self.dofs, self.template, self.fps = layout, dofs, template, template.fps
+
+    @property
+    def frame_count(self) -> int:
+        return len(self.dofs)
+
+    def chunk(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rotations ``(k, B, 4)`` and locations ``(k, B, 3)`` of frames ``start:stop``."""
+        part = self.dofs[start:stop]
+        quats = np.repeat(self.template.quats[:1], len(part), axis=0)
+        locs = np.repeat(self.template.locs[:1], len(part), axis=0)
+        quats[:, self.layout.rot_bones], locs[:, self.layout.loc_bones] = self.layout.decode_pose(part)
+        return quats, locs
+
+    def motion(self) -> Motion:
+        """The whole take as a :class:`Motion` (what a report that needs one asks for)."""
+        return self.layout.decode(self.dofs, self.template)

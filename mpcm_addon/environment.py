@@ -694,9 +694,10 @@ class Environment:
         return [None if end is None else end - p.start for end, p in zip(ends, self.pushes)]
 
 
-def constraint_metrics(env: Environment, poses: dict[str, Motion], stamps: np.ndarray,
+def constraint_metrics(env: Environment, poses: dict, stamps: np.ndarray,
                        per_frame: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, dict]:
     """Foot slide, ground and obstacle penetration of each track, in body sizes.
+    ``poses``: each track's :class:`Motion` or :class:`dofs.TrackPoses` (read in chunks).
 
     Contacts are the ones detected on the capture, at each output frame's time stamp:
     the same planted frames judge the input, the baseline and the result. If given,
@@ -714,7 +715,7 @@ def constraint_metrics(env: Environment, poses: dict[str, Motion], stamps: np.nd
         for s in range(0, motion.frame_count, FK_CHUNK):
             # One frame of overlap so slides across chunk borders are counted once.
             lo = max(0, s - 1)
-            world = sk.world_transforms(motion.quats[lo:s + FK_CHUNK], motion.locs[lo:s + FK_CHUNK])
+            world = sk.world_transforms(*motion.chunk(lo, s + FK_CHUNK))
             body = world if s == 0 else world[1:]
             if env.contacts.count:
                 cp = world_points(world, env.contacts.bones, env.contacts.offsets)

@@ -18,7 +18,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft
 
-DIM_CHUNK = 16  # dimensions per FFT batch: bounds the spectra of long takes
+DIM_CHUNK = 8  # dimensions per FFT batch: bounds the spectra of long takes
+ERROR_CHUNK = 8192  # frames per batch of the per-frame figures: bounds their temporaries
 
 
 def flat(signal: np.ndarray) -> np.ndarray:
@@ -26,12 +27,17 @@ def flat(signal: np.ndarray) -> np.ndarray:
 
 
 def discontinuity_per_frame(signal: np.ndarray) -> np.ndarray:
+    """Eq. 18's summand per frame: the norm of the second difference; index ``i`` is frame ``i + 1``."""
     x = flat(signal)
     if len(x) < 3:
         return np.zeros(0)
-    second = x[2:] - 2.0 * x[1:-1]
-    second += x[:-2]  # in place: one temporary less on long takes
-    return np.sqrt(np.einsum("ij,ij->i", second, second))
+    out = np.empty(len(x) - 2)
+    for start in range(0, len(out), ERROR_CHUNK):  # chunks: a long take's temporaries stay small
+        stop = min(len(out), start + ERROR_CHUNK)
+        second = x[start + 2:stop + 2] - 2.0 * x[start + 1:stop + 1]
+        second += x[start:stop]
+        out[start:stop] = np.sqrt(np.einsum("ij,ij->i", second, second))
+    return out
 
 
 def discontinuity(signal: np.ndarray) -> float:
@@ -172,18 +178,24 @@ def frame_figures(tracks: dict[str, np.ndarray],
     must hold ``"reference"``.
     """
     ref = points["reference"]
-    out: dict[str, dict[str, tuple[np.ndarray, int]]] = {}
-    for name, dofs in tracks.items():
-        pts = points[name]
-        figures = {
-            "discontinuity": (discontinuity_per_frame(dofs), 1),
-            "position_discontinuity": (discontinuity_per_frame(pts), 1),
-        }
-        if name != "reference":
-            err = flat(pts - ref)
-            figures["position_error"] = (np.sqrt(np.einsum("ij,ij->i", err, err) / pts.shape[1]), 0)
-        out[name] = figures
-    return out
+    return {name: track_figures(dofs, points[name], None if name == "reference" else ref)
+            for name, dofs in tracks.items()}
+
+
+def track_figures(dofs: np.ndarray, pts: np.ndarray, ref: np.ndarray | None) -> dict[str, tuple[np.ndarray, int]]:
+    """:func:`frame_figures` of one track: ``dofs`` ``(F, n)``, its joints ``pts`` ``(F, P, 3)``
+    and the reference's ``ref`` (None: this is the reference, it has no position error)."""
+    figures = {
+        "discontinuity": (discontinuity_per_frame(dofs), 1),
+        "position_discontinuity": (discontinuity_per_frame(pts), 1),
+    }
+    if ref is not None:
+        error = np.empty(len(pts))
+        for start in range(0, len(pts), ERROR_CHUNK):  # chunks: no whole-take difference array
+            err = flat(pts[start:start + ERROR_CHUNK] - ref[start:start + ERROR_CHUNK])
+            error[start:start + len(err)] = np.sqrt(np.einsum("ij,ij->i", err, err) / pts.shape[1])
+        figures["position_error"] = (error, 0)
+    return figures
 
 
 def worst_report(figures: dict[str, dict[str, tuple[np.ndarray, int]]],

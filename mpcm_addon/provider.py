@@ -64,9 +64,15 @@ class Provider:
             if self.curve is not None:
                 self._stamp_speeds = frame_steps(self.curve, len(self._stamps) + 1)
 
+    def done_observing(self) -> None:
+        """Drop the observation tables (the smoothed values and their rates) once the loop
+        is over: a long take needs the memory. :meth:`capture_at`, :meth:`nearest_frames`
+        and the time stamps still work; :meth:`observe` does not."""
+        self.rates = self.dofs = None
+
     @property
     def last(self) -> float:
-        return float(len(self.dofs) - 1)
+        return float(len(self.capture) - 1)
 
     @property
     def end(self) -> float:
@@ -102,7 +108,7 @@ class Provider:
 
     def nearest_frames(self, xi: np.ndarray) -> np.ndarray:
         """The clip frame nearest each time stamp ``xi``."""
-        return np.clip(np.rint(xi).astype(np.int64), 0, len(self.dofs) - 1)
+        return np.clip(np.rint(xi).astype(np.int64), 0, len(self.capture) - 1)
 
     def capture_at(self, xi: np.ndarray) -> np.ndarray:
         """The capture's own DOF values ``(T, n)`` at time stamps ``xi`` (unsmoothed: the metrics' reference)."""

@@ -80,13 +80,27 @@ class Skeleton:
     def points(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
         """World positions ``(F, P, 3)`` of every bone head and every bone tip."""
         has_tip = ~np.isnan(self.tips[:, 0])
-        out = []
+        heads = self.bone_count
+        out = np.empty((len(quats), heads + int(has_tip.sum()), 3))  # filled chunk by chunk: held once
         for start in range(0, len(quats), FK_CHUNK):
             world = self.world_transforms(quats[start:start + FK_CHUNK], locs[start:start + FK_CHUNK])
             rot, pos = world[..., :3, :3], world[..., :3, 3]
-            tips = pos[:, has_tip] + np.matmul(rot[:, has_tip], self.tips[has_tip, :, None])[..., 0]
-            out.append(np.concatenate((pos, tips), axis=1))
-        return np.concatenate(out, axis=0) if out else np.zeros((0, 0, 3))
+            part = out[start:start + len(world)]
+            part[:, :heads] = pos
+            part[:, heads:] = pos[:, has_tip] + np.matmul(rot[:, has_tip], self.tips[has_tip, :, None])[..., 0]
+        return out
+
+    def points_of(self, poses, out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`points` of ``poses`` (a :class:`Motion`, or anything with its
+        ``frame_count`` and ``chunk(start, stop)``), ``FK_CHUNK`` frames at a time, into
+        ``out`` ``(F, P, 3)`` if given: a long take's points are never held twice."""
+        frames = poses.frame_count
+        if out is None:
+            out = np.empty((frames, self.bone_count + int((~np.isnan(self.tips[:, 0])).sum()), 3))
+        for start in range(0, frames, FK_CHUNK):
+            part = self.points(*poses.chunk(start, start + FK_CHUNK))
+            out[start:start + len(part)] = part
+        return out
 
     def size(self) -> float:
         """Body size: the largest extent of the rest pose (height for a standing rig)."""
@@ -113,3 +127,7 @@ class Motion:
     @property
     def frame_count(self) -> int:
         return len(self.quats)
+
+    def chunk(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rotations and locations of frames ``start:stop`` (as :class:`dofs.TrackPoses` gives them)."""
+        return self.quats[start:stop], self.locs[start:stop]
