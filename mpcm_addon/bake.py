@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field, replace
-from typing import Generator
+from typing import Callable, Generator
 
 import numpy as np
 
@@ -20,10 +20,10 @@ from .cuts import Breaks
 from .constraints import ConstraintSettings
 from .contacts import ContactError, true_runs
 from .dofs import DofLayout, TrackPoses
-from .environment import ConstraintError, Environment, constraint_metrics
+from .environment import ConstraintError, Environment, track_constraint_figures
 from .matchers import SOLVERS, Matcher
 from .provider import SPEED_RANGE, Provider, frame_steps
-from .skeleton import Motion, Skeleton
+from .skeleton import FK_CHUNK, Motion, Skeleton
 from .stepper import MODES, OnlineStepper
 
 PROGRESS_STEPS = 100
@@ -315,7 +315,9 @@ def bake_iter(
         obs = provider.observe(stamps)  # (T, 2, n)
         cut_frames = crossed(stamps, restarts)
         if env is not None:  # the corrections depend on the capture alone: all frames first
-            for done in env.corrections(stamps, obs, cut_frames):
+            own = not settings.smoothing and len(stamps) == motion.frame_count and \
+                np.array_equal(stamps, np.arange(len(stamps)))
+            for done in env.corrections(stamps, obs, cut_frames, own_frames=own):
                 yield 0.5 * done
         steps = _run(steppers, obs, cut_frames, bone_jump_frames(stamps, provider.bone_jumps))
         tracks = yield from (steps if env is None else _scaled(steps, 0.5, 0.5))
@@ -341,16 +343,24 @@ def bake_iter(
     # The metrics decode the tracks a chunk at a time where they measure them; the result
     # is decoded whole once they are done (it is written out). In baseline mode the result
     # is the baseline; where the stamps are the capture's frames, the reference poses are its own.
-    poses = {"result": TrackPoses(layout, tracks[0], motion)}
+    # (A short take's result is decoded whole at once: it is measured and written.)
+    poses = {"result": TrackPoses(layout, tracks[0], motion) if frames > FK_CHUNK else layout.decode(tracks[0], motion)}
     poses["baseline"] = TrackPoses(layout, tracks[-1], motion) if len(steppers) > 1 else poses["result"]
     poses["reference"] = motion if same_frames else TrackPoses(layout, reference, motion)
     yield last_fraction
     figures: dict[str, dict] = {}
-    scores, points = evaluate(skeleton, poses, named, reference, figures, cut_frames, keep_points=graph is not None)
+    constrained: dict[str, dict] = {}  # the constraint figures, from the same joint positions
+    per_frame: dict[str, dict[str, np.ndarray]] = {}
+
+    def constraint_figures(name: str, pts: np.ndarray) -> None:
+        constrained[name] = track_constraint_figures(env, poses[name], pts, stamps, per_frame.setdefault(name, {}))
+
+    scores, points = evaluate(skeleton, poses, named, reference, figures, cut_frames, keep_points=graph is not None,
+                              reference_points=info.points if same_frames else None,
+                              on_points=None if env is None else constraint_figures)
     if env is not None:
         yield last_fraction
-        per_frame: dict[str, dict[str, np.ndarray]] = {}
-        for name, values in constraint_metrics(env, poses, stamps, per_frame).items():
+        for name, values in constrained.items():
             scores[name].update(values)
         for name, series in per_frame.items():  # ground and obstacle depths, from frame 0
             figures[name].update({metric: (depths, 0) for metric, depths in series.items()})
@@ -369,7 +379,7 @@ def bake_iter(
         "height": None if env is None or env.ground is None else float(env.ground),
         "note": "" if env is None else env.ground_note,
     })
-    baked = layout.decode(tracks[0], motion)
+    baked = poses["result"] if isinstance(poses["result"], Motion) else layout.decode(tracks[0], motion)
     t3 = time.perf_counter()
     return BakeResult(
         motion=baked,
@@ -580,6 +590,11 @@ def _run(steppers: list[OnlineStepper], obs: np.ndarray, restart: np.ndarray | N
     at those of ``jumps`` (``{frame: (n,) bool}``), only the DOFs of the bones that jump do."""
     frames = len(obs)
     tracks = np.empty((len(steppers), frames, obs.shape[-1]))
+    if all(stepper.linear for stepper in steppers):  # the default: the whole take at once
+        for k, stepper in enumerate(steppers):
+            tracks[k] = stepper.track(obs, restart, jumps)
+            yield (k + 1) / (len(steppers) + 1)
+        return tracks
     for k, stepper in enumerate(steppers):
         stepper.reset(obs[0])
         tracks[k, 0] = obs[0, 0]
@@ -663,6 +678,8 @@ def evaluate(
     figures: dict | None = None,
     restarts: np.ndarray | None = None,
     keep_points: bool = True,
+    reference_points: np.ndarray | None = None,
+    on_points: Callable[[str, np.ndarray], None] | None = None,
 ) -> tuple[dict[str, dict[str, float]], dict[str, np.ndarray]]:
     """Discontinuity and delay of each DOF track, on DOFs and on joint positions.
 
@@ -675,7 +692,9 @@ def evaluate(
     ``(F, P, 3)`` in body sizes, for the other reports to reuse (with ``keep_points``;
     else ``{}``). The scores are means of the per-frame figures
     (``metrics.track_figures``), which are put in ``figures`` if it is given (for the
-    worst-frame report).
+    worst-frame report). ``reference_points``: the reference's joint positions in body
+    sizes if known (``CaptureInfo.points``: no second FK of the capture); ``on_points``:
+    called with each track's name and joint positions, for more figures from them.
     """
     fps = poses["reference"].fps
     frames = len(reference)
@@ -686,12 +705,15 @@ def evaluate(
         pts /= size
         return pts
 
-    ref_points = joints_of(poses["reference"])
+    ref_points = joints_of(poses["reference"]) if reference_points is None else reference_points
     ref_flat = ref_points.reshape(frames, -1)
     per_frame: dict[str, dict] = {}
     kept: dict[str, np.ndarray] = {}
     measured: dict[int, np.ndarray] = {}  # the points of a pose two tracks share (baseline mode)
-    lag_dofs, lag_points = {}, {}
+    moving = [name for name in tracks if name != "reference"]
+    # The DOF tracks are all in memory: one call shares the reference's spectrum.
+    lag_dofs = dict(zip(moving, metrics.delays([tracks[name] for name in moving], reference)))
+    lag_points = {}
     for name, track in tracks.items():
         pose = poses[name]
         if name == "reference":
@@ -703,9 +725,10 @@ def evaluate(
                     measured.clear()  # the last track's points are done with: two tracks' at most
                 pts = measured[id(pose)] = joints_of(pose)
             # The reference is its own zero-delay alignment; the others are measured against it.
-            lag_dofs[name] = metrics.delays([track], reference)[0]
             lag_points[name] = metrics.delays([pts.reshape(frames, -1)], ref_flat)[0]
         per_frame[name] = metrics.track_figures(track, pts, None if name == "reference" else ref_points)
+        if on_points is not None:
+            on_points(name, pts)
         if keep_points:
             kept[name] = pts
     if figures is not None:

@@ -13,6 +13,7 @@ bundles (weight 0.05 at 120 fps) stay stable where explicit Euler would not.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import expm, solve_continuous_are
@@ -35,6 +36,22 @@ def lqr_gain(weight: float, params: BundleParams) -> np.ndarray:
     return (b.T @ p / params.r)[0]
 
 
+@lru_cache(maxsize=256)
+def _closed_loop(weight: float, dt: float, params: BundleParams) -> tuple[np.ndarray, np.ndarray]:
+    """LQR gain ``(2,)`` and the exact one-frame transition ``(5, 5)`` of the closed loop
+    (state, desired state, force) of one bundle; cached (read-only arrays)."""
+    k = lqr_gain(weight, params)
+    a = np.array([[0.0, 1.0], [-params.spring / weight, -params.damping / weight]])
+    b = np.array([0.0, 1.0 / weight])
+    block = np.zeros((5, 5))
+    block[:2, :2] = a - np.outer(b, k)
+    block[:2, 2:4] = np.outer(b, k)
+    block[:2, 4] = b
+    trans = expm(block * dt)
+    k.flags.writeable = trans.flags.writeable = False
+    return k, trans
+
+
 @dataclass
 class DiscreteBundles:
     """Exact one-frame transition of all bundles: ``x+ = Phi x + Gamma x_d + g f``."""
@@ -51,18 +68,11 @@ class DiscreteBundles:
         if np.any(weights <= 0.0) or not np.all(np.isfinite(weights)):
             raise ValueError("bundle weights must be positive and finite")
         unique, inverse = np.unique(weights, return_inverse=True)
-        # One ARE and one matrix exponential per distinct weight, not per DOF.
-        blocks = np.zeros((len(unique), 5, 5))
-        gains = np.zeros((len(unique), 2))
-        for i, w in enumerate(unique):
-            k = lqr_gain(w, params)
-            gains[i] = k
-            a = np.array([[0.0, 1.0], [-params.spring / w, -params.damping / w]])
-            b = np.array([0.0, 1.0 / w])
-            blocks[i, :2, :2] = a - np.outer(b, k)
-            blocks[i, :2, 2:4] = np.outer(b, k)
-            blocks[i, :2, 4] = b
-        trans = expm(blocks * dt)
+        # One ARE and one matrix exponential per distinct weight, not per DOF, and none for
+        # a weight baked before: a session bakes take after take with the same bundles.
+        parts = [_closed_loop(float(w), float(dt), params) for w in unique]
+        gains = np.array([gain for gain, _ in parts])
+        trans = np.array([block for _, block in parts])
         phi = trans[:, :2, :2][inverse]
         gamma = trans[:, :2, 2:4][inverse]
         force = trans[:, :2, 4][inverse]

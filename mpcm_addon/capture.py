@@ -25,6 +25,7 @@ class CaptureInfo:
     breaks: Breaks  # cuts, tracking pops and tracking loss
     body_points: np.ndarray  # (P,) bool: which of Skeleton.points' points are body parts
     lowest: np.ndarray  # (F,) height of the lowest body point of every frame
+    points: np.ndarray | None = None  # (F, P, 3) Skeleton.points of the capture, in body sizes
 
     def floor(self) -> float | None:
         """The capture's own floor: the lowest its body gets outside pops and tracking loss."""
@@ -49,8 +50,9 @@ def analyse(skeleton: Skeleton, motion: Motion) -> CaptureInfo:
     points = skeleton.points(motion.quats, motion.locs)
     heads = points[:, :skeleton.bone_count]
     helpers = helper_bones(skeleton, heads)
+    kind = skeleton_kind(skeleton, heads, helpers)
     mask = body_point_mask(skeleton, helpers)
-    body = points[:, mask]
-    breaks = detect(body / skeleton.size(), motion.fps)
-    lowest = body[..., skeleton.up_axis].min(axis=1) if body.shape[1] else np.zeros(len(points))
-    return CaptureInfo(skeleton_kind(skeleton, heads, helpers), helpers, breaks, mask, lowest)
+    lowest = points[:, mask, skeleton.up_axis].min(axis=1) if mask.any() else np.zeros(len(points))
+    points /= skeleton.size()  # kept, in body sizes: the metrics measure the capture with them
+    breaks = detect(points[:, mask], motion.fps)
+    return CaptureInfo(kind, helpers, breaks, mask, lowest, points)

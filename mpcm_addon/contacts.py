@@ -90,12 +90,24 @@ def _drop_short(planted: np.ndarray, min_frames: int) -> np.ndarray:
     return out
 
 
-def capture_points(skeleton: Skeleton, motion, bones: list[int]) -> np.ndarray:
-    """World positions ``(F, K, 3)`` of the contact points of ``bones`` over ``motion``, from
-    forward kinematics ``FK_CHUNK`` frames at a time: a long take's world transforms of every
-    bone never exist at once."""
+def point_index(skeleton: Skeleton, bones) -> np.ndarray:
+    """Where the contact point of each of ``bones`` (:func:`contact_points`: its tip, else
+    its head) sits among :meth:`Skeleton.points` (heads of every bone, then tips)."""
+    bones = np.asarray(bones, dtype=np.int64)
+    tipped = ~np.isnan(skeleton.tips[:, 0])
+    tip_slot = skeleton.bone_count + np.cumsum(tipped) - 1  # the point of bone b's tip, where it has one
+    return np.where(tipped[bones], tip_slot[bones], bones)
+
+
+def capture_points(skeleton: Skeleton, motion, bones: list[int], points: np.ndarray | None = None) -> np.ndarray:
+    """World positions ``(F, K, 3)`` of the contact points of ``bones`` over ``motion``:
+    read off ``points`` (the capture's :meth:`Skeleton.points` in body sizes,
+    ``CaptureInfo.points``) where given, else from forward kinematics ``FK_CHUNK``
+    frames at a time (a long take's world transforms never exist at once)."""
     from .skeleton import FK_CHUNK
 
+    if points is not None:
+        return points[:, point_index(skeleton, bones)] * skeleton.size()
     bones_arr = np.asarray(bones, dtype=np.int64)
     offsets = contact_points(skeleton, bones)
     out = np.empty((motion.frame_count, len(bones_arr), 3))

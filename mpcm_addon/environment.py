@@ -35,7 +35,7 @@ from scipy.linalg import get_lapack_funcs
 
 from .capture import CaptureInfo, analyse
 from .constraints import ConstraintSettings
-from .contacts import Contacts, capture_points, contact_bones, detect, world_points
+from .contacts import Contacts, capture_points, contact_bones, detect, point_index, world_points
 from .dofs import DofLayout
 from .kinematics import PoseKinematics
 from .skeleton import FK_CHUNK, Motion, Skeleton
@@ -51,7 +51,6 @@ COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
 MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time stamp
 LIFT_SECONDS = 0.2  # a planned ground lift rises (and falls) over this long: no pop
 SNAP = 1e-9  # radians, or body sizes: a correction faded below this is gone (the state is clean again)
-FIRST_WINDOW = 64  # frames of the first FK window a quiet stretch checks (doubling up to FK_CHUNK)
 
 
 # The Cholesky factor and solve behind scipy's cho_factor / cho_solve, called directly:
@@ -172,7 +171,7 @@ class Environment:
         if settings.contacts is None:
             excluded += [names[b] for b in capture.helpers]
         bones = contact_bones(skeleton, settings.contacts, excluded) if need_contacts else []
-        points = capture_points(skeleton, motion, bones) if bones else None
+        points = capture_points(skeleton, motion, bones, capture.points) if bones else None
         self.contacts = detect(skeleton, None, bones, motion.fps, settings.contact_ranges, points) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
         self.ground_note = ""
@@ -506,8 +505,8 @@ class Environment:
         rest[self._root] -= self.root_up * self.lift
         return np.abs(rest).max(initial=0.0) <= SNAP * self.size
 
-    def corrections(self, stamps: np.ndarray, obs: np.ndarray, restarts: np.ndarray | None = None
-                    ) -> Generator[float, None, None]:
+    def corrections(self, stamps: np.ndarray, obs: np.ndarray, restarts: np.ndarray | None = None,
+                    own_frames: bool = False) -> Generator[float, None, None]:
         """Correct the observations ``obs`` ``(T, 2, n)`` at time stamps ``stamps`` for the
         constraints, in place, as :meth:`target` does frame by frame, starting again at
         the output frames ``restarts`` marks (cuts). Only for an environment that does
@@ -515,8 +514,11 @@ class Environment:
 
         Stretches where nothing needs correcting but the planned lift (no planted
         contact held, nothing below the floor) are done as arrays, their poses checked
-        in windows by one batched FK; the rest (planted feet, a limb kept out of the
-        floor, and the fade after it) goes frame by frame through :meth:`target`.
+        ``FK_CHUNK`` frames at a time by one batched FK; the rest (planted feet, a limb
+        kept out of the floor, and the fade after it) goes frame by frame through
+        :meth:`target`. ``own_frames``: ``obs`` is the capture itself at its own frames
+        (speed 1, no smoothing), so the capture's lowest points tell what is below the
+        floor without the FK (when one lift moves the whole body: a single root).
         """
         frames = len(stamps)
         starts = [0] + [int(f) for f in np.flatnonzero(restarts[:frames])] if restarts is not None else [0]
@@ -525,11 +527,12 @@ class Environment:
         held = self.contacts.planted[shown].any(axis=1) if self.settings.footskate and self.contacts.count \
             else np.zeros(frames, bool)
         chunk = max(1, frames // 100)
+        lowest = self.capture.lowest if own_frames and int((self.sk.parents < 0).sum()) == 1 else None
         for a, b in zip(bounds[:-1], bounds[1:]):
             self.reset()
             t = a
             while t < b:
-                t = self._quiet_stretch(t, b, stamps, obs, shown, held)
+                t = self._quiet_stretch(t, b, stamps, obs, shown, held, lowest)
                 if t < b:
                     obs[t] = self.target(t, float(stamps[t]), obs[t])
                     t += 1
@@ -538,30 +541,34 @@ class Environment:
             yield b / frames
 
     def _quiet_stretch(self, t: int, stop: int, stamps: np.ndarray, obs: np.ndarray, shown: np.ndarray,
-                       held: np.ndarray) -> int:
+                       held: np.ndarray, lowest: np.ndarray | None = None) -> int:
         """Correct frames ``t, t+1, ...`` (before ``stop``) that need nothing but the
         planned lift, in place, while the state is clean; returns the first frame that
-        needs :meth:`target` (or ``stop``)."""
+        needs :meth:`target` (or ``stop``). ``lowest``: the lowest body point of each
+        output frame's pose before any lift, where known (no FK then)."""
         if not self._clean() or held[t]:
             return t
         later = np.flatnonzero(held[t:stop])
         stop = t + int(later[0]) if len(later) else stop  # a planted contact ends the stretch
         floors = self.ground is not None and self._root is not None
-        window = FIRST_WINDOW
         while t < stop:
-            end = min(stop, t + window)
-            window = min(2 * window, FK_CHUNK)
+            end = min(stop, t + FK_CHUNK)
             starting = self.geometry is None
             lifts = self._lifts(stamps[t:end]) if floors else None
             if floors:
                 # The pose target() sees: the capture with the last frame's lift; it needs
                 # a floor row where a body point is below the ground less this frame's rise.
                 before = np.concatenate(([self.lift], lifts[:-1]))
-                x = obs[t:end, 0].copy()
-                x[:, self._root] += before[:, None] * self.root_up
-                heights = self.kin.heights_many(self.kin.world_many(x), self.up)
                 floor = self.ground - (lifts - before) - 1e-4 * self.size
-                low = ((heights < floor[:, None]) & ~self._rootless[self.kin.point_bones]).any(axis=1)
+                if lowest is not None:
+                    # The lift moves every body point up by itself; the root's own head, which
+                    # no IK moves, counts here too: a frame it flags goes through target().
+                    low = lowest[t:end] + before < floor
+                else:
+                    x = obs[t:end, 0].copy()
+                    x[:, self._root] += before[:, None] * self.root_up
+                    heights = self.kin.heights_many(self.kin.world_many(x), self.up)
+                    low = ((heights < floor[:, None]) & ~self._rootless[self.kin.point_bones]).any(axis=1)
                 low &= ~self._excused[shown[t:end]]
                 need = np.flatnonzero(low)
                 if len(need):
@@ -696,55 +703,59 @@ class Environment:
 
 def constraint_metrics(env: Environment, poses: dict, stamps: np.ndarray,
                        per_frame: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, dict]:
-    """Foot slide, ground and obstacle penetration of each track, in body sizes.
-    ``poses``: each track's :class:`Motion` or :class:`dofs.TrackPoses` (read in chunks).
+    """Foot slide, ground and obstacle penetration of each track, in body sizes
+    (:func:`track_constraint_figures` of every track of ``poses``: each track's
+    :class:`Motion` or :class:`dofs.TrackPoses`)."""
+    out = {}
+    for name, pose in poses.items():
+        pts = env.sk.points_of(pose)
+        pts /= env.size
+        series = per_frame.setdefault(name, {}) if per_frame is not None else None
+        out[name] = track_constraint_figures(env, pose, pts, stamps, series)
+    return out
+
+
+def track_constraint_figures(env: Environment, pose, pts: np.ndarray, stamps: np.ndarray,
+                             series: dict[str, np.ndarray] | None = None) -> dict:
+    """Foot slide, ground and obstacle penetration of one track, in body sizes, from its
+    joint positions ``pts`` ``(F, P, 3)`` (:meth:`Skeleton.points` in body sizes: the
+    contact points are among them) and, for the obstacles, its poses ``pose``.
 
     Contacts are the ones detected on the capture, at each output frame's time stamp:
     the same planted frames judge the input, the baseline and the result. If given,
-    ``per_frame`` receives each track's per-frame ground and obstacle depths (where
-    there is a ground or there are obstacles), for the worst-frame report.
+    ``series`` receives the per-frame ground and obstacle depths (where there is a
+    ground or there are obstacles), for the worst-frame report.
     """
-    sk, size, up = env.sk, env.size, env.up
+    up = env.up
     frames_src = np.clip(np.rint(stamps).astype(np.int64), 0, len(env.contacts.planted) - 1)
     planted = env.contacts.planted[frames_src]  # (T, K)
     both = planted[1:] & planted[:-1]
-    out: dict[str, dict] = {}
-    for name, motion in poses.items():
-        slide = np.zeros(env.contacts.count)
-        lowest, depth_max = [], []
-        for s in range(0, motion.frame_count, FK_CHUNK):
-            # One frame of overlap so slides across chunk borders are counted once.
-            lo = max(0, s - 1)
-            world = sk.world_transforms(*motion.chunk(lo, s + FK_CHUNK))
-            body = world if s == 0 else world[1:]
-            if env.contacts.count:
-                cp = world_points(world, env.contacts.bones, env.contacts.offsets)
-                step = np.diff(cp, axis=0)
-                step[..., up] = 0.0
-                moved = np.linalg.norm(step, axis=-1)
-                slide += (moved * both[lo:lo + len(moved)]).sum(axis=0)
-            pts = env.kin.points_many(body)[:, env.capture.body_points]
-            lowest.append(pts[..., up].min(axis=1) if pts.shape[1] else np.full(len(pts), np.inf))
-            if env.obstacles is not None:
-                depth_max.append(env.capsule_depths(body).max(axis=1))
-        lowest = np.concatenate(lowest)
-        per_bone: dict[str, float] = {}
-        for k, bone_name in enumerate(env.contacts.names):
-            per_bone[bone_name] = per_bone.get(bone_name, 0.0) + float(slide[k] / size)
-        ground_pen = np.maximum(0.0, env.ground - lowest) / size if env.ground is not None else np.zeros(1)
-        obstacle = np.concatenate(depth_max) / size if depth_max else np.zeros(1)
-        if per_frame is not None:
-            series = per_frame.setdefault(name, {})
-            if env.ground is not None:
-                series["ground_penetration"] = ground_pen
-            if depth_max:
-                series["obstacle_penetration"] = obstacle
-        out[name] = {
-            "foot_slide": float(slide.sum() / size),
-            "foot_slide_per_bone": per_bone,
-            "ground_penetration_max": float(ground_pen.max()),
-            "ground_penetration_mean": float(ground_pen.mean()),
-            "obstacle_penetration_max": float(obstacle.max()),
-            "obstacle_penetration_mean": float(obstacle.mean()),
-        }
-    return out
+    slide = np.zeros(env.contacts.count)
+    if env.contacts.count:
+        step = np.diff(pts[:, point_index(env.sk, env.contacts.bones)], axis=0)
+        step[..., up] = 0.0
+        slide = (np.linalg.norm(step, axis=-1) * both[:len(step)]).sum(axis=0)
+    body = env.capture.body_points
+    lowest = pts[:, body, up].min(axis=1) if body.any() else np.full(len(pts), np.inf)
+    depth_max = []
+    if env.obstacles is not None:
+        for s in range(0, pose.frame_count, FK_CHUNK):
+            depth_max.append(env.capsule_depths(env.sk.world_transforms(*pose.chunk(s, s + FK_CHUNK))).max(axis=1))
+    per_bone: dict[str, float] = {}
+    for k, bone_name in enumerate(env.contacts.names):
+        per_bone[bone_name] = per_bone.get(bone_name, 0.0) + float(slide[k])
+    ground_pen = np.maximum(0.0, env.ground / env.size - lowest) if env.ground is not None else np.zeros(1)
+    obstacle = np.concatenate(depth_max) / env.size if depth_max else np.zeros(1)
+    if series is not None:
+        if env.ground is not None:
+            series["ground_penetration"] = ground_pen
+        if depth_max:
+            series["obstacle_penetration"] = obstacle
+    return {
+        "foot_slide": float(slide.sum()),
+        "foot_slide_per_bone": per_bone,
+        "ground_penetration_max": float(ground_pen.max()),
+        "ground_penetration_mean": float(ground_pen.mean()),
+        "obstacle_penetration_max": float(obstacle.max()),
+        "obstacle_penetration_mean": float(obstacle.mean()),
+    }

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft
 
-DIM_CHUNK = 8  # dimensions per FFT batch: bounds the spectra of long takes
+FFT_BUDGET = 1 << 20  # samples per FFT batch (dimensions x padded frames): bounds a long take's spectra
 ERROR_CHUNK = 8192  # frames per batch of the per-frame figures: bounds their temporaries
 
 
@@ -60,19 +60,20 @@ def lag_errors(results: list[np.ndarray], reference: np.ndarray, max_lag: int) -
     lags = np.arange(-max_lag, max_lag + 1)
     pos = np.abs(lags)
     errs = [np.empty((y.shape[1], len(lags))) for _ in results]
-    for start in range(0, y.shape[1], DIM_CHUNK):  # dimension chunks bound the FFT memory
+    dims = max(1, FFT_BUDGET // size)  # a short take in one batch, a long one a few dimensions at a time
+    for start in range(0, y.shape[1], dims):  # dimension chunks bound the FFT memory
         # Transposed copies put time on the contiguous axis, where the FFT is fastest.
-        yc = np.ascontiguousarray(y[:, start:start + DIM_CHUNK].T)
+        yc = np.ascontiguousarray(y[:, start:start + dims].T)
         fy = np.conj(scipy.fft.rfft(yc, size, axis=-1))
         ey = _energy_prefix(yc)
         # lag >= 0 compares x[lag:] with y[:F-lag]; lag < 0 compares x[:F+lag] with y[-lag:].
         sy = np.where(lags >= 0, ey[:, frames - pos], ey[:, frames:frames + 1] - ey[:, pos])
         for result, err in zip(results, errs):
-            xc = np.ascontiguousarray(flat(result)[:frames, start:start + DIM_CHUNK].T)
+            xc = np.ascontiguousarray(flat(result)[:frames, start:start + dims].T)
             corr = scipy.fft.irfft(scipy.fft.rfft(xc, size, axis=-1) * fy, size, axis=-1)[:, lags % size]
             ex = _energy_prefix(xc)
             sx = np.where(lags >= 0, ex[:, frames:frames + 1] - ex[:, pos], ex[:, frames - pos])
-            err[start:start + DIM_CHUNK] = np.maximum((sx + sy - 2.0 * corr) / (frames - pos), 0.0)
+            err[start:start + dims] = np.maximum((sx + sy - 2.0 * corr) / (frames - pos), 0.0)
     return lags, errs
 
 

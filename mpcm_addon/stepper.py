@@ -19,6 +19,7 @@ chain further and for longer than a light one, and the recovery is smooth.
 from __future__ import annotations
 
 import numpy as np
+from scipy.signal import lfilter
 
 from .bundles import DiscreteBundles
 from .matchers import Matcher
@@ -29,6 +30,17 @@ MODES = ("mpcm", "baseline")
 def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Per-DOF product of ``(i, j, n)`` and ``(j, k, n)`` blocks."""
     return np.einsum("ijn,jkn->ikn", a, b)
+
+
+TRACK_BLOCK = 8192  # frames OnlineStepper.track filters at a time: bounds its temporaries
+
+
+def _apply(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Per-DOF ``(2, 2, n)`` blocks ``m`` applied to states ``(T, 2, n)``, written out (faster than einsum)."""
+    out = np.empty_like(v)
+    out[:, 0] = m[0, 0] * v[:, 0] + m[0, 1] * v[:, 1]
+    out[:, 1] = m[1, 0] * v[:, 0] + m[1, 1] * v[:, 1]
+    return out
 
 
 class OnlineStepper:
@@ -64,6 +76,85 @@ class OnlineStepper:
         g = _matmul(b.gamma, self.matcher.exact_map)
         keep = np.eye(2)[:, :, None] - g
         return np.concatenate((_matmul(keep, b.phi), _matmul(keep, b.gamma), g), axis=1)
+
+    @property
+    def linear(self) -> bool:
+        """Whether a step is one linear map of ``[x, y_now, y_next]`` (the baseline, and the
+        exact matcher): then :meth:`track` steps a whole take at once."""
+        return self._linear is not None
+
+    def track(self, obs: np.ndarray, restart: np.ndarray | None = None, jumps: dict | None = None) -> np.ndarray:
+        """Positions ``(T, n)`` of the whole take ``obs`` ``(T, 2, n)`` with no forces, as
+        :meth:`reset` on ``obs[0]`` then :meth:`step` frame by frame would give them
+        (``restart[t]``: start again on ``obs[t]``; ``jumps`` ``{t: (n,) bool}``: those
+        DOFs start again), for a :attr:`linear` stepper. Leaves it in its last state.
+
+        The step is ``x_t = A x_(t-1) + u_t`` per DOF (``A`` ``(2, 2)`` the map's state
+        part, ``u_t`` its observation part). Eliminating the velocity leaves the position
+        a second-order recurrence, ``p_t = tr(A) p_(t-1) - det(A) p_(t-2) + w_t``: one
+        IIR filter (``scipy.signal.lfilter``, in C) per distinct bundle, run over every
+        stretch between restarts and jumps at once instead of one Python step per frame.
+        """
+        lin = self._linear
+        a, l_now, l_next = lin[:, 0:2], lin[:, 2:4], lin[:, 4:6]
+        frames, n = len(obs), obs.shape[-1]
+        out = np.empty((frames, n))
+        self.reset(obs[0])
+        x = self.nominal.copy()
+        out[0] = x[0]
+        starts = {int(t): np.ones(n, bool) for t in np.flatnonzero(restart[:frames])} if restart is not None else {}
+        for t, mask in (jumps or {}).items():
+            starts.setdefault(int(t), mask)
+        trace, det = a[0, 0] + a[1, 1], a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+        groups, group = np.unique(np.stack((trace, det)), axis=1, return_inverse=True)
+        group = group.reshape(-1)
+        events = sorted(t for t in starts if 0 < t < frames)
+        pieces = []  # stretches between events, in blocks of at most TRACK_BLOCK frames
+        for lo, hi in zip([1] + [t + 1 for t in events], events + [frames]):
+            pieces += [(p, min(hi, p + TRACK_BLOCK)) for p in range(lo, hi, TRACK_BLOCK)]
+            if hi < frames:
+                pieces.append((hi, hi + 1))  # the event frame: one step, then its DOFs start again
+        for lo, hi in pieces:
+            # Frame lo - 1 is known (x); frame lo is one step, then the filter runs on.
+            u = _apply(l_now, obs[lo - 1:hi - 1]) + _apply(l_next, obs[lo:hi])
+            first = _apply(a, x[None])[0] + u[0]
+            if hi - lo == 1 and lo in starts:
+                first[:, starts[lo]] = obs[lo][:, starts[lo]]
+            out[lo] = first[0]
+            if hi - lo > 1:
+                # w_t = u0_t - a11 u0_(t-1) + a01 u1_(t-1): the input of the position's recurrence.
+                w = u[1:, 0] - a[1, 1] * u[:-1, 0] + a[0, 1] * u[:-1, 1]
+                self._filter(out[lo + 1:hi], w, x[0], first[0], groups, group)
+            x = self._state_at(out, u, a, hi - 1, lo, first)
+        self.nominal = x.copy()
+        self.state = self.nominal
+        return out
+
+    @staticmethod
+    def _filter(out: np.ndarray, w: np.ndarray, before: np.ndarray, first: np.ndarray,
+                groups: np.ndarray, group: np.ndarray) -> None:
+        """Positions ``out`` ``(k, n)`` that follow ``before`` and ``first`` (the two positions
+        before them) with inputs ``w`` ``(k, n)``; ``group``: each DOF's column of ``groups``
+        (``trace, det`` of its ``A``)."""
+        for g in range(groups.shape[1]):
+            cols = group == g
+            a1, a2 = -groups[0, g], groups[1, g]
+            # The filter's state for the two known outputs (lfiltic for b = [1], a = [1, a1, a2]).
+            zi = np.stack((-(a1 * first[cols] + a2 * before[cols]), -a2 * first[cols]))
+            out[:, cols] = lfilter([1.0], [1.0, a1, a2], w[:, cols], axis=0, zi=zi)[0]
+
+    @staticmethod
+    def _state_at(out: np.ndarray, u: np.ndarray, a: np.ndarray, t: int, lo: int, first: np.ndarray) -> np.ndarray:
+        """The full state ``(2, n)`` at frame ``t`` of a stretch that began at ``lo``: the
+        velocity from ``p_t = a00 p_(t-1) + a01 v_(t-1) + u0_t`` and ``v_t = a10 p_(t-1) + a11 v_(t-1) + u1_t``."""
+        if t == lo:
+            return first.copy()
+        k = t - lo  # ``u`` holds the stretch's inputs from frame lo
+        v_prev = (out[t] - a[0, 0] * out[t - 1] - u[k, 0]) / a[0, 1]
+        state = np.empty_like(first)
+        state[0] = out[t]
+        state[1] = a[1, 0] * out[t - 1] + a[1, 1] * v_prev + u[k, 1]
+        return state
 
     def reset(self, observation: np.ndarray, dofs: np.ndarray | None = None) -> None:
         """Start on the capture: state = observation ``(2, n)``, no perturbation; with
