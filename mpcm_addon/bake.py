@@ -310,6 +310,7 @@ def bake_iter(
     if constraint_settings.active or obstacles:
         env = make_environment(skeleton, layout, motion, constraint_settings, obstacles, bundles.weights, info)
     t1 = time.perf_counter()
+    seen = [0.0]  # the loop's progress so far (the metrics' progress holds at least there)
     if env is None or not env.answers_bundles:
         stamps = provider.time_stamps()
         obs = provider.observe(stamps)  # (T, 2, n)
@@ -318,11 +319,12 @@ def bake_iter(
             own = not settings.smoothing and len(stamps) == motion.frame_count and \
                 np.array_equal(stamps, np.arange(len(stamps)))
             for done in env.corrections(stamps, obs, cut_frames, own_frames=own):
-                yield 0.5 * done
+                seen[0] = 0.5 * min(done, (len(stamps) - 1) / len(stamps))
+                yield seen[0]
         steps = _run(steppers, obs, cut_frames, bone_jump_frames(stamps, provider.bone_jumps))
-        tracks = yield from (steps if env is None else _scaled(steps, 0.5, 0.5))
+        tracks = yield from (_scaled(steps, 0.0, 1.0, seen) if env is None else _scaled(steps, 0.5, 0.5, seen))
     else:
-        stamps, obs, tracks = yield from _run_constrained(steppers, provider, env, restarts)
+        stamps, obs, tracks = yield from _scaled(_run_constrained(steppers, provider, env, restarts), 0.0, 1.0, seen)
         cut_frames = crossed(stamps, restarts)  # the output frames where the loop restarted
     frames = len(stamps)
     notes = [] if env is None else push_notes(env, stamps, provider)
@@ -338,7 +340,7 @@ def bake_iter(
     named = {"result": tracks[0], "baseline": tracks[-1], "reference": reference}
     # The metrics are whole-take array work; yielding between their stages lets a
     # modal caller redraw (and see a cancel) between them. Progress holds at the loop's last.
-    last_fraction = max(0.99, (frames - 1) / frames)
+    last_fraction = max(0.99, (frames - 1) / frames, seen[0])  # the loop's last stays below 1
     yield last_fraction
     # The metrics decode the tracks a chunk at a time where they measure them; the result
     # is decoded whole once they are done (it is written out). In baseline mode the result
@@ -572,15 +574,18 @@ def bone_jump_frames(stamps: np.ndarray, jumps: dict) -> dict[int, np.ndarray]:
     return out
 
 
-def _scaled(steps: Generator[float, None, np.ndarray], start: float, share: float
-            ) -> Generator[float, None, np.ndarray]:
-    """``steps``' progress mapped to ``start + share * fraction``; returns what it returns."""
+def _scaled(steps: Generator, start: float, share: float, seen: list[float] | None = None) -> Generator:
+    """``steps``' progress mapped to ``start + share * fraction`` (the latest also put in
+    ``seen[0]``); returns what it returns."""
     while True:
         try:
             fraction = next(steps)
         except StopIteration as stop:
             return stop.value
-        yield start + share * fraction
+        value = start + share * fraction
+        if seen is not None:
+            seen[0] = value
+        yield value
 
 
 def _run(steppers: list[OnlineStepper], obs: np.ndarray, restart: np.ndarray | None = None,
@@ -592,8 +597,7 @@ def _run(steppers: list[OnlineStepper], obs: np.ndarray, restart: np.ndarray | N
     tracks = np.empty((len(steppers), frames, obs.shape[-1]))
     if all(stepper.linear for stepper in steppers):  # the default: the whole take at once
         for k, stepper in enumerate(steppers):
-            tracks[k] = stepper.track(obs, restart, jumps)
-            yield (k + 1) / (len(steppers) + 1)
+            tracks[k] = yield from _scaled(stepper.track(obs, restart, jumps), k / len(steppers), 1 / len(steppers))
         return tracks
     for k, stepper in enumerate(steppers):
         stepper.reset(obs[0])

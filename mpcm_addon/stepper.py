@@ -18,6 +18,8 @@ chain further and for longer than a light one, and the recovery is smooth.
 
 from __future__ import annotations
 
+from collections.abc import Generator
+
 import numpy as np
 from scipy.signal import lfilter
 
@@ -32,7 +34,8 @@ def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("ijn,jkn->ikn", a, b)
 
 
-TRACK_BLOCK = 8192  # frames OnlineStepper.track filters at a time: bounds its temporaries
+TRACK_BLOCK = 8192  # frames OnlineStepper.track filters at a time at most: bounds its temporaries
+TRACK_PIECES, TRACK_MIN_BLOCK = 8, 64  # and it reports progress this often, in pieces of this many frames at least
 
 
 def _apply(m: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -83,11 +86,14 @@ class OnlineStepper:
         exact matcher): then :meth:`track` steps a whole take at once."""
         return self._linear is not None
 
-    def track(self, obs: np.ndarray, restart: np.ndarray | None = None, jumps: dict | None = None) -> np.ndarray:
+    def track(self, obs: np.ndarray, restart: np.ndarray | None = None, jumps: dict | None = None,
+              ) -> Generator[float, None, np.ndarray]:
         """Positions ``(T, n)`` of the whole take ``obs`` ``(T, 2, n)`` with no forces, as
         :meth:`reset` on ``obs[0]`` then :meth:`step` frame by frame would give them
         (``restart[t]``: start again on ``obs[t]``; ``jumps`` ``{t: (n,) bool}``: those
         DOFs start again), for a :attr:`linear` stepper. Leaves it in its last state.
+        A generator: yields the fraction done every ``1 / TRACK_PIECES`` of the take (a
+        modal bake redraws and sees a cancel there), returns the positions.
 
         The step is ``x_t = A x_(t-1) + u_t`` per DOF (``A`` ``(2, 2)`` the map's state
         part, ``u_t`` its observation part). Eliminating the velocity leaves the position
@@ -109,9 +115,10 @@ class OnlineStepper:
         groups, group = np.unique(np.stack((trace, det)), axis=1, return_inverse=True)
         group = group.reshape(-1)
         events = sorted(t for t in starts if 0 < t < frames)
-        pieces = []  # stretches between events, in blocks of at most TRACK_BLOCK frames
+        block = min(TRACK_BLOCK, max(TRACK_MIN_BLOCK, -(-frames // TRACK_PIECES)))
+        pieces = []  # stretches between events, in blocks of at most ``block`` frames
         for lo, hi in zip([1] + [t + 1 for t in events], events + [frames]):
-            pieces += [(p, min(hi, p + TRACK_BLOCK)) for p in range(lo, hi, TRACK_BLOCK)]
+            pieces += [(p, min(hi, p + block)) for p in range(lo, hi, block)]
             if hi < frames:
                 pieces.append((hi, hi + 1))  # the event frame: one step, then its DOFs start again
         for lo, hi in pieces:
@@ -122,10 +129,17 @@ class OnlineStepper:
                 first[:, starts[lo]] = obs[lo][:, starts[lo]]
             out[lo] = first[0]
             if hi - lo > 1:
-                # w_t = u0_t - a11 u0_(t-1) + a01 u1_(t-1): the input of the position's recurrence.
+                # w_t = u0_t - a11 u0_(t-1) + a01 u1_(t-1): the input of the position's recurrence;
+                # the velocity's is its mirror, filtered for the state the next stretch starts from.
                 w = u[1:, 0] - a[1, 1] * u[:-1, 0] + a[0, 1] * u[:-1, 1]
                 self._filter(out[lo + 1:hi], w, x[0], first[0], groups, group)
-            x = self._state_at(out, u, a, hi - 1, lo, first)
+                w = u[1:, 1] - a[0, 0] * u[:-1, 1] + a[1, 0] * u[:-1, 0]
+                speed = np.empty_like(w)
+                self._filter(speed, w, x[1], first[1], groups, group)
+                first = np.stack((out[hi - 1], speed[-1]))
+            x = first
+            if hi - lo > 1:
+                yield (hi - 1) / frames  # below 1: the bake's metrics come after
         self.nominal = x.copy()
         self.state = self.nominal
         return out
@@ -142,19 +156,6 @@ class OnlineStepper:
             # The filter's state for the two known outputs (lfiltic for b = [1], a = [1, a1, a2]).
             zi = np.stack((-(a1 * first[cols] + a2 * before[cols]), -a2 * first[cols]))
             out[:, cols] = lfilter([1.0], [1.0, a1, a2], w[:, cols], axis=0, zi=zi)[0]
-
-    @staticmethod
-    def _state_at(out: np.ndarray, u: np.ndarray, a: np.ndarray, t: int, lo: int, first: np.ndarray) -> np.ndarray:
-        """The full state ``(2, n)`` at frame ``t`` of a stretch that began at ``lo``: the
-        velocity from ``p_t = a00 p_(t-1) + a01 v_(t-1) + u0_t`` and ``v_t = a10 p_(t-1) + a11 v_(t-1) + u1_t``."""
-        if t == lo:
-            return first.copy()
-        k = t - lo  # ``u`` holds the stretch's inputs from frame lo
-        v_prev = (out[t] - a[0, 0] * out[t - 1] - u[k, 0]) / a[0, 1]
-        state = np.empty_like(first)
-        state[0] = out[t]
-        state[1] = a[1, 0] * out[t - 1] + a[1, 1] * v_prev + u[k, 1]
-        return state
 
     def reset(self, observation: np.ndarray, dofs: np.ndarray | None = None) -> None:
         """Start on the capture: state = observation ``(2, n)``, no perturbation; with
