@@ -590,15 +590,17 @@ def _scaled(steps: Generator, start: float, share: float, seen: list[float] | No
 
 def _run(steppers: list[OnlineStepper], obs: np.ndarray, restart: np.ndarray | None = None,
          jumps: dict | None = None) -> Generator[float, None, np.ndarray]:
-    """Step every stepper through precomputed observations; returns ``(S, T, n)`` positions.
+    """Step every stepper through precomputed observations; returns ``S`` tracks of ``(T, n)`` positions.
     At the output frames ``restart`` marks, the steppers start again on the observation;
     at those of ``jumps`` (``{frame: (n,) bool}``), only the DOFs of the bones that jump do."""
     frames = len(obs)
-    tracks = np.empty((len(steppers), frames, obs.shape[-1]))
     if all(stepper.linear for stepper in steppers):  # the default: the whole take at once
+        # One array per stepper: the result keeps its own track, not the baseline's with it.
+        out = []
         for k, stepper in enumerate(steppers):
-            tracks[k] = yield from _scaled(stepper.track(obs, restart, jumps), k / len(steppers), 1 / len(steppers))
-        return tracks
+            out.append((yield from _scaled(stepper.track(obs, restart, jumps), k / len(steppers), 1 / len(steppers))))
+        return out
+    tracks = np.empty((len(steppers), frames, obs.shape[-1]))
     for k, stepper in enumerate(steppers):
         stepper.reset(obs[0])
         tracks[k, 0] = obs[0, 0]

@@ -18,6 +18,9 @@ from .cuts import Breaks, detect
 from .skeleton import Motion, Skeleton
 
 
+KEEP_POINTS_FRAMES = 20_000  # captures up to this long keep their joint positions (CaptureInfo.points)
+
+
 @dataclass
 class CaptureInfo:
     kind: str  # "human", "quadruped", "hand" or "other"
@@ -25,7 +28,7 @@ class CaptureInfo:
     breaks: Breaks  # cuts, tracking pops and tracking loss
     body_points: np.ndarray  # (P,) bool: which of Skeleton.points' points are body parts
     lowest: np.ndarray  # (F,) height of the lowest body point of every frame
-    points: np.ndarray | None = None  # (F, P, 3) Skeleton.points of the capture, in body sizes
+    points: np.ndarray | None = None  # (F, P, 3) Skeleton.points of the capture in body sizes (None: a long take)
 
     def floor(self) -> float | None:
         """The capture's own floor: the lowest its body gets outside pops and tracking loss."""
@@ -53,6 +56,8 @@ def analyse(skeleton: Skeleton, motion: Motion) -> CaptureInfo:
     kind = skeleton_kind(skeleton, heads, helpers)
     mask = body_point_mask(skeleton, helpers)
     lowest = points[:, mask, skeleton.up_axis].min(axis=1) if mask.any() else np.zeros(len(points))
-    points /= skeleton.size()  # kept, in body sizes: the metrics measure the capture with them
+    points /= skeleton.size()
     breaks = detect(points[:, mask], motion.fps)
-    return CaptureInfo(kind, helpers, breaks, mask, lowest, points)
+    # Kept, in body sizes, for the metrics and the contacts to read (no second FK of the
+    # capture); a long take's are let go: its memory matters more than one more FK.
+    return CaptureInfo(kind, helpers, breaks, mask, lowest, points if len(points) <= KEEP_POINTS_FRAMES else None)
