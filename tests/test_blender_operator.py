@@ -195,7 +195,8 @@ def test_manifest_passes_blender_validation():
     match = blender_ext.PathPatternMatch(patterns)
     for path in ("tests/", "benchmarks/", ".venv/", "mpcm", "pytest.ini", "a/b.blend1", "x/__pycache__/"):
         assert match.test_path(path), path
-    for path in ("bridge.py", "mpcm_cli.py", "mpcm_addon/", "mpcm_addon/bake.py", "operators/bake.py"):
+    for path in ("bridge/__init__.py", "bridge/actions.py", "mpcm_cli.py", "mpcm_addon/", "mpcm_addon/bake.py",
+                 "operators/bake.py"):
         assert not match.test_path(path), path
 
 
@@ -608,7 +609,7 @@ def test_failure_while_writing_removes_the_new_action(bridge, monkeypatch, step)
     obj = import_mocap(BANDAI_KICK)  # has both baked and copied curves
     state = _state(obj)
     before = snapshot(obj.animation_data.action)
-    real = getattr(bridge, step)
+    real = getattr(bridge.actions, step)  # the action writer's own helpers
     calls = []
 
     def failing(*args, **kwargs):
@@ -617,7 +618,7 @@ def test_failure_while_writing_removes_the_new_action(bridge, monkeypatch, step)
             raise RuntimeError("simulated failure")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(bridge, step, failing)
+    monkeypatch.setattr(bridge.actions, step, failing)
     from mpcm.mpcm_addon import BakeSettings
 
     with pytest.raises(RuntimeError, match="simulated failure"):
