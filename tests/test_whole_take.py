@@ -1,0 +1,91 @@
+"""The whole-take paths give what the frame-by-frame loop gives, on every shared clip.
+
+Without pushes and obstacles the bake corrects the observations for the whole take
+before the bundles run (``Environment.corrections``) and runs linear steppers as IIR
+filters (``OnlineStepper.track``); the frame-by-frame paths (``Environment.target`` and
+``OnlineStepper.step``, which the live preview and the pushed or obstacle bakes use)
+are the definition they must reproduce: on every clip, with its cuts and bone jumps,
+at speed 1 (the capture's own frames) and 0.7 (between them), with the ground and with
+footskate clearing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import MOCAP, read_mocap
+
+CLIPS = sorted(str(p.relative_to(MOCAP)) for p in MOCAP.glob("*/*.bvh")) if MOCAP.is_dir() else []
+ALL_CLIPS = pytest.mark.parametrize("clip", CLIPS or [pytest.param("absent", marks=pytest.mark.skip(
+    reason=f"real mocap not available: {MOCAP} (the shared/mocap folder is absent)"))])
+
+
+def _parts(clip: str, speed: float, footskate: bool):
+    from mpcm_addon.bake import BakeSettings, bone_jump_frames, crossed, make_environment, online_parts
+    from mpcm_addon.capture import analyse
+    from mpcm_addon.constraints import ConstraintSettings
+
+    bvh = read_mocap(clip)
+    skeleton, motion = bvh.skeleton(), bvh.motion()
+    rot, loc = bvh.animated_bones()
+    settings = BakeSettings(speed=speed, constraints=ConstraintSettings(ground="auto", footskate=footskate))
+    info = analyse(skeleton, motion)
+    layout, provider, bundles, steppers = online_parts(skeleton, motion, rot, loc, settings, breaks=info.breaks)
+    stamps = provider.time_stamps()
+    cuts = crossed(stamps, info.breaks.restarts())
+    env = make_environment(skeleton, layout, motion, settings.constraints, None, bundles.weights, info)
+    fresh = make_environment(skeleton, layout, motion, settings.constraints, None, bundles.weights, info)
+    return provider, steppers, stamps, cuts, bone_jump_frames(stamps, provider.bone_jumps), env, fresh, motion
+
+
+def _drain(generator):
+    while True:
+        try:
+            next(generator)
+        except StopIteration as stop:
+            return stop.value
+
+
+@ALL_CLIPS
+@pytest.mark.parametrize("speed", [1.0, 0.7])
+@pytest.mark.parametrize("footskate", [False, True])
+def test_whole_take_corrections_are_the_frame_by_frame_ones(clip, speed, footskate):
+    provider, _, stamps, cuts, _, env, fresh, motion = _parts(clip, speed, footskate)
+    assert not env.answers_bundles
+    obs = provider.observe(stamps)
+    one_by_one = np.empty_like(obs)
+    for t, xi in enumerate(stamps):  # the frame-by-frame definition, resetting at the cuts
+        if t == 0 or cuts[t]:
+            fresh.reset()
+        one_by_one[t] = fresh.target(t, float(xi), obs[t])
+    own = speed == 1.0 and len(stamps) == motion.frame_count
+    _drain(env.corrections(stamps, obs, cuts, own_frames=own))
+    scale = max(1.0, float(np.abs(one_by_one).max()))
+    # Faded corrections let go below 1e-9 (environment.SNAP) and the lifts are summed in
+    # closed form: the two agree far below anything visible.
+    assert np.abs(obs - one_by_one).max() <= 1e-7 * scale, clip
+
+
+@ALL_CLIPS
+@pytest.mark.parametrize("speed", [1.0, 0.7])
+def test_whole_take_stepping_is_the_frame_by_frame_one(clip, speed):
+    provider, steppers, stamps, cuts, jumps, _, _, _ = _parts(clip, speed, False)
+    obs = provider.observe(stamps)
+    for stepper in steppers:
+        assert stepper.linear
+        filtered = _drain(stepper.track(obs, cuts, jumps))
+        stepper.reset(obs[0])
+        stepped = np.empty_like(filtered)
+        stepped[0] = obs[0, 0]
+        for t in range(1, len(obs)):
+            if cuts[t]:
+                stepper.reset(obs[t])
+                stepped[t] = obs[t, 0]
+                continue
+            stepped[t] = stepper.step(obs[t - 1], obs[t])[0]
+            if t in jumps:
+                stepper.reset(obs[t], jumps[t])
+                stepped[t] = stepper.state[0]
+        scale = max(1.0, float(np.abs(stepped).max()))
+        assert np.abs(filtered - stepped).max() <= 1e-9 * scale, (clip, stepper.mode)
+
