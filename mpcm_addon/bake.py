@@ -419,9 +419,11 @@ def _check_graph_clips(skeleton: Skeleton, clips: list[tuple[str, Motion]]) -> N
                                 f"{skeleton.bone_count} bones")
 
 
-def _extend(skeleton: Skeleton, clips: list[Motion], rot_bones, loc_bones, settings: BakeSettings):
+def _extend(skeleton: Skeleton, clips: list[Motion], rot_bones, loc_bones, settings: BakeSettings,
+            render: bool = True):
     """The motion graph of the capture (``clips[0]``) and any extra clips, and a walk through
-    it long enough for ``extend`` output frames."""
+    it long enough for ``extend`` output frames (``render=False``: not rendered, see
+    ``motion_graph.synthesize``)."""
     from .motion_graph import MotionGraphError, build, synthesize
 
     motion = clips[0]
@@ -444,7 +446,7 @@ def _extend(skeleton: Skeleton, clips: list[Motion], rot_bones, loc_bones, setti
     try:
         walk = synthesize(graph, count, seed=int(settings.seed), turn_rate=np.radians(settings.turn),
                           path=None if settings.path is None else np.asarray(settings.path, dtype=np.float64),
-                          seconds=seconds)
+                          seconds=seconds, render=render)
     except MotionGraphError as exc:
         raise SettingsError(str(exc)) from None
     return graph, walk

@@ -22,7 +22,8 @@ from __future__ import annotations
 import os
 import re
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -345,15 +346,60 @@ def _file_chunks(bvh: BvhFile, values: np.ndarray) -> Iterator[bytes]:
     """The output file in pieces: the original header bytes (or the hierarchy text),
     then MOTION, ``WRITE_CHUNK`` rows at a time."""
     nl = bvh.newline
-    yield bvh.header if bvh.header is not None else _hierarchy_text(bvh).encode("utf-8")
-    yield nl.join(["MOTION", f"Frames: {len(values)}", f"Frame Time: {bvh.frame_time_text}"]).encode("latin-1")
+    yield _header_chunk(bvh, len(values))
+    yield from _row_chunks(values, nl)
+    yield nl.encode("latin-1")
+
+
+def _header_chunk(bvh: BvhFile, frames: int) -> bytes:
+    """Everything before the first motion row: the header, MOTION, Frames and Frame Time."""
+    head = bvh.header if bvh.header is not None else _hierarchy_text(bvh).encode("utf-8")
+    return head + bvh.newline.join(["MOTION", f"Frames: {frames}", f"Frame Time: {bvh.frame_time_text}"]
+                                   ).encode("latin-1")
+
+
+def _row_chunks(values: np.ndarray, nl: str) -> Iterator[bytes]:
+    """Motion rows ``values``, ``WRITE_CHUNK`` at a time, each preceded by a line ending."""
     # One C-level format per row (a million values a second), not one Python string per
     # value; + 0.0 turns the -0.0 that rounding leaves into 0.0 ("-0.000000" is noise).
     row = " ".join(["%.6f"] * values.shape[1])
     for start in range(0, len(values), WRITE_CHUNK):
         rows = (np.round(values[start:start + WRITE_CHUNK], 6) + 0.0).tolist()
         yield (nl + nl.join([row % tuple(r) for r in rows])).encode("latin-1")
-    yield nl.encode("latin-1")
+
+
+@contextmanager
+def bvh_row_writer(path: str, bvh: BvhFile, frames: int) -> Iterator[Callable[[np.ndarray], None]]:
+    """Write ``bvh``'s hierarchy and ``frames`` motion rows handed over a window at a time.
+
+    Yields ``write(values)`` (``(k, C)`` rows, in order). As :func:`write_bvh`, the file
+    appears whole or not at all: it goes to a temporary file beside ``path``, moved in
+    when the block ends with exactly ``frames`` rows written; an error, Ctrl-C, a
+    non-finite value or a short count removes it (:class:`BvhError` for the last two).
+    """
+    if os.path.isdir(path):
+        raise _fail(path, "cannot write: it is a folder")
+    nl, written = bvh.newline, 0
+    try:
+        with whole_file(path) as tmp, open(tmp, "wb") as handle:
+            handle.write(_header_chunk(bvh, frames))
+
+            def write(values: np.ndarray) -> None:
+                nonlocal written
+                values = np.asarray(values, dtype=np.float64)
+                if not np.all(np.isfinite(values)):
+                    raise _fail(path, "the motion to write holds non-finite values; nothing was written")
+                if written + len(values) > frames:
+                    raise _fail(path, f"more than the {frames} frames announced; nothing was written")
+                handle.writelines(_row_chunks(values, nl))
+                written += len(values)
+
+            yield write
+            if written != frames:
+                raise _fail(path, f"{written} of the {frames} frames announced were written; nothing was written")
+            handle.write(nl.encode("latin-1"))
+    except OSError as exc:
+        raise _fail(path, f"cannot write ({exc.strerror or exc})") from None
 
 
 def write_bvh(path: str, bvh: BvhFile, values: np.ndarray) -> None:

@@ -497,7 +497,7 @@ def _loop_frames(src, dst, component, trans, frames: int) -> np.ndarray:
 class Synthesis:
     """A walk through the graph, rendered as a motion of the graph's skeleton."""
 
-    motion: Motion
+    motion: Motion | None  # None when synthesised with render=False (rendered a window at a time)
     frames: np.ndarray  # (N,) source frame (of the graph's clips) of every frame
     transitions: list[dict]  # {"frame": k, "from": i, "to": j, "cost": c}: frame k jumps i -> j
     heading: np.ndarray  # (N,) root heading
@@ -544,6 +544,7 @@ def synthesize(
     turn_rate: float = 0.0,
     path: np.ndarray | None = None,
     seconds: np.ndarray | None = None,
+    render: bool = True,
 ) -> Synthesis:
     """A walk of ``frames`` frames through ``graph``.
 
@@ -552,6 +553,8 @@ def synthesize(
     which it starts on, facing along it (the turn rate is then not used). ``seconds``
     ``(frames,)`` is when each frame will be shown (a time warp plays frames faster or
     slower); by default ``k / fps``. The walk is deterministic for a given ``seed``.
+    ``render=False`` leaves ``motion`` None: a streamed bake renders the walk a window at a
+    time (:func:`render`), never the whole walk at once.
     """
     if frames < 2:
         raise MotionGraphError(f"a synthesised motion needs at least 2 frames, got {frames}")
@@ -622,7 +625,8 @@ def synthesize(
         h += delta
         s = nxt
 
-    return Synthesis(_render(graph, out_frames, heading, ground), out_frames, used, heading, ground)
+    motion = _render(graph, out_frames, heading, ground) if render else None
+    return Synthesis(motion, out_frames, used, heading, ground)
 
 
 def _goal_heading(path: _Path, p: np.ndarray, lookahead: float) -> float | None:
@@ -632,6 +636,11 @@ def _goal_heading(path: _Path, p: np.ndarray, lookahead: float) -> float | None:
         return None
     d = target - p
     return float(np.arctan2(d[1], d[0]))
+
+
+def render(walk: Synthesis, graph: MotionGraph, start: int, stop: int) -> Motion:
+    """Frames ``start:stop`` of ``walk`` rendered as a motion (one window of a streamed bake)."""
+    return _render(graph, walk.frames[start:stop], walk.heading[start:stop], walk.ground[start:stop])
 
 
 def _render(graph: MotionGraph, frames: np.ndarray, heading: np.ndarray, ground: np.ndarray) -> Motion:
