@@ -73,6 +73,39 @@ def _progress(args, label: str) -> ProgressBar:
     return ProgressBar(label, enabled=not args.quiet and sys.stderr.isatty())
 
 
+class ProgressLines:
+    """Progress of a long streamed bake where stderr is no terminal: one line every
+    ``STEP`` percent (a log shows it is alive, without carriage returns)."""
+
+    STEP = 10
+
+    def __init__(self, label: str, frames: int, enabled: bool) -> None:
+        self.label, self.frames, self.enabled = label, frames, enabled
+        self._next = self.STEP
+
+    def update(self, fraction: float) -> None:
+        percent = int(100.0 * min(max(float(fraction), 0.0), 1.0))
+        if not self.enabled or percent < self._next:
+            return
+        done = int(round(self.frames * percent / 100.0))
+        print(f"mpcm: baking {self.label}: {percent}% (about {done} of {self.frames} frames)", file=sys.stderr,
+              flush=True)
+        self._next = (percent // self.STEP + 1) * self.STEP
+
+    def __enter__(self) -> "ProgressLines":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+
+def _stream_progress(args, label: str, frames: int):
+    """Progress of a streamed bake: the bar on a terminal, else a line every 10%; none with ``--quiet``."""
+    if sys.stderr.isatty():
+        return _progress(args, label)
+    return ProgressLines(label, frames, enabled=not args.quiet)
+
+
 def _drive(gen, bar: ProgressBar):
     """Run the engine's ``bake_iter`` generator to its result, showing each fraction on ``bar``."""
     while True:
@@ -397,7 +430,8 @@ def _graph_lines(info: dict | None, metrics: dict) -> list[str]:
     lines = [
         f"motion graph: {info['transitions']} transitions, largest component {info['component_frames']} "
         f"of {info['source_frames']} frames, longest loop {info['longest_loop_frames']} frames "
-        f"(built in {info['build_seconds']:.2f} s); {len(info['transitions_used'])} transitions used",
+        f"(built in {info['build_seconds']:.2f} s); "
+        f"{info.get('transitions_used_count', len(info['transitions_used']))} transitions used",
         f"transition discontinuity: plain motion graph {metrics['reference']['transition_discontinuity']:.4g}, "
         f"MPCM {metrics['result']['transition_discontinuity']:.4g} (capture's own discontinuity "
         f"{info['capture']['discontinuity']:.4g})",
@@ -407,8 +441,11 @@ def _graph_lines(info: dict | None, metrics: dict) -> list[str]:
     lines += [f"  output frame {t['output_frame']}: source frame {t['from']} -> {t['to']} "
               + (f"({t['from_clip']} -> {t['to_clip']}, " if clips else "(")
               + f"distance {t['cost']:.3f})" for t in used[:SHOWN_TRANSITIONS]]
-    if len(used) > SHOWN_TRANSITIONS:
-        lines.append(f"  ... {len(used) - SHOWN_TRANSITIONS} more (every transition is in --report)")
+    total = info.get("transitions_used_count", len(used))
+    if total > SHOWN_TRANSITIONS:
+        listed = "every transition is in --report" if total == len(used) else \
+            f"the first {len(used)} are in --report, with a count of each transition"
+        lines.append(f"  ... {total - SHOWN_TRANSITIONS} more ({listed})")
     return lines
 
 
@@ -562,6 +599,47 @@ def _near_rows(bvh, clips: list) -> np.ndarray:
     return np.concatenate(rows)
 
 
+# An --extend above this many frames is baked a window at a time (streaming.extend_iter):
+# bounded memory for any length. Below it the whole take is baked at once, as always.
+# MPCM_STREAM_FRAMES sets another threshold (the benchmarks stream every size they compare).
+STREAM_FRAMES = int(os.environ.get("MPCM_STREAM_FRAMES", "200000"))
+
+
+def _bake_bvh_streamed(args, settings, bvh, skeleton, motion, rot, loc, key, obstacles, graph_clips, t0, t1) -> dict:
+    """``bake_bvh`` for a long ``--extend``: the result's rows go to the output a window at a time."""
+    import numpy as np
+
+    from .mpcm_addon.bvh import bvh_row_writer
+    from .mpcm_addon.report import BVH_UNITS, bake_report, command_report
+    from .mpcm_addon.streaming import extend_iter
+
+    frames = int(settings.extend)
+    near_rows = _near_rows(bvh, graph_clips)
+    carry = {}  # the root's last written angles: each window's continue them (no 360-degree jump)
+
+    def rows_of(window) -> np.ndarray:
+        values = bvh.values_for(window.motion, near_rows[window.source_frames], continuous=[window.root])
+        cols = [c for c, n in zip(bvh.channel_columns()[window.root], bvh.joints[window.root].channels)
+                if n.lower().endswith("rotation")]
+        if "root" in carry:
+            values[:, cols] += 360.0 * np.round((carry["root"] - values[0, cols]) / 360.0)
+        carry["root"] = values[-1, cols].copy()
+        return values
+
+    with bvh_row_writer(args.output, bvh, frames) as write, \
+            _stream_progress(args, Path(args.input).name, frames) as bar:
+        result = _drive(extend_iter(skeleton, motion, rot, loc, settings, lambda w: write(rows_of(w)),
+                                    graph_clips=[(name, m) for name, m, _ in graph_clips], obstacles=obstacles), bar)
+    t3 = time.perf_counter()
+    _say_baked(f"{args.input} -> {args.output}", result, key)
+    entry = bake_report(result, name=Path(args.input).name, units=BVH_UNITS, fps=motion.fps,
+                        source_frames=len(bvh.values), preset=key or "", notes=bvh.notes)
+    # Reading the window's rows and writing them is part of every window: bake holds both.
+    entry["timings"] = dict(result.timings, read=t1 - t0, bake=t3 - t1, write=0.0)
+    _say_notes(entry["notes"])
+    return command_report(args.input, args.output, [entry], t3 - t0)
+
+
 def bake_bvh(args, settings) -> dict:
     from .mpcm_addon import bake_iter, read_bvh, write_bvh
     from .mpcm_addon.report import BVH_UNITS, bake_report, command_report
@@ -585,6 +663,9 @@ def bake_bvh(args, settings) -> dict:
     if graph_clips:
         settings = replace(settings, clip_name=Path(args.input).name)
     t1 = time.perf_counter()
+    if int(settings.extend) > STREAM_FRAMES:
+        return _bake_bvh_streamed(args, settings, bvh, skeleton, motion, rot, loc, key, obstacles, graph_clips,
+                                  t0, t1)
     with _progress(args, Path(args.input).name) as bar:
         result = _drive(bake_iter(skeleton, motion, rot, loc, settings, obstacles=obstacles,
                                   graph_clips=[(name, m) for name, m, _ in graph_clips]), bar)
