@@ -747,8 +747,15 @@ def long_takes() -> None:
     long_take.run(MOCAP, ROOT / "out" / "bench")
 
 
+def extend() -> None:
+    """Issue 12: a million-frame --extend streamed in bounded memory (peak RSS at 100k, 300k and 1M frames)."""
+    from benchmarks import extend_stream
+
+    extend_stream.run(MOCAP, ROOT / "out" / "bench")
+
+
 SECTIONS = {"sources": sources, "smoothing": smoothing, "table3": table3, "table1": table1, "e2e": e2e,
-            "scaling": scaling, "long_takes": long_takes, "constraints": constraints, "obstacles": obstacles, "motion_graph": motion_graph, "live": live, "extension_build": extension_build,
+            "scaling": scaling, "long_takes": long_takes, "extend": extend, "constraints": constraints, "obstacles": obstacles, "motion_graph": motion_graph, "live": live, "extension_build": extension_build,
             "modal": modal, "worst_frames": worst_frames, "samples": samples}
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ it, and the child's peak resident memory is read from the kernel's accounting.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -30,8 +31,9 @@ def write_long_take(source: Path, frames: int, path: Path) -> None:
             out.write(b"\n".join(cycle[: frames - start]) + b"\n")
 
 
-def child_bake(args: list[str]) -> dict:
-    """Run one command-line bake in a fresh process; its exit code, seconds and peak RSS (MB)."""
+def child_bake(args: list[str], env: dict | None = None) -> dict:
+    """Run one command-line bake in a fresh process (``env``: extra environment variables);
+    its exit code, seconds and peak RSS (MB)."""
     cli = str(ROOT / "mpcm_cli.py")
     code = f"""
 import resource, runpy, sys, time
@@ -43,7 +45,8 @@ except SystemExit as exc:
     rc = exc.code or 0
 print("MPCM_CHILD", time.perf_counter() - start, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, rc)
 """
-    out = subprocess.run([sys.executable, "-c", code] + args, capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", code] + args, capture_output=True, text=True,
+                         env=None if env is None else dict(os.environ, **env))
     line = next((line for line in out.stdout.splitlines() if line.startswith("MPCM_CHILD")), None)
     if line is None:
         raise RuntimeError(out.stderr.strip().splitlines()[-1] if out.stderr.strip() else "the bake printed nothing")
