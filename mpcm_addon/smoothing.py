@@ -16,7 +16,14 @@ S = 1, and ``lam`` follows from the frame rate, so one S smooths a 30 fps and a 
 take alike. S = 0 is no smoothing at all (the stage is skipped).
 
 Frames where the capture restarts (``cuts.Breaks.restarts``) split the take: a cut is
-never smoothed across.
+never smoothed across. A bone whose DOFs jump (a swing-twist sheet switch, an Euler
+flip: ``DofLayout.bone_jumps``) has its DOFs split there too, and the frames either side
+keep the capture's values (a data weight ``PIN_WEIGHT`` instead of 1): two stretches'
+free ends would meet there at different errors, so a flip the capture's joints do not
+show would show, more the stronger the smoothing. Some DOFs can be held nearer the
+capture on some frames (``HOLD_WEIGHT``, tapered in and out): the legs of planted feet
+the smoothing would drag (``contacts.dragged_chains``). DOFs sharing their weights and
+stretches are solved together, so the extra solves are a handful.
 """
 
 from __future__ import annotations
@@ -24,10 +31,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solveh_banded
 
-from .cuts import per_stretch
-
 SHARPEST_HZ = 15.0  # cutoff as S -> 0: all a 30 fps take holds (its Nyquist frequency)
 SMOOTHEST_HZ = 2.5  # cutoff at S = 1: a walk keeps its steps, loses its bounce
+PIN_WEIGHT = 1e6  # data weight of the frames either side of a bone's jump: the capture's values
+HOLD_WEIGHT = 100.0  # data weight of a held DOF (a planted foot's leg) on its held frames
+HOLD_TAPER_SECONDS = 0.1  # ... reached over this long, either side (no kink where a hold starts)
 
 
 def cutoff_hz(smoothing: float) -> float:
@@ -41,9 +49,10 @@ def penalty(smoothing: float, fps: float) -> float:
     return 1.0 / (2.0 - 2.0 * np.cos(omega)) ** 2
 
 
-def _banded(frames: int, lam: float) -> np.ndarray:
-    """``I + lam D^T D`` (``D``: the ``(F-2, F)`` second difference) in the upper banded
-    form of ``scipy.linalg.solveh_banded``: row 2 the diagonal, rows 1 and 0 the two above."""
+def _banded(frames: int, lam: float, weights: np.ndarray | None = None) -> np.ndarray:
+    """``W + lam D^T D`` (``D``: the ``(F-2, F)`` second difference, ``W``: ``diag(weights)``,
+    the identity by default) in the upper banded form of ``scipy.linalg.solveh_banded``:
+    row 2 the diagonal, rows 1 and 0 the two above."""
     c = np.array([1.0, -2.0, 1.0])
     i = np.arange(frames)
     # Row r of D holds c at columns r..r+2: column i meets c[k] in row i - k, when that row exists.
@@ -52,26 +61,87 @@ def _banded(frames: int, lam: float) -> np.ndarray:
     above1 = c[0] * c[1] * rows[0] + c[1] * c[2] * rows[1]  # (i, i + 1)
     above2 = c[0] * c[2] * rows[0]  # (i, i + 2)
     out = np.zeros((3, frames))
-    out[2] = 1.0 + lam * main
+    out[2] = (1.0 if weights is None else weights) + lam * main
     out[1, 1:] = lam * above1[:-1]
     out[0, 2:] = lam * above2[:-2]
     return out
 
 
+def _solve(stretch: np.ndarray, lam: float, weights: np.ndarray | None = None) -> np.ndarray:
+    """One stretch ``(m, k)`` smoothed (all its columns share ``weights`` ``(m,)``)."""
+    if len(stretch) < 3:
+        return np.array(stretch, dtype=np.float64)
+    rhs = stretch if weights is None else stretch * weights[:, None]
+    return solveh_banded(_banded(len(stretch), lam, weights), rhs, check_finite=False)
+
+
+def _bounds(restarts: np.ndarray | None, frames: int) -> np.ndarray:
+    """Start frames of the stretches between ``restarts``, and ``frames``."""
+    inner = [] if restarts is None else np.flatnonzero(restarts[1:frames]) + 1
+    return np.concatenate(([0], inner, [frames])).astype(np.int64)
+
+
+def _tapered(frames: np.ndarray, half: int) -> np.ndarray:
+    """``(F,)`` bool ``frames`` as weights in [0, 1] that rise and fall over about ``half``
+    frames either side (a Hann window): a hold that starts smoothly bends nothing."""
+    window = np.hanning(2 * half + 3)[1:-1]
+    return np.convolve(frames.astype(np.float64), window / window.sum(), "same")
+
+
+def _held_groups(frames: int, n: int, restarts: np.ndarray | None, bone_jumps: dict | None,
+                 held: list | None, taper: int = 1) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``[(columns, weights (F,), restarts (F,))]``: the DOFs smoothed with their own
+    data weights and stretches (bone jumps, held frames), columns sharing both together."""
+    jumps = sorted((bone_jumps or {}).items())
+    holds = [(np.asarray(c, dtype=bool), np.asarray(f, dtype=bool)) for c, f in (held or []) if np.any(c) and np.any(f)]
+    special = np.zeros(n, dtype=bool)
+    for _, mask in jumps:
+        special |= mask
+    for cols, _ in holds:
+        special |= cols
+    keys: dict[tuple, list[int]] = {}
+    for column in np.flatnonzero(special):  # the few DOFs of jumping bones and planted legs
+        key = (tuple(f for f, m in jumps if m[column]), tuple(k for k, (c, _) in enumerate(holds) if c[column]))
+        keys.setdefault(key, []).append(int(column))
+    groups = []
+    for (frames_jumped, hold_ids), columns in keys.items():  # a handful of groups
+        weights = np.ones(frames)
+        for k in hold_ids:
+            weights += (HOLD_WEIGHT - 1.0) * _tapered(holds[k][1], taper)
+        own = np.zeros(frames, dtype=bool) if restarts is None else np.asarray(restarts, dtype=bool).copy()
+        at = np.asarray(frames_jumped, dtype=np.int64)
+        own[at] = True
+        # Both sides of a bone's jump stay on the capture: what its joints show is the
+        # capture's (a flip they do not show stays unseen), not two stretches' free ends.
+        weights[at] = weights[at - 1] = PIN_WEIGHT
+        groups.append((np.asarray(columns, dtype=np.int64), weights, own))
+    return groups
+
+
 def smooth(values: np.ndarray, smoothing: float, fps: float, restarts: np.ndarray | None = None,
-           bone_jumps: dict | None = None) -> np.ndarray:
+           bone_jumps: dict | None = None, held: list | None = None) -> np.ndarray:
     """``values`` ``(F, n)`` smoothed with strength ``smoothing`` (0: ``values`` itself).
 
     Each stretch between ``restarts`` (``(F,)`` bool: cuts) is smoothed on its own, and so
     is each stretch of a DOF between its own jumps (``bone_jumps``: ``{frame: (n,) bool}``,
-    ``DofLayout.bone_jumps``): a jump the bundles follow is never smeared."""
+    ``DofLayout.bone_jumps``): a jump the bundles follow is never smeared; the frames on
+    either side of such a jump keep the capture's values (``PIN_WEIGHT``), so the joints
+    there are the capture's and the stretches' ends never show. ``held``: ``[(columns (n,)
+    bool, frames (F,) bool)]``, DOFs that stay near the capture on those frames
+    (``HOLD_WEIGHT``: the legs of planted feet, which the smoothing would otherwise drag)."""
     if not smoothing or len(values) < 3:
         return values
     lam = penalty(smoothing, fps)
-
-    def solve(stretch: np.ndarray) -> np.ndarray:
-        if len(stretch) < 3:
-            return np.array(stretch, dtype=np.float64)
-        return solveh_banded(_banded(len(stretch), lam), stretch, check_finite=False)
-
-    return per_stretch(np.asarray(values, dtype=np.float64), restarts, bone_jumps, solve)
+    values = np.asarray(values, dtype=np.float64)
+    frames = len(values)
+    bounds = _bounds(restarts, frames)
+    out = np.empty(values.shape)
+    for start, stop in zip(bounds[:-1], bounds[1:]):  # once per stretch
+        out[start:stop] = _solve(values[start:stop], lam)
+    taper = max(1, int(round(HOLD_TAPER_SECONDS * fps)))
+    for columns, weights, own in _held_groups(frames, values.shape[1], restarts, bone_jumps, held, taper):
+        part = values[:, columns]
+        own_bounds = _bounds(own, frames)
+        for start, stop in zip(own_bounds[:-1], own_bounds[1:]):  # once per stretch
+            out[start:stop, columns] = _solve(part[start:stop], lam, weights[start:stop])
+    return out
