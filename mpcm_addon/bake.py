@@ -18,11 +18,12 @@ from .bundles import BundleParams, DiscreteBundles
 from .capture import CaptureInfo, analyse
 from .cuts import Breaks
 from .constraints import ConstraintSettings
-from .contacts import ContactError, true_runs
+from .contacts import ContactError, capture_contacts, dragged_chains, true_runs
 from .dofs import DofLayout, TrackPoses
-from .environment import ConstraintError, Environment, constraint_metrics
+from .environment import CHAIN_LEVELS, ConstraintError, Environment, constraint_metrics
 from .matchers import SOLVERS, Matcher
 from .provider import SPEED_RANGE, Provider, frame_steps
+from .smoothing import smooth
 from .skeleton import Motion, Skeleton
 from .stepper import MODES, OnlineStepper
 
@@ -195,11 +196,16 @@ def online_parts(
     settings: BakeSettings,
     baseline: bool = True,
     breaks: Breaks | None = None,
+    capture: CaptureInfo | None = None,
+    constraints: ConstraintSettings | None = None,
 ) -> tuple[DofLayout, Provider, DiscreteBundles, list[OnlineStepper]]:
     """The online loop's pieces for ``motion`` (already validated settings): the DOF
     layout, the provider of the capture's DOFs, the bundles and the steppers.
     ``breaks``: the capture's jumps (``cuts.detect``): the provider never differentiates
     across them, and learns the bones whose DOFs jump (``provider.bone_jumps``).
+    ``capture`` (``capture.analyse``) and ``constraints`` (those of ``motion``'s frames, by
+    default ``settings.constraints``): with footskate clearing on, the smoothing keeps the
+    legs of planted feet on the capture (``contacts.dragged_chains``).
 
     The steppers are the result's first (MPCM or baseline, per ``settings.mode``) and,
     with ``baseline`` in MPCM mode, the baseline last. The batch bake and the live
@@ -214,9 +220,12 @@ def online_parts(
         flips, steps = layout.bone_jumps(skeleton, motion, reference_dofs, popped)
         # Asked to smooth, the bake smooths a limb's visible jump like the rest of the motion.
         jumps = flips if settings.smoothing else _merged(flips, steps)
+    restarts = None if breaks is None else breaks.restarts()
     provider = Provider(reference_dofs, motion.fps, _speed(settings), frames=int(settings.extend) or None,
-                        restarts=None if breaks is None else breaks.restarts(), bone_jumps=jumps,
-                        smoothing=float(settings.smoothing))
+                        restarts=restarts, bone_jumps=jumps,
+                        smoothing=float(settings.smoothing),
+                        held=_held(skeleton, layout, motion, settings, reference_dofs, restarts, jumps, capture,
+                                   constraints))
     dt = 1.0 / motion.fps
     bundles = _bundles(dof_weights(skeleton, layout, settings), dt, BundleParams(settings.spring, settings.damping))
     steppers = []
@@ -226,6 +235,23 @@ def online_parts(
     if baseline or settings.mode == "baseline":
         steppers.append(OnlineStepper(bundles, None, "baseline"))
     return layout, provider, bundles, steppers
+
+
+def _held(skeleton: Skeleton, layout: DofLayout, motion: Motion, settings: BakeSettings, reference_dofs: np.ndarray,
+          restarts: np.ndarray | None, jumps: dict | None, capture: CaptureInfo | None,
+          constraints: ConstraintSettings | None) -> list | None:
+    """What the smoothing keeps on the capture: with footskate clearing, the legs of the
+    plants the smoothing would drag (``contacts.dragged_chains``)."""
+    c = settings.constraints if constraints is None else constraints
+    if not settings.smoothing or not c.footskate or capture is None:
+        return None
+    excluded = list(c.excluded_contacts) + ([skeleton.names[b] for b in capture.helpers] if c.contacts is None else [])
+    try:
+        found = capture_contacts(skeleton, motion, c.contacts, excluded, c.contact_ranges)
+    except ContactError:
+        return None  # the environment reports it
+    plain = smooth(reference_dofs, float(settings.smoothing), motion.fps, restarts, jumps)
+    return dragged_chains(skeleton, layout, motion, plain, found, CHAIN_LEVELS)
 
 
 def _merged(a: dict, b: dict) -> dict:
@@ -305,7 +331,7 @@ def bake_iter(
     info = analyse(skeleton, motion)  # body bones, kind, jumps and floor of what is played
     restarts = info.breaks.restarts()
     layout, provider, bundles, steppers = online_parts(skeleton, motion, rot_bones, loc_bones, settings,
-                                                       breaks=info.breaks)
+                                                       breaks=info.breaks, capture=info, constraints=constraint_settings)
     env = None
     if constraint_settings.active or obstacles:
         env = make_environment(skeleton, layout, motion, constraint_settings, obstacles, bundles.weights, info)

@@ -137,3 +137,59 @@ def detect(
                 raise ContactError(f"bad contact frame range {start}-{stop} for {name!r}")
             planted[start:min(stop, frames - 1) + 1, names.index(name)] = True
     return Contacts(bones_arr, offsets, planted, names)
+
+
+def capture_contacts(skeleton: Skeleton, motion, names: list[str] | None, excluded: Iterable[str],
+                     ranges: dict[str, list[tuple[int, int]]] | None = None) -> Contacts:
+    """The contacts of ``motion`` as the environment detects them (``contact_bones`` of
+    ``names`` without ``excluded``, planted frames by :func:`detect` on the capture)."""
+    bones = contact_bones(skeleton, names, excluded)
+    if not bones:
+        return Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
+    return detect(skeleton, None, bones, motion.fps, ranges, capture_points(skeleton, motion, bones))
+
+
+def dragged_chains(skeleton: Skeleton, layout, motion, smoothed: np.ndarray, contacts: Contacts,
+                   levels: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``[(DOFs (n,) bool, frames (F,) bool)]``: for each contact, the DOFs of its leg (its
+    bone and up to ``levels`` bones above it, not the root's: the environment's IK chain)
+    and the plants (runs of planted frames) over which the ``smoothed`` DOFs ``(F, n)``
+    (of ``layout``, over ``motion``) slide its point further than the capture does: the
+    smoothing drags that foot, so the leg should keep to the capture there. A plant the
+    smoothing makes steadier (a capture whose feet skate) is left to it."""
+    from .dofs import TrackPoses
+    from .skeleton import FK_CHUNK
+
+    if not contacts.count:
+        return []
+    up = skeleton.up_axis
+    poses = TrackPoses(layout, smoothed, motion)
+    mine = np.empty((len(smoothed), contacts.count, 3))
+    for s in range(0, len(smoothed), FK_CHUNK):
+        world = skeleton.world_transforms(*poses.chunk(s, s + FK_CHUNK))
+        mine[s:s + FK_CHUNK] = world_points(world, contacts.bones, contacts.offsets)
+    theirs = capture_points(skeleton, motion, list(contacts.bones))
+
+    def slides(pts: np.ndarray) -> np.ndarray:  # (F, K): horizontal step into each frame
+        step = np.diff(pts, axis=0, prepend=pts[:1])
+        step[..., up] = 0.0
+        return np.linalg.norm(step, axis=-1)
+
+    drag = slides(mine) - slides(theirs)
+    out = []
+    for k, bone in enumerate(contacts.bones):  # a handful of contacts
+        planted = contacts.planted[:, k]
+        both = planted.copy()
+        both[0] = False
+        both[1:] &= planted[:-1]
+        held = np.zeros(len(planted), dtype=bool)
+        for start, stop in true_runs(planted):  # once per plant
+            if (drag[start:stop, k] * both[start:stop]).sum() > 0.0:
+                held[start:stop] = True
+        if held.any():
+            chain, b = [], int(bone)
+            while b >= 0 and len(chain) < levels and skeleton.parents[b] >= 0:
+                chain.append(b)
+                b = int(skeleton.parents[b])
+            out.append((np.isin(layout.bone_of_dof, chain), held))
+    return out

@@ -67,7 +67,7 @@ class LiveSession:
         settings.validate(skeleton.names)
         info = analyse(skeleton, motion)  # the bake's cuts and bone jumps, restarted alike
         layout, provider, bundles, steppers = online_parts(
-            skeleton, motion, rot_bones, loc_bones, settings, baseline=False, breaks=info.breaks)
+            skeleton, motion, rot_bones, loc_bones, settings, baseline=False, breaks=info.breaks, capture=info)
         self.layout = layout
         self.stepper = steppers[0]
         self.stamps = provider.time_stamps()

@@ -33,7 +33,7 @@ def _rates(stretch: np.ndarray) -> np.ndarray:
 class Provider:
     def __init__(self, dofs: np.ndarray, fps: float, speed=1.0, frames: int | None = None,
                  restarts: np.ndarray | None = None, bone_jumps: dict | None = None,
-                 smoothing: float = 0.0) -> None:
+                 smoothing: float = 0.0, held: list | None = None) -> None:
         """``speed``: a number, or ``(T,)`` speeds per output frame (frame t advances by
         ``speed[t - 1]``). ``frames``: play exactly this many output frames (they must
         fit in the clip); by default, as many as the clip holds. ``restarts``: ``(F,)``
@@ -42,7 +42,9 @@ class Provider:
         ``bone_jumps``: ``{frame: (n,) bool}`` jumps of single bones' DOFs
         (``DofLayout.bone_jumps``), likewise never differentiated across. ``smoothing``
         (0-1): the observation is the capture smoothed with that strength
-        (``smoothing.smooth``, zero phase); :meth:`capture_at` still gives the capture."""
+        (``smoothing.smooth``, zero phase); :meth:`capture_at` still gives the capture.
+        ``held``: ``[(DOFs (n,) bool, frames (F,) bool)]`` the smoothing keeps near the
+        capture (the legs of planted feet, ``contacts.dragged_chains``)."""
         curve = np.atleast_1d(np.asarray(speed, dtype=np.float64))
         if curve.size == 0 or not np.all((curve >= SPEED_RANGE[0]) & (curve <= SPEED_RANGE[1])):
             raise ValueError(f"speed must be between {SPEED_RANGE[0]} and {SPEED_RANGE[1]}, got {speed}")
@@ -50,7 +52,7 @@ class Provider:
             raise ValueError("a motion needs at least 2 frames")
         self.capture = np.asarray(dofs, dtype=np.float64)
         self.bone_jumps = dict(bone_jumps or {})
-        self.dofs = smooth(self.capture, smoothing, fps, restarts, self.bone_jumps)
+        self.dofs = smooth(self.capture, smoothing, fps, restarts, self.bone_jumps, held)
         self.fps = float(fps)
         self.curve = curve if np.ndim(speed) else None
         self.speed = float(curve[0])  # the constant speed (the first, for a curve)
