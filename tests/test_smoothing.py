@@ -4,6 +4,9 @@ Jerk is the joints' mean second difference as a fraction of the capture's, devia
 RMS joint distance from the capture (body sizes), both on real clips; the yardstick is
 zero-phase Butterworth smoothing (order 2, forward-backward) of the file's channels with
 the rotation channels unwrapped, as an animator would smooth the F-curves.
+
+Every property of the bake is checked on every clip in ../shared/mocap (skipped, with
+the reason, when the folder is absent).
 """
 
 from __future__ import annotations
@@ -12,12 +15,19 @@ import json
 
 import numpy as np
 import pytest
-from conftest import mocap_path, read_mocap, run_cli
+from conftest import MOCAP, mocap_path, read_mocap, run_cli
 from scipy.signal import butter, filtfilt
 
 STEPS = (0.0, 0.25, 0.5, 0.75, 1.0)
-# (clip, jerk allowed at S = 1): a 120 fps walk, a hand, a 30 fps capture.
-CLIPS = (("cmu/12_01_walk.bvh", 0.3), ("leap-hand/clenching.bvh", 0.3), ("kinect/sample01.bvh", 0.5))
+CLIPS = sorted(str(p.relative_to(MOCAP)) for p in MOCAP.glob("*/*.bvh")) if MOCAP.is_dir() else []
+ALL_CLIPS = pytest.mark.parametrize("clip", CLIPS or [pytest.param("absent", marks=pytest.mark.skip(
+    reason=f"real mocap not available: {MOCAP} (the shared/mocap folder is absent)"))])
+# Jerk allowed at S = 1: a 120 fps walk, a hand and a 30 fps capture hold much jitter; the
+# other clips at least lose a tenth of theirs (a clean 30 fps capture has little to lose).
+STRONGEST = {"cmu/12_01_walk.bvh": 0.3, "leap-hand/clenching.bvh": 0.3, "kinect/sample01.bvh": 0.5}
+STRONGEST_OTHERWISE = 0.9
+# Jerk allowed with footskate clearing at every S > 0 (besides falling below S = 0's).
+FOOTSKATE_JERK = {"cmu/12_01_walk.bvh": 0.7}
 
 
 def _bake(bvh, smoothing: float, **constraints):
@@ -35,29 +45,46 @@ def _points(bvh, motion=None):
     return sk.points(motion.quats, motion.locs) / sk.size()
 
 
-def _jerk(points: np.ndarray) -> float:
-    return float(np.linalg.norm(points[2:] - 2.0 * points[1:-1] + points[:-2], axis=-1).mean())
+def _jerk(points: np.ndarray, keep: np.ndarray | None = None) -> float:
+    """Mean second difference of the joints; ``keep``: the second differences counted."""
+    per_frame = np.linalg.norm(points[2:] - 2.0 * points[1:-1] + points[:-2], axis=-1).mean(axis=1)
+    return float(per_frame[keep].mean() if keep is not None else per_frame.mean())
+
+
+def _away_from_jumps(capture: dict, frames: int) -> np.ndarray:
+    """``(F - 2,)`` bool: the second differences not straddling a frame where the capture
+    jumps (the report's cuts, tracking pops and tracking loss with the frame after it).
+    There the bake follows the jump (a cut, tracking loss) or smooths it away (a pop) on
+    purpose, and Butterworth smears it over its whole window: the jump's own second
+    differences would decide the comparison, not the smoothing of the motion. Both
+    methods are judged without them, as in ``./mpcm bench smoothing``."""
+    from mpcm_addon.metrics import away_from_restarts
+
+    jumps = list(capture["cuts"]) + [f for a, b in capture["tracking_loss"] + capture["tracking_pops"]
+                                     for f in range(a, b + 2)]
+    return away_from_restarts(jumps, frames)
 
 
 def _deviation(points: np.ndarray, capture: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((points - capture) ** 2, axis=-1))))
 
 
-def _butterworth_curve(bvh) -> tuple[np.ndarray, np.ndarray]:
-    """(jerk ratios, deviations) of zero-phase Butterworth at a sweep of cutoffs, by jerk."""
+def _butterworth_curve(bvh, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(jerk ratios, deviations) of zero-phase Butterworth at a sweep of cutoffs, by jerk
+    (``keep``: the second differences the jerk counts)."""
     capture = _points(bvh)
     rotation = [c for joint, cols in zip(bvh.joints, bvh.channel_columns())
                 for c, name in zip(cols, joint.channels) if name.lower().endswith("rotation")]
     values = bvh.values.copy()
     values[:, rotation] = np.degrees(np.unwrap(np.radians(values[:, rotation]), axis=0))
     jerks, devs = [], []
-    for hz in (0.7, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0, 20.0, 28.0, 40.0, 55.0):
+    for hz in (0.35, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 11.0, 15.0, 20.0, 28.0, 40.0, 55.0):
         if hz >= 0.45 * bvh.fps:
             continue
         b, a = butter(2, hz / (0.5 * bvh.fps))
         smoothed = type(bvh)(bvh.joints, bvh.frame_time_text, filtfilt(b, a, values, axis=0), bvh.declared_frames)
         pts = _points(smoothed, smoothed.motion())
-        jerks.append(_jerk(pts) / _jerk(capture))
+        jerks.append(_jerk(pts, keep) / _jerk(capture, keep))
         devs.append(_deviation(pts, capture))
     order = np.argsort(jerks)
     return np.array(jerks)[order], np.array(devs)[order]
@@ -75,37 +102,47 @@ def test_zero_is_the_bake_without_smoothing_bit_for_bit():
     assert plain.metrics == zero.metrics
 
 
-@pytest.mark.parametrize("clip, strongest", CLIPS)
-def test_jerk_falls_with_smoothing_and_nothing_lags(clip, strongest):
+@ALL_CLIPS
+def test_jerk_falls_with_smoothing_and_nothing_lags(clip):
     bvh = read_mocap(clip)
     results = [_bake(bvh, s, ground="auto").metrics["result"] for s in STEPS]
     jerks = [m["jerk_ratio"] for m in results]
     assert all(b < a for a, b in zip(jerks, jerks[1:])), jerks  # monotonic
-    assert jerks[-1] <= strongest, jerks
+    assert jerks[-1] <= STRONGEST.get(clip, STRONGEST_OTHERWISE), jerks
     assert all(abs(m["position_delay_frames"]) <= 0.25 for m in results), [m["position_delay_frames"] for m in results]
 
 
-@pytest.mark.parametrize("clip", [c for c, _ in CLIPS])
+@ALL_CLIPS
 def test_smoothing_deviates_no_more_than_zero_phase_butterworth_at_equal_jerk(clip):
     bvh = read_mocap(clip)
     capture = _points(bvh)
-    bw_jerk, bw_dev = _butterworth_curve(bvh)
+    keep = bw_jerk = bw_dev = None
     ratios = []
     for s in STEPS[1:]:
         r = _bake(bvh, s, ground="off")
+        if keep is None:  # the capture's jumps, as the bake found and reported them
+            keep = _away_from_jumps(r.capture, len(capture))
+            bw_jerk, bw_dev = _butterworth_curve(bvh, keep)
         pts = _points(bvh, r.motion)
-        jerk = _jerk(pts) / _jerk(capture)
+        jerk = _jerk(pts, keep) / _jerk(capture, keep)
         assert bw_jerk[0] <= jerk <= bw_jerk[-1], (s, jerk)  # inside the sweep: no extrapolation
         ratios.append(_deviation(pts, capture) / float(np.interp(jerk, bw_jerk, bw_dev)))
     assert max(ratios) <= 1.1, ratios
 
 
-@pytest.mark.parametrize("smoothing", STEPS[1:])
-def test_smoothing_keeps_planted_feet_planted(smoothing):
-    bvh = read_mocap("cmu/12_01_walk.bvh", drop_tpose=True)
-    m = _bake(bvh, smoothing, ground="auto", footskate=True).metrics
-    assert m["result"]["foot_slide"] <= m["reference"]["foot_slide"]
-    assert m["result"]["jerk_ratio"] < 0.7
+@ALL_CLIPS
+def test_smoothing_keeps_planted_feet_planted(clip):
+    """With footskate clearing, no S slides the planted feet more than the capture does, and
+    smoothing still smooths. (A hand has no contacts: nothing slides, the jerk still falls.)
+    The jerk is compared with S = 0's footskate bake: clearing the slide of a clean 30 fps
+    capture's feet can make it rougher than the capture, which smoothing then reduces."""
+    bvh = read_mocap(clip, drop_tpose=clip.startswith("cmu/"))  # cgspeed's T-pose frame is no stance
+    plain = _bake(bvh, 0.0, ground="auto", footskate=True).metrics["result"]["jerk_ratio"]
+    for smoothing in STEPS[1:]:
+        m = _bake(bvh, smoothing, ground="auto", footskate=True).metrics
+        assert m["result"]["foot_slide"] <= m["reference"]["foot_slide"], (smoothing, m["result"]["foot_slide"])
+        assert m["result"]["jerk_ratio"] < min(plain, FOOTSKATE_JERK.get(clip, np.inf)), \
+            (smoothing, m["result"]["jerk_ratio"], plain)
 
 
 def test_a_push_still_recovers_at_half_smoothing():
