@@ -1,0 +1,417 @@
+"""Physics check: where a take needs forces no ground can give (issue 13).
+
+A deterministic measure of the residual ("hand of god") force of a motion:
+
+1. **Needed wrench.** Per frame, the whole-body wrench the motion needs from outside the
+   body: the rate of change of its linear momentum minus gravity, and the rate of change
+   of its angular momentum about the centre of mass, from the capsule mass model of
+   ``mass_model.py``. Derivatives come from the track after a light Gaussian smoothing of
+   ``SMOOTH_SECONDS`` (the same for every track), by central differences: momentum at
+   half frames from consecutive poses, then its change over one frame.
+2. **Ground reactions.** The forces the ground can give that best explain it: one
+   non-negative force at the lowest point of every contact bone (``contacts.contact_bones``;
+   of the ends of its capsules), inside a Coulomb friction cone of ``FRICTION`` (an
+   inscribed four-sided pyramid, so a force is a non-negative sum of its four edges),
+   each edge's force penalised by ``REGULARISATION`` plus the squares of the point's
+   height above the ground in ``HEIGHT_SCALE`` and of its horizontal speed in
+   ``SPEED_SCALE``. One convex least-squares problem per frame (wrench error squared plus
+   penalties, forces non-negative), solved for all frames at once by a batched
+   active-set method (``nnls_lowrank``).
+3. **Residual.** Needed minus ground: what a hand of god must add. Forces are in body
+   weights (m g), torques in body weights x body sizes.
+
+The ground is the bake's (``Environment.ground``) when one is on, else the capture's own
+floor (``CaptureInfo.floor``). A skeleton without contact bones (a hand) gets no check.
+Everything is vectorised over frames and bones and computed ``FK_CHUNK`` frames at a
+time (plus a halo for the smoothing), so a 99,000-frame take stays bounded in memory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+from . import mass_model
+from .contacts import contact_bones, true_runs
+from .rotations import quat_conjugate, quat_continuous, quat_log, quat_multiply
+from .skeleton import FK_CHUNK, Motion, Skeleton
+
+GRAVITY = 9.81  # m/s^2, along -up
+SMOOTH_SECONDS = 0.01  # Gaussian sigma (s) of the derivative smoothing, the same for every track
+TRUNCATE = 4.0  # the Gaussian kernel reaches this many sigmas
+FRICTION = 0.8  # Coulomb friction coefficient of the ground
+HEIGHT_SCALE = 0.02  # body sizes above the ground at which support costs as much as residual
+SPEED_SCALE = 0.25  # body sizes per second of sliding at which support costs as much as residual
+REGULARISATION = 1e-3  # cost of every edge force: keeps each frame's problem strictly convex
+SUPPORT_LIMIT = 0.25  # body weights: a frame needs a lift / a pull when the vertical residual is beyond this
+FLAG_FORCE = 0.25  # body weights: frames whose residual force is beyond this are flagged
+FLAG_GAP = 3  # frames: flagged runs this close are merged
+MAX_RANGES = 20  # flagged ranges listed in a report (the largest residuals)
+NNLS_TOL = 1e-10
+
+
+@dataclass
+class Setup:
+    """What the check needs about a skeleton, once per bake."""
+
+    model: mass_model.MassModel
+    contact_names: list[str]
+    cand_bones: np.ndarray  # (K, C) bone of each candidate point of each contact bone
+    cand_offsets: np.ndarray  # (K, C, 3) candidate points in their bones' frames (a capsule end)
+    ground: float  # height of the ground along the up axis, file units
+    up: int
+    size: float
+
+
+@dataclass
+class Frames:
+    """Per-frame figures of one track (body weights; torques in body weights x body sizes)."""
+
+    needed_force: np.ndarray  # (F, 3) the whole-body force the motion needs from outside
+    needed_torque: np.ndarray  # (F, 3) about the centre of mass
+    ground_force: np.ndarray  # (F, 3) the ground reactions that explain it best
+    residual_force: np.ndarray  # (F, 3)
+    residual_torque: np.ndarray  # (F, 3)
+    com: np.ndarray  # (F, 3) centre of mass, file units
+    valid: np.ndarray  # (F,) bool: frames with both neighbours (the take's ends have none)
+
+    @property
+    def residual(self) -> np.ndarray:
+        """``(F,)`` size of the residual force, body weights (0 where not valid)."""
+        return np.where(self.valid, np.linalg.norm(self.residual_force, axis=1), 0.0)
+
+
+def prepare(skeleton: Skeleton, helpers: list[int], template_locs: np.ndarray, ground: float | None,
+            contacts: list[str] | None = None, excluded: list[str] = ()) -> Setup | str:
+    """The check's setup, or a note saying why there is no check (no contact bones, no ground)."""
+    names = list(excluded)
+    if contacts is None:
+        names += [skeleton.names[b] for b in helpers]  # a footsteps helper is named like a foot
+    bones = contact_bones(skeleton, contacts, names)
+    if not bones:
+        return "no contact bones: no physics check"
+    if ground is None:
+        return "no ground: no physics check"
+    model = mass_model.build(skeleton, helpers, template_locs)
+    if not model.massive.size:
+        return "no body segments: no physics check"
+    # Candidates of a contact bone: its head and the far ends of its segments (capsule ends).
+    ends = {b: [np.zeros(3)] for b in bones}
+    for bone, end in model.segments:
+        if bone in ends:
+            ends[bone].append(end)
+    width = max(len(v) for v in ends.values())
+    cand_bones = np.array([[b] * width for b in bones], dtype=np.int64)
+    cand_offsets = np.array([v + [v[0]] * (width - len(v)) for v in ends.values()])
+    return Setup(model, [skeleton.names[b] for b in bones], cand_bones, cand_offsets, float(ground),
+                 skeleton.up_axis, skeleton.size())
+
+
+def smoothed(quats: np.ndarray, locs: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Quaternions and locations after the check's Gaussian smoothing (``SMOOTH_SECONDS``);
+    quaternions are first put in one hemisphere along time so the average is meaningful."""
+    sigma = SMOOTH_SECONDS * fps
+    q = gaussian_filter1d(quat_continuous(quats), sigma, axis=0, mode="nearest", truncate=TRUNCATE)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return q, gaussian_filter1d(locs, sigma, axis=0, mode="nearest", truncate=TRUNCATE)
+
+
+def halo(fps: float) -> int:
+    """Frames of context a chunk needs either side: the smoothing kernel and the difference stencil."""
+    return int(np.ceil(TRUNCATE * SMOOTH_SECONDS * fps)) + 2
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis (written out: ``np.cross`` is slow on small batches)."""
+    return np.stack((a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]), axis=-1)
+
+
+def _window_dynamics(skeleton: Skeleton, model: mass_model.MassModel, quats: np.ndarray, locs: np.ndarray,
+                     world: np.ndarray, fps: float):
+    """Needed force and torque (body weights, body weights x body sizes) and the centre of
+    mass (file units) at frames ``1 .. W-2`` of a smoothed window (``quats``, ``locs``, and
+    their world transforms ``world`` ``(W, B, 4, 4)``).
+
+    The joint velocities are central differences of the poses (each bone's turn between
+    consecutive frames, in its own frame, averaged over the two half frames) and the joint
+    accelerations their change over the frame: the generalised velocities and
+    accelerations an inverse-dynamics engine takes. Bone velocities and accelerations
+    follow from them down the tree, one depth level at a time, then Newton-Euler sums
+    over the bones give the wrench.
+    """
+    dt = 1.0 / fps
+    s = model.scale
+    turn = quat_log(quat_multiply(quat_conjugate(quats[:-1]), quats[1:])) / dt  # (W-1, B, 3) half frames
+    u, du = 0.5 * (turn[1:] + turn[:-1]), np.diff(turn, axis=0) / dt  # at frames 1 .. W-2, bone frames
+    offset = (skeleton.rest_offset + np.einsum("bij,wbj->wbi", skeleton.rest_rotation, locs)) * s  # metres
+    off_v = (offset[2:] - offset[:-2]) * (0.5 / dt)
+    off_a = (offset[2:] - 2.0 * offset[1:-1] + offset[:-2]) / (dt * dt)
+    inner = world[1:-1]
+    rot = inner[..., :3, :3]
+    both = np.matmul(rot, np.stack((u, du), axis=-1))  # each joint's own turn rate and its change, world axes
+    spin, spin_dot = both[..., 0], both[..., 1]
+    omega, alpha = np.empty_like(spin), np.empty_like(spin)
+    vel, acc = np.empty_like(spin), np.empty_like(spin)
+    roots = skeleton._levels[0]
+    omega[:, roots], alpha[:, roots] = spin[:, roots], spin_dot[:, roots]
+    vel[:, roots], acc[:, roots] = off_v[:, roots], off_a[:, roots]
+    for level in skeleton._levels[1:]:  # over tree depth, vectorised over frames and bones
+        par = skeleton.parents[level]
+        rp, wp, ap = rot[:, par], omega[:, par], alpha[:, par]
+        arms = np.matmul(rp, np.stack((offset[1:-1, level], off_v[:, level], off_a[:, level]), axis=-1))
+        arm, arm_v, arm_a = arms[..., 0], arms[..., 1], arms[..., 2]
+        omega[:, level] = wp + spin[:, level]
+        alpha[:, level] = ap + _cross(wp, spin[:, level]) + spin_dot[:, level]
+        vel[:, level] = vel[:, par] + _cross(wp, arm) + arm_v
+        acc[:, level] = acc[:, par] + _cross(ap, arm) + _cross(wp, _cross(wp, arm)) + 2.0 * _cross(wp, arm_v) + arm_a
+    bones = model.massive
+    m = model.mass[bones]
+    rb, wb, ab = rot[:, bones], omega[:, bones], alpha[:, bones]
+    lever = np.matmul(rb, model.com[bones, :, None] * s)[..., 0]  # bone origin to its centre of mass
+    x = inner[:, bones][..., :3, 3] * s + lever
+    x_acc = acc[:, bones] + _cross(ab, lever) + _cross(wb, _cross(wb, lever))
+    com = m @ x  # total mass 1 (b) @ (n, b, 3) -> (n, 3)
+    up = np.zeros(3)
+    up[skeleton.up_axis] = 1.0
+    force = m @ x_acc + GRAVITY * up
+    # Angular momentum's rate about the centre of mass: orbital part plus each bone's
+    # I alpha + omega x I omega (inertia turned into world axes through the bone's frame).
+    inertia = model.inertia[bones]
+    local = np.matmul(np.swapaxes(rb, -1, -2), np.stack((wb, ab), axis=-1))  # omega, alpha in bone axes
+    held = np.matmul(inertia, local)  # I omega, I alpha
+    own = held[..., 1] + _cross(local[..., 0], held[..., 0])
+    torque = m @ _cross(x - com[:, None], x_acc) + np.matmul(rb, own[..., None])[..., 0].sum(axis=1)
+    weight = GRAVITY  # body mass 1
+    return force / weight, torque / (weight * mass_model.BODY_HEIGHT_M), com / s
+
+
+def _contact_state(setup: Setup, world: np.ndarray, fps: float):
+    """Lowest candidate point of every contact bone ``(W-2, K, 3)`` (file units) and its
+    horizontal speed (body sizes per second) at frames ``1 .. W-2``."""
+    w = world[:, setup.cand_bones]  # (W, K, C, 4, 4)
+    pts = w[..., :3, 3] + np.einsum("wkcij,kcj->wkci", w[..., :3, :3], setup.cand_offsets)
+    vel = (pts[2:] - pts[:-2]) * (0.5 * fps)
+    pts = pts[1:-1]
+    lowest = np.argmin(pts[..., setup.up], axis=-1)  # (W-2, K)
+    pick = lowest[..., None, None]
+    point = np.take_along_axis(pts, pick, axis=2)[:, :, 0]
+    speed_vec = np.take_along_axis(vel, pick, axis=2)[:, :, 0]
+    speed_vec[..., setup.up] = 0.0
+    return point, np.linalg.norm(speed_vec, axis=-1) / setup.size
+
+
+def _edges(up: int) -> np.ndarray:
+    """``(4, 3)`` edges of the friction pyramid (unit normal force each)."""
+    axes = [a for a in range(3) if a != up]
+    edges = np.zeros((4, 3))
+    edges[:, up] = 1.0
+    for j, (axis, sign) in enumerate(((axes[0], 1.0), (axes[0], -1.0), (axes[1], 1.0), (axes[1], -1.0))):
+        edges[j, axis] = sign * FRICTION
+    return edges
+
+
+def nnls_lowrank(columns: np.ndarray, cost: np.ndarray, needed: np.ndarray, warm: int = 4) -> np.ndarray:
+    """Minimise ``|A x - w|^2 + sum(cost x^2)`` over ``x >= 0`` for a batch of frames:
+    ``A^T`` is ``columns`` ``(N, n, r)``, ``cost`` ``(N, n)`` (positive), ``w`` ``needed`` ``(N, r)``.
+
+    Lawson and Hanson's active-set method, every frame at its own step. The least squares
+    on a passive set P has the closed form ``x_P = C_P^-1 A_P^T (I + A_P C_P^-1 A_P^T)^-1 w``,
+    an ``r x r`` solve (r = 6, the wrench) whatever the number of edges. A warm start
+    drops the edges a solve gives negative forces, ``warm`` times, from the edges that push
+    along the needed wrench; a frame still infeasible after that starts from no edge.
+    """
+    count, n, r = columns.shape
+    eye = np.eye(r)
+    rhs = np.einsum("fci,fi->fc", columns, needed)
+    scale = np.maximum(np.abs(rhs).max(axis=1, initial=0.0), 1e-300)
+    inv = 1.0 / cost
+
+    def solve(rows: np.ndarray, p: np.ndarray) -> np.ndarray:
+        a = columns[rows]
+        weight = np.where(p, inv[rows], 0.0)
+        system = eye + np.einsum("fci,fc,fcj->fij", a, weight, a)
+        y = np.linalg.solve(system, needed[rows][..., None])[..., 0]
+        return weight * np.einsum("fci,fi->fc", a, y)
+
+    x = np.zeros((count, n))
+    passive = rhs > 0.0
+    rows = np.arange(count)
+    for _ in range(warm):
+        z = solve(rows, passive[rows])
+        ok = ~(passive[rows] & (z <= 0.0)).any(axis=1)
+        x[rows[ok]] = z[ok]
+        passive[rows[~ok]] &= z[~ok] > 0.0
+        rows = rows[~ok]
+        if not rows.size:
+            break
+    passive[rows] = False  # still infeasible: the classic start, x = 0 (already)
+    working = np.arange(count)
+    for _ in range(3 * n):
+        if not working.size:
+            break
+        a = columns[working]
+        dual = rhs[working] - np.einsum("fci,fi->fc", a, np.einsum("fci,fc->fi", a, x[working])) \
+            - cost[working] * x[working]
+        free = np.where(passive[working], -np.inf, dual)
+        best = np.argmax(free, axis=1)
+        grow = free[np.arange(len(working)), best] > NNLS_TOL * scale[working]
+        working, best = working[grow], best[grow]
+        if not working.size:
+            break
+        passive[working, best] = True
+        inner = working
+        for _ in range(n):  # step back until the solution on the passive set is feasible
+            p = passive[inner]
+            z = solve(inner, p)
+            bad = (p & (z <= 0.0)).any(axis=1)
+            x[inner[~bad]] = z[~bad]
+            if not bad.any():
+                break
+            inner, z, p = inner[bad], z[bad], p[bad]
+            xi = x[inner]
+            neg = p & (z <= 0.0)
+            ratio = np.where(neg, xi / np.where(neg, xi - z, 1.0), np.inf)
+            xi = xi + ratio.min(axis=1, keepdims=True) * (z - xi)
+            keep = p & (xi > NNLS_TOL * scale[inner, None])
+            x[inner] = np.where(keep, xi, 0.0)
+            passive[inner] = keep
+    return x
+
+
+def _ground_solve(setup: Setup, force: np.ndarray, torque: np.ndarray, com: np.ndarray, point: np.ndarray,
+                  speed: np.ndarray) -> np.ndarray:
+    """Ground force ``(N, 3)`` and torque about the centre of mass ``(N, 3)`` (body weights,
+    body weights x body sizes) that best give the needed ``force`` and ``torque``."""
+    edges = _edges(setup.up)  # (4, 3)
+    count, k = point.shape[:2]
+    arm = (point - com[:, None]) / setup.size  # (N, K, 3) body sizes
+    moments = np.cross(arm[:, :, None, :], edges[None, None])  # (N, K, 4, 3)
+    columns = np.concatenate((np.broadcast_to(edges, (count, k, 4, 3)), moments), axis=-1).reshape(count, 4 * k, 6)
+    height = np.maximum(point[..., setup.up] - setup.ground, 0.0) / setup.size
+    cost = REGULARISATION + (height / HEIGHT_SCALE) ** 2 + (speed / SPEED_SCALE) ** 2  # (N, K)
+    needed = np.concatenate((force, torque), axis=1)
+    lam = nnls_lowrank(columns, np.repeat(cost, 4, axis=1), needed)
+    wrench = np.einsum("fc,fci->fi", lam, columns)
+    return wrench[:, :3], wrench[:, 3:]
+
+
+def frames(skeleton: Skeleton, motion: Motion, setup: Setup | None = None,
+           model: mass_model.MassModel | None = None) -> Frames:
+    """The check's per-frame figures of ``motion``, ``FK_CHUNK`` frames at a time. Without
+    ``setup`` (but with ``model``) only the needed wrench is computed (ground figures 0)."""
+    model = setup.model if setup is not None else model
+    count = motion.frame_count
+    out = {key: np.zeros((count, 3)) for key in ("nf", "nt", "gf", "gt", "com")}
+    valid = np.zeros(count, dtype=bool)
+    pad = halo(motion.fps)
+    for lo in range(0, count, FK_CHUNK):
+        hi = min(count, lo + FK_CHUNK)
+        a, b = max(0, lo - pad), min(count, hi + pad)
+        if b - a < 3:
+            continue
+        q, l = smoothed(motion.quats[a:b], motion.locs[a:b], motion.fps)
+        world = skeleton.world_transforms(q, l)
+        force, torque, com = _window_dynamics(skeleton, model, q, l, world, motion.fps)
+        # Window frames 1 .. W-2 are take frames a+1 .. b-2; keep those in [lo, hi).
+        first, last = max(lo, a + 1), min(hi, b - 1)
+        if last <= first:
+            continue
+        keep = slice(first - a - 1, last - a - 1)
+        out["nf"][first:last], out["nt"][first:last], out["com"][first:last] = force[keep], torque[keep], com[keep]
+        valid[first:last] = True
+        if setup is not None:
+            point, speed = _contact_state(setup, world, motion.fps)
+            gf, gt = _ground_solve(setup, force[keep], torque[keep], com[keep], point[keep], speed[keep])
+            out["gf"][first:last], out["gt"][first:last] = gf, gt
+    return Frames(out["nf"], out["nt"], out["gf"], out["nf"] - out["gf"], out["nt"] - out["gt"], out["com"], valid)
+
+
+def flagged_ranges(values: np.ndarray, limit: float = FLAG_FORCE, gap: int = FLAG_GAP,
+                   count: int = MAX_RANGES) -> list[list[int]]:
+    """``[first, last]`` (inclusive, 0-based) of runs of frames whose ``values`` exceed
+    ``limit``, runs closer than ``gap`` merged; the ``count`` with the largest peaks, in frame order."""
+    over = values > limit
+    runs = true_runs(over)
+    merged: list[list[int]] = []
+    for start, stop in runs:
+        if merged and start - merged[-1][1] <= gap:
+            merged[-1][1] = stop
+        else:
+            merged.append([start, stop])
+    if len(merged) > count:
+        peaks = np.array([values[s:e].max() for s, e in merged])
+        merged = [merged[i] for i in sorted(np.argsort(-peaks, kind="stable")[:count])]
+    return [[int(s), int(e - 1)] for s, e in merged]
+
+
+def summary(result: Frames, up: int, excused: np.ndarray | None = None) -> dict:
+    """The report's ``physics`` figures of one track. ``excused``: ``(F,)`` bool, frames left
+    out (the capture's cuts and pops, where no motion is physical)."""
+    use = result.valid.copy()
+    if excused is not None:
+        use &= ~excused[:len(use)]
+    force = np.linalg.norm(result.residual_force, axis=1)
+    torque = np.linalg.norm(result.residual_torque, axis=1)
+    vertical = result.residual_force[:, up]
+    frames_used = int(use.sum())
+
+    def mean(values: np.ndarray) -> float:
+        return float(values[use].mean()) if frames_used else 0.0
+
+    return {
+        "residual_force_mean": mean(force),
+        "residual_force_p95": float(np.percentile(force[use], 95.0)) if frames_used else 0.0,
+        "residual_torque_mean": mean(torque),
+        "pull_fraction": mean((vertical < -SUPPORT_LIMIT).astype(float)),
+        "lift_fraction": mean((vertical > SUPPORT_LIMIT).astype(float)),
+        "flagged": flagged_ranges(np.where(use, force, 0.0)),
+        "frames_checked": frames_used,
+    }
+
+
+def excused_frames(restarts: np.ndarray | None, frames: int, fps: float) -> np.ndarray:
+    """``(F,)`` bool: frames within the smoothing's reach of a restart (a cut), whose
+    derivatives straddle it."""
+    out = np.zeros(frames, dtype=bool)
+    if restarts is None or not np.any(restarts):
+        return out
+    reach = halo(fps)
+    for r in np.flatnonzero(restarts[:frames]):  # a few cuts per take
+        out[max(0, r - reach):r + reach] = True
+    return out
+
+
+@dataclass
+class Check:
+    """The physics check of a bake's tracks."""
+
+    metrics: dict  # {track: summary}; empty when there is no check
+    residual: dict  # {track: (F,) residual force per frame, body weights}
+    about: dict  # what the check used: ground, contact bones, units, note
+
+
+def check_tracks(skeleton: Skeleton, poses: dict[str, Motion], helpers: list[int], ground: float | None,
+                 contacts: list[str] | None = None, excluded: list[str] = (),
+                 restarts: np.ndarray | None = None) -> Check:
+    """The physics figures of every track of ``poses`` (one mass model and setup for all,
+    from the reference's first frame)."""
+    reference = poses["reference"]
+    setup = prepare(skeleton, helpers, reference.locs[0], ground, contacts, excluded)
+    if isinstance(setup, str):
+        return Check({}, {}, {"note": setup})
+    excused = excused_frames(restarts, reference.frame_count, reference.fps)
+    metrics, residual, done = {}, {}, {}
+    for name, motion in poses.items():
+        key = id(motion)
+        if key not in done:  # the baseline is the result in baseline mode: measure once
+            done[key] = frames(skeleton, motion, setup)
+        figures = done[key]
+        metrics[name] = summary(figures, skeleton.up_axis, excused)
+        residual[name] = figures.residual
+    about = {"ground": setup.ground, "contact_bones": setup.contact_names, "note": "",
+             "units": "forces in body weights, torques in body weights x body sizes",
+             "smoothing_seconds": SMOOTH_SECONDS, "friction": FRICTION}
+    return Check(metrics, residual, about)
