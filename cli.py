@@ -628,6 +628,18 @@ def _say_baked(what: str, result, preset: str | None = None, first_frame: int = 
         print(f"mpcm: {found}" + (f"; {preset.lower()} preset" if preset else ""))
     for line in _graph_lines(result.motion_graph, result.metrics):
         print(f"mpcm: {line}")
+    print(f"mpcm: {physics_line(result.metrics, result.capture)}")
+
+
+def physics_line(metrics: dict, capture: dict | None) -> str:
+    """The physics check in one line: the result's residual force against the capture's."""
+    about = (capture or {}).get("physics", {})
+    r, ref = metrics["result"].get("physics"), metrics["reference"].get("physics")
+    if not r or not ref:
+        return f"physics: {about.get('note') or 'not checked'}"
+    return (f"physics: residual force {r['residual_force_mean']:.3g} body weights (capture "
+            f"{ref['residual_force_mean']:.3g}), needs a lift on {100 * r['lift_fraction']:.0f}% of frames, "
+            f"a pull on {100 * r['pull_fraction']:.0f}%, {len(r['flagged'])} flagged ranges")
 
 
 def _say_notes(notes: list[str], who: str = "") -> None:

@@ -13,7 +13,7 @@ from typing import Generator
 
 import numpy as np
 
-from . import metrics
+from . import metrics, physics
 from .bundles import BundleParams, DiscreteBundles
 from .capture import CaptureInfo, analyse
 from .cuts import Breaks
@@ -178,6 +178,8 @@ class BakeResult:
     capture: dict | None = None
     # What the caller should tell the user about this bake (a push cut short, ...), one line each.
     notes: list[str] = field(default_factory=list)
+    # Physics check: each track's residual force per output frame, body weights (empty: no check).
+    residual: dict = field(default_factory=dict)
 
 
 def dof_weights(skeleton: Skeleton, layout: DofLayout, settings: BakeSettings) -> np.ndarray:
@@ -352,6 +354,13 @@ def bake_iter(
             figures[name].update({metric: (depths, 0) for metric, depths in series.items()})
         scores["result"]["recovery_frames"] = env.recovery_frames()
         scores["baseline"]["recovery_frames"] = env.recovery_frames(baseline=len(steppers) > 1)
+    # Physics check (issue 13): the residual force of every track, on the bake's ground or the capture's floor.
+    yield last_fraction
+    check = physics.check_tracks(skeleton, poses, info.helpers, info.floor() if env is None or env.ground is None
+                                 else env.ground, constraint_settings.contacts, constraint_settings.excluded_contacts,
+                                 crossed(stamps, restarts))
+    for name, values in check.metrics.items():
+        scores[name]["physics"] = values
     nearest = provider.nearest_frames(stamps)
     graph_info = None
     if graph is not None:
@@ -364,7 +373,7 @@ def bake_iter(
         "mode": constraint_settings.ground,
         "height": None if env is None or env.ground is None else float(env.ground),
         "note": "" if env is None else env.ground_note,
-    })
+    }, physics=check.about)
     t3 = time.perf_counter()
     return BakeResult(
         motion=poses["result"],
@@ -384,6 +393,7 @@ def bake_iter(
         worst_frames=worst,
         capture=capture,
         notes=notes,
+        residual=check.residual,
     )
 
 

@@ -21,6 +21,7 @@ BVH_UNITS = {
     "length": "the BVH file's units, in its axes (Y up); metrics in body sizes (the skeleton's height)",
     "frames": "0-based output frames",
     "force": "bundle weight x length / s^2",
+    "physics": "residual forces in body weights (m g), torques in body weights x body sizes",
     "time": "seconds",
 }
 BLENDER_UNITS = {
@@ -28,6 +29,7 @@ BLENDER_UNITS = {
               "metrics in body sizes (the skeleton's height)",
     "frames": "scene frames of the baked action (settings: 0-based frames from its first)",
     "force": "bundle weight x length / s^2",
+    "physics": "residual forces in body weights (m g), torques in body weights x body sizes",
     "time": "seconds",
 }
 
@@ -57,6 +59,20 @@ def shifted_capture(capture: dict | None, first: int) -> dict:
     return out
 
 
+def shifted_metrics(metrics: dict | None, first: int) -> dict:
+    """The metrics (``BakeResult.metrics``) with each track's physics ``flagged`` frame
+    ranges numbered from ``first``."""
+    out = {}
+    for track, values in (metrics or {}).items():
+        values = dict(values)
+        if isinstance(values.get("physics"), dict):
+            physics = dict(values["physics"])
+            physics["flagged"] = [_shift(span, first) for span in physics.get("flagged", [])]
+            values["physics"] = physics
+        out[track] = values
+    return out
+
+
 def bake_report(result: "BakeResult", *, name: str, units: dict, frame_start: int = 0, fps: float,
                 source_frames: int, preset: str = "", notes: Iterable[str] = ()) -> dict:
     """The report of one bake, JSON-ready. ``name``: what was baked (the armature, or the
@@ -77,7 +93,7 @@ def bake_report(result: "BakeResult", *, name: str, units: dict, frame_start: in
         "dof_count": int(result.dof_count),
         "preset": preset or "",
         "settings": result.settings,
-        "metrics": result.metrics,
+        "metrics": shifted_metrics(result.metrics, frame_start),
         "timings": result.timings,
         "capture": shifted_capture(result.capture, frame_start),
         "motion_graph": result.motion_graph or {},
