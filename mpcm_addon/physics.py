@@ -39,7 +39,7 @@ from .rotations import quat_conjugate, quat_continuous, quat_log, quat_multiply
 from .skeleton import FK_CHUNK, Motion, Skeleton
 
 GRAVITY = 9.81  # m/s^2, along -up
-SMOOTH_SECONDS = 0.01  # Gaussian sigma (s) of the derivative smoothing, the same for every track
+SMOOTH_SECONDS = 0.005  # Gaussian sigma (s) of the derivative smoothing, the same for every track
 TRUNCATE = 4.0  # the Gaussian kernel reaches this many sigmas
 FRICTION = 0.8  # Coulomb friction coefficient of the ground
 HEIGHT_SCALE = 0.02  # body sizes above the ground at which support costs as much as residual

@@ -1,0 +1,235 @@
+"""Physics check (issue 13): the residual force a take needs beyond what a ground gives.
+
+Engine tests run on real captures in ../shared/mocap (skipped with the reason where it
+is absent): the needed whole-body wrench against MuJoCo's own inverse dynamics, the
+measure's response to jitter and to a lifted body, the MPCM result against the capture
+on every shared human clip, and the hand (no contact bones: no check). Blender tests:
+the residual F-curve of the new action, the report and the Physics panel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import MOCAP, read_mocap
+
+from mpcm_addon import BakeSettings, bake, mass_model, physics
+from mpcm_addon.capture import analyse
+from mpcm_addon.rotations import quat_exp, quat_multiply
+from mpcm_addon.skeleton import Motion
+
+CLIPS = sorted(str(p.relative_to(MOCAP)) for p in MOCAP.glob("*/*.bvh")) if MOCAP.is_dir() else []
+ABSENT = pytest.param("absent", marks=pytest.mark.skip(
+    reason=f"real mocap not available: {MOCAP} (the shared/mocap folder is absent)"))
+ALL_CLIPS = pytest.mark.parametrize("clip", CLIPS or [ABSENT])
+CMU_WALK = "cmu/12_01_walk.bvh"
+BANDAI_WALK = "bandai-namco/dataset-1_walk_normal_001.bvh"
+BANDAI_RUN = "bandai-namco/dataset-2_run_normal_001.bvh"  # 68 frames: a quick bake
+LEAP_HAND = "leap-hand/clenching.bvh"
+TPOSE_FIRST = ("cmu/12_01_walk.bvh", "cmu/01_01_forward_jumps.bvh", "cmu/02_05_punch_strike.bvh")
+
+
+def _clip(relative: str):
+    bvh = read_mocap(relative, drop_tpose=relative in TPOSE_FIRST)
+    skeleton, motion = bvh.skeleton(), bvh.motion()
+    return bvh, skeleton, motion, analyse(skeleton, motion)
+
+
+def _human_clips() -> list:
+    """Every shared clip whose detected kind is human (capture.analyse)."""
+    out = []
+    for clip in CLIPS:
+        _, skeleton, motion, info = _clip(clip)
+        if info.kind == "human":
+            out.append(clip)
+    return out or [ABSENT]
+
+
+def _residual(skeleton, motion, info, ground=None) -> dict:
+    check = physics.check_tracks(skeleton, {"reference": motion}, info.helpers,
+                                 info.floor() if ground is None else ground, restarts=info.breaks.restarts())
+    return check.metrics["reference"]
+
+
+def _jittered(motion: Motion, degrees: float, seed: int = 0) -> Motion:
+    """``motion`` with every bone turned by ``degrees`` about a random axis on every frame."""
+    rng = np.random.default_rng(seed)
+    axes = rng.normal(size=motion.quats.shape[:2] + (3,))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    return Motion(quat_multiply(motion.quats, quat_exp(np.radians(degrees) * axes)), motion.locs, motion.fps)
+
+
+# -----------------------------------------------------------------------------
+# The needed wrench against MuJoCo
+
+
+@ALL_CLIPS
+def test_needed_root_wrench_agrees_with_mujoco_inverse_dynamics(clip):
+    mujoco = pytest.importorskip("mujoco", reason="MuJoCo (a development dependency) is not installed")
+    import mujoco_reference
+
+    assert mujoco.__version__
+    bvh, skeleton, motion, info = _clip(clip)
+    _, loc_bones = bvh.animated_bones()
+    model = mass_model.build(skeleton, info.helpers, motion.locs[0])
+    assert model.mass.sum() == pytest.approx(1.0) and np.all(model.mass[info.helpers] == 0.0)
+    mine = physics.frames(skeleton, motion, model=model)
+    force, torque, valid = mujoco_reference.root_wrench(skeleton, motion, model, loc_bones)
+    assert np.array_equal(valid, mine.valid)
+    # Ours is about the centre of mass; MuJoCo's free joint takes it about the root's
+    # origin, in the root's axes.
+    quats, locs = physics.smoothed(motion.quats, motion.locs, motion.fps)
+    root = int(np.flatnonzero(skeleton.parents < 0)[0])
+    world = skeleton.world_transforms(quats, locs)[:, root]
+    arm = (mine.com - world[:, :3, 3]) / skeleton.size()
+    about_root = mine.needed_torque + np.cross(arm, mine.needed_force)
+    local = np.einsum("fji,fj->fi", world[:, :3, :3], about_root)
+    up = np.zeros(3)
+    up[skeleton.up_axis] = 1.0
+    for ours, theirs, what in ((mine.needed_force, force, "force"), (local, torque, "torque")):
+        error = np.linalg.norm(ours - theirs, axis=1)[valid]
+        scale = np.sqrt(np.mean(np.linalg.norm(theirs, axis=1)[valid] ** 2))
+        assert error.max() <= 0.01 * scale, (what, error.max(), scale)
+    # The dynamic part alone (the force beyond holding the body up) agrees as well.
+    dynamic = np.sqrt(np.mean(np.linalg.norm(force - up, axis=1)[valid] ** 2))
+    assert np.abs(mine.needed_force - force)[valid].max() <= 0.01 * dynamic
+
+
+def test_a_body_at_rest_needs_its_weight_and_no_torque():
+    _, skeleton, motion, info = _clip(BANDAI_WALK)
+    still = Motion(np.repeat(motion.quats[:1], 30, axis=0), np.repeat(motion.locs[:1], 30, axis=0), motion.fps)
+    model = mass_model.build(skeleton, info.helpers, motion.locs[0])
+    rest = physics.frames(skeleton, still, model=model)
+    expected = np.zeros(3)
+    expected[skeleton.up_axis] = 1.0  # one body weight, straight up
+    assert np.allclose(rest.needed_force[rest.valid], expected, atol=1e-9)
+    assert np.allclose(rest.needed_torque[rest.valid], 0.0, atol=1e-9)
+
+
+# -----------------------------------------------------------------------------
+# The measure: jitter, a lifted body, MPCM against the capture, the hand
+
+
+@pytest.mark.parametrize("clip", [CMU_WALK, BANDAI_WALK])
+def test_half_a_degree_of_jitter_raises_the_residual_at_least_four_times(clip):
+    _, skeleton, motion, info = _clip(clip)
+    clean = _residual(skeleton, motion, info)["residual_force_mean"]
+    noisy = _residual(skeleton, _jittered(motion, 0.5), info)["residual_force_mean"]
+    assert noisy >= 4.0 * clean, (noisy, clean)
+
+
+@pytest.mark.parametrize("clip", _human_clips())
+def test_a_body_floating_five_percent_above_its_floor_needs_a_lift_on_most_frames(clip):
+    _, skeleton, motion, info = _clip(clip)
+    capture = _residual(skeleton, motion, info)
+    lifted = _residual(skeleton, motion, info, ground=info.floor() - 0.05 * skeleton.size())
+    assert lifted["lift_fraction"] > 0.5, lifted
+    assert lifted["lift_fraction"] >= capture["lift_fraction"]  # a capture may float already (Kinect)
+    assert lifted["residual_force_mean"] > capture["residual_force_mean"]
+
+
+def test_lifting_the_motion_is_lowering_the_ground():
+    _, skeleton, motion, info = _clip(BANDAI_RUN)
+    root = int(np.flatnonzero(skeleton.parents < 0)[0])
+    up = np.zeros(3)
+    up[skeleton.up_axis] = 0.05 * skeleton.size()
+    locs = motion.locs.copy()
+    locs[:, root] += skeleton.rest_rotation[root].T @ up
+    lifted = _residual(skeleton, Motion(motion.quats, locs, motion.fps), info, ground=info.floor())
+    lowered = _residual(skeleton, motion, info, ground=info.floor() - 0.05 * skeleton.size())
+    assert lifted["residual_force_mean"] == pytest.approx(lowered["residual_force_mean"], rel=1e-6)
+    assert lifted["lift_fraction"] == lowered["lift_fraction"]
+
+
+@pytest.mark.parametrize("clip", _human_clips())
+def test_the_mpcm_result_needs_no_more_residual_force_than_the_capture(clip):
+    bvh, skeleton, motion, _ = _clip(clip)
+    rot, loc = bvh.animated_bones()
+    result = bake(skeleton, motion, rot, loc, BakeSettings())
+    ours, capture = result.metrics["result"]["physics"], result.metrics["reference"]["physics"]
+    assert ours["residual_force_mean"] <= capture["residual_force_mean"], (ours, capture)
+    assert set(result.residual) == {"result", "baseline", "reference"}
+    assert result.residual["result"].shape == (len(result.time_stamps),)
+
+
+def test_a_hand_gets_no_physics_figures_and_the_report_says_why():
+    bvh, skeleton, motion, _ = _clip(LEAP_HAND)
+    rot, loc = bvh.animated_bones()
+    result = bake(skeleton, motion, rot, loc, BakeSettings())
+    assert all("physics" not in values for values in result.metrics.values())
+    assert "no contact bones" in result.capture["physics"]["note"] and result.residual == {}
+
+
+def test_the_report_flags_frame_ranges_in_output_frames():
+    from mpcm_addon.report import bake_report
+
+    bvh, skeleton, motion, _ = _clip(BANDAI_RUN)
+    rot, loc = bvh.animated_bones()
+    result = bake(skeleton, motion, rot, loc, BakeSettings())
+    figures = result.metrics["reference"]["physics"]
+    assert figures["flagged"], "the run's flight and landings need forces no ground gives"
+    assert {"residual_force_mean", "residual_force_p95", "residual_torque_mean", "pull_fraction",
+            "lift_fraction"} <= set(figures)
+    residual = result.residual["reference"]
+    for first, last in figures["flagged"]:
+        assert 0 <= first <= last < len(residual)
+        assert residual[first:last + 1].max() > physics.FLAG_FORCE
+    report = bake_report(result, name="run", units={}, frame_start=10, fps=motion.fps, source_frames=len(residual))
+    shifted = report["metrics"]["reference"]["physics"]["flagged"]
+    assert shifted == [[a + 10, b + 10] for a, b in figures["flagged"]]
+    assert report["capture"]["physics"]["contact_bones"] == ["Foot_L", "Toes_L", "Foot_R", "Toes_R"]
+
+
+def test_the_bake_ground_is_the_one_judged():
+    from mpcm_addon.constraints import ConstraintSettings
+
+    bvh, skeleton, motion, info = _clip(BANDAI_RUN)
+    rot, loc = bvh.animated_bones()
+    low = info.floor() - 0.05 * skeleton.size()
+    result = bake(skeleton, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(ground="height",
+                                                                                            ground_height=low)))
+    assert result.capture["physics"]["ground"] == pytest.approx(low)
+    assert result.metrics["reference"]["physics"] == _residual(skeleton, motion, info, ground=low) | {
+        "flagged": result.metrics["reference"]["physics"]["flagged"]}
+
+
+# -----------------------------------------------------------------------------
+# The pieces: chunks, the batched solve
+
+
+def test_chunks_give_the_same_figures_as_one_pass(monkeypatch):
+    _, skeleton, motion, info = _clip(BANDAI_WALK)
+    setup = physics.prepare(skeleton, info.helpers, motion.locs[0], info.floor())
+    whole = physics.frames(skeleton, motion, setup)
+    monkeypatch.setattr(physics, "FK_CHUNK", 37)
+    chunked = physics.frames(skeleton, motion, setup)
+    for key in ("needed_force", "needed_torque", "residual_force", "residual_torque", "com"):
+        assert np.allclose(getattr(whole, key), getattr(chunked, key), atol=1e-9), key
+    assert np.array_equal(whole.valid, chunked.valid)
+
+
+def test_the_batched_active_set_solve_matches_scipy_nnls():
+    from scipy.optimize import nnls
+
+    rng = np.random.default_rng(3)
+    count, n = 200, 16
+    columns = rng.normal(size=(count, n, 6))
+    cost = 10.0 ** rng.uniform(-3, 3, size=(count, n))
+    needed = rng.normal(size=(count, 6))
+    ours = physics.nnls_lowrank(columns, cost, needed)
+    assert np.all(ours >= 0.0)
+    for f in range(count):  # the reference solver, frame by frame (test only)
+        a = np.concatenate((columns[f].T, np.diag(np.sqrt(cost[f]))))
+        b = np.concatenate((needed[f], np.zeros(n)))
+        theirs, _ = nnls(a, b)
+        assert np.allclose(ours[f], theirs, atol=1e-7), f
+
+
+def test_flagged_ranges_merge_close_runs_and_keep_the_largest():
+    values = np.zeros(100)
+    values[10:13] = 1.0
+    values[15:17] = 0.5  # within FLAG_GAP of the first run: merged
+    values[40:41] = 2.0
+    values[80:90] = 0.3
+    assert physics.flagged_ranges(values) == [[10, 16], [40, 40], [80, 89]]
+    assert physics.flagged_ranges(values, count=2) == [[10, 16], [40, 40]]
