@@ -27,6 +27,7 @@ from .mpcm_addon.report import BLENDER_UNITS, bake_report
 from .mpcm_addon.rotations import euler_nearest, quat_continuous, quat_exp, quat_from_euler
 from .mpcm_addon.skeleton import Motion, Skeleton
 from .operators.polls import not_bakeable_message
+from . import residual_curve
 
 __all__ = ("BridgeError", "SourceClip", "read_armature", "write_action", "bake_object", "bake_object_iter")
 
@@ -522,6 +523,7 @@ def write_action(clip: SourceClip, result: BakeResult, metadata: dict) -> Action
                 _copy_fcurve(src, dst, retime)
         for path in list(baked):
             write_baked(path)
+        residual_curve.write(channelbag, clip.obj, frames, result.residual.get("result"))
         if source.use_frame_range:
             action.use_frame_range = True
             action.frame_start, action.frame_end = float(frames[0]), float(frames[-1])

@@ -223,7 +223,7 @@ class MPCM_PG_settings(PropertyGroup):
     )
     worst_track: EnumProperty(
         name="Frames Of",
-        description="Whose worst frames the Metrics panel lists",
+        description="Whose worst frames and physics flagged ranges the Metrics panels list",
         items=(
             ('result', "Result", "Worst frames of the baked result"),
             ('baseline', "Baseline", "Worst frames of the baseline (bundles without matchers)"),

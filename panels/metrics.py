@@ -1,4 +1,5 @@
-"""The Metrics sub-panel: every figure of the last bake for input, baseline and result, and the worst frames."""
+"""The Metrics sub-panel: every figure of the last bake for input, baseline and result, the worst frames
+and the physics check (residual forces and the frame ranges that need impossible forces)."""
 
 from bpy.types import Context, Panel, UILayout
 
@@ -106,3 +107,64 @@ class VIEW3D_PT_mpcm_worst_frames(_MPCMPanel, Panel):
                                   depress=int(frame) == current)
                 op.frame = int(frame)
                 row.label(text=value_text(value, 4))
+
+
+# The physics check's figures (issue 13): key, label, digits, scale (fractions as %).
+PHYSICS_METRICS = (
+    ("residual_force_mean", "Residual Force", 3, 1.0),
+    ("residual_force_p95", "Residual Force P95", 3, 1.0),
+    ("residual_torque_mean", "Residual Torque", 3, 1.0),
+    ("lift_fraction", "Needs Lift (%)", 1, 100.0),
+    ("pull_fraction", "Needs Pull (%)", 1, 100.0),
+)
+RANGES_SHOWN = 10  # flagged ranges listed in the panel (the report has them all)
+
+
+def physics_of(metrics: dict, track: str) -> dict:
+    """The physics figures of ``track`` in a report's metrics; ``{}`` when not checked."""
+    values = metrics.get(track)
+    physics = values.get("physics") if isinstance(values, dict) else None
+    return physics if isinstance(physics, dict) else {}
+
+
+class VIEW3D_PT_mpcm_physics(_MPCMPanel, Panel):
+    bl_label = "Physics"
+    bl_parent_id = "VIEW3D_PT_mpcm_metrics"
+
+    def draw(self, context: Context) -> None:
+        layout = self.layout
+        _, meta = baked_metadata(context)
+        metrics = meta.get("metrics", {}) if isinstance(meta.get("metrics"), dict) else {}
+        columns = [(key, label) for key, label in COLUMNS if physics_of(metrics, key)]
+        if not columns:
+            about = meta.get("capture", {}).get("physics", {}) if isinstance(meta.get("capture"), dict) else {}
+            note = about.get("note") if isinstance(about, dict) else ""
+            layout.label(text=note or "No physics check: bake first", icon='INFO')
+            return
+        grid = layout.grid_flow(row_major=True, columns=len(columns) + 1, even_columns=False, align=True)
+        grid.label(text="")
+        for _, label in columns:
+            grid.label(text=label)
+        for key, label, digits, scale in PHYSICS_METRICS:
+            grid.label(text=label)
+            for track, _ in columns:
+                value = metric_number(physics_of(metrics, track).get(key))
+                grid.label(text=value_text(None if value is None else value * scale, digits))
+        layout.label(text="Forces in body weights; per frame: mpcm_residual in the Graph Editor", icon='INFO')
+        settings = context.scene.mpcm
+        layout.row().prop(settings, "worst_track", expand=True)
+        flagged = physics_of(metrics, settings.worst_track).get("flagged", [])
+        if not len(flagged):
+            layout.label(text="No frame needs impossible forces", icon='CHECKMARK')
+            return
+        col = layout.column(align=True)
+        col.label(text="Needs Impossible Forces")
+        current = context.scene.frame_current
+        for span in list(flagged)[:RANGES_SHOWN]:
+            first, last = int(span[0]), int(span[1])
+            row = col.row(align=True)
+            op = row.operator("mpcm.jump_to_frame", text=f"Frames {first}-{last}", icon='TIME',
+                              depress=first <= current <= last)
+            op.frame = first
+        if len(flagged) > RANGES_SHOWN:
+            col.label(text=f"and {len(flagged) - RANGES_SHOWN} more (see the report)")
