@@ -260,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--smoothing", type=_unit_interval, default=None, metavar="S",
                       help="0-1: how strongly to smooth, without lag (0: the capture, cleaned, the default; "
                            "1: strong, about a 2.5 Hz low-pass); the bake looks ahead in the capture")
+    bake.add_argument("--no-physics", dest="physics", action="store_const", const=False, default=None,
+                      help="skip the physics check (the residual force of the capture, baseline and result "
+                           "in the report); it costs about 0.1 ms per frame per track")
     bake.add_argument("--mode", choices=MODES, default=None,
                       help="mpcm (matchers + bundles, default) or baseline (bundles chase the capture)")
     bake.add_argument("--weight", type=_positive_float, default=None,
@@ -326,7 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # The flags that set a BakeSettings field of the same name.
 SETTING_FLAGS = ("mode", "solver", "iterations", "weight", "spring", "damping", "speed", "velocity_weight",
-                 "smoothing", "extend", "turn", "seed", "graph_threshold")
+                 "smoothing", "extend", "turn", "seed", "graph_threshold", "physics")
 
 
 def flag_overrides(args) -> dict:

@@ -178,6 +178,12 @@ class MPCM_PG_settings(PropertyGroup):
                     "(about a 2.5 Hz low-pass). The bake looks ahead in the capture, so nothing lags",
         default=0.0, min=0.0, max=1.0, subtype='FACTOR',
     )
+    physics: BoolProperty(
+        name="Physics Check",
+        description="Measure where the capture, the baseline and the result need forces no ground can give "
+                    "(residual force; Metrics > Physics, and the mpcm_residual curve of the baked action)",
+        default=True,
+    )
     velocity_weight: FloatProperty(
         name="Velocity Weight",
         description="Matcher weight of velocity errors relative to position errors",
@@ -544,6 +550,7 @@ def to_settings(pg: MPCM_PG_settings, obj: Object | None = None, overrides: dict
         speed=float(pg.speed),
         velocity_weight=float(pg.velocity_weight),
         smoothing=float(pg.smoothing),
+        physics=bool(pg.physics),
         bone_weights=bone_weights(obj),
         constraints=constraint_settings(pg, obj, constraint_overrides),
         extend=extend,

@@ -656,9 +656,98 @@ def smoothing() -> None:
     smoothing_bench.run(MOCAP, ROOT / "out" / "bench")
 
 
+def physics_bench() -> None:
+    """Issue 13: the physics check's residual force of every shared clip, its cost, and a picture."""
+    from mpcm_addon import physics
+    from mpcm_addon.constraints import ConstraintSettings
+
+    print("\n== Physics check: residual force, body weights (issue 13) ==")
+    clips = sorted(str(p.relative_to(MOCAP)) for p in MOCAP.glob("*/*.bvh")) if MOCAP.is_dir() else []
+    if not clips:
+        print(f"skipped ({MOCAP} absent)")
+        return
+    print("bakes with the ground on (auto); footskate: the result baked with Clear Footskate on as well")
+    print(f"{'clip':<44} {'kind':<9} {'frames':>6} | {'capture':>7} {'baseline':>8} {'result':>7} {'res/cap':>7} | "
+          f"{'footskate':>9} {'fs/cap':>6} | {'lift cap':>8} {'lift res':>8} | {'ms/frame/track':>14}")
+    picture = None
+    ok = True
+    for clip in clips:
+        bvh = load_clip(clip)
+        skeleton, motion = bvh.skeleton(), bvh.motion()
+        rot, loc = bvh.animated_bones()
+        plain = bake(skeleton, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(ground="auto")))
+        cleared = bake(skeleton, motion, rot, loc,
+                       BakeSettings(constraints=ConstraintSettings(ground="auto", footskate=True)))
+        m = plain.metrics
+        if "physics" not in m["result"]:
+            print(f"{clip:<44} {plain.capture['skeleton_kind']:<9} {motion.frame_count:6d} | "
+                  f"{plain.capture['physics']['note']}")
+            continue
+        cap, base, res = (m[t]["physics"] for t in ("reference", "baseline", "result"))
+        fs = cleared.metrics["result"]["physics"]
+        poses = {"result": plain.motion, "baseline": plain.motion, "reference": motion}
+        from mpcm_addon.capture import analyse
+
+        info = analyse(skeleton, motion)
+        seconds = float("inf")
+        for _ in range(3):  # the check of three distinct tracks, best of three
+            start = time.perf_counter()
+            physics.check_tracks(skeleton, {"result": plain.motion, "reference": motion,
+                                            "baseline": Motion(plain.motion.quats.copy(), plain.motion.locs,
+                                                               motion.fps)},
+                                 info.helpers, plain.capture["physics"]["ground"])
+            seconds = min(seconds, time.perf_counter() - start)
+        per_frame = 1000.0 * seconds / (3 * motion.frame_count)
+        kind = plain.capture["skeleton_kind"]
+        if kind == "human":
+            ok &= res["residual_force_mean"] <= cap["residual_force_mean"]
+        print(f"{clip:<44} {kind:<9} {motion.frame_count:6d} | {cap['residual_force_mean']:7.3f} "
+              f"{base['residual_force_mean']:8.3f} {res['residual_force_mean']:7.3f} "
+              f"{res['residual_force_mean'] / cap['residual_force_mean']:7.2f} | {fs['residual_force_mean']:9.3f} "
+              f"{fs['residual_force_mean'] / cap['residual_force_mean']:6.2f} | {100 * cap['lift_fraction']:7.0f}% "
+              f"{100 * res['lift_fraction']:7.0f}% | {per_frame:14.4f}")
+        del poses
+        if clip == "cmu/12_01_walk.bvh":
+            picture = (clip, plain.residual["reference"], plain.residual["result"], cleared.residual["result"],
+                       motion.fps)
+    print(f"MPCM result <= the capture's residual on every human clip: {verdict(ok)}; "
+          f"target cost <= 0.1 ms per frame per track")
+    print(f"picture: {_physics_plot(picture)}")
+
+
+def _physics_plot(picture) -> str:
+    """The per-frame residual of one clip, capture against result, as a PNG under out/bench."""
+    if picture is None:
+        return "not written (cmu/12_01_walk.bvh absent)"
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return "not written (matplotlib is not installed: it is in requirements-dev.txt)"
+    clip, capture, result, cleared, fps = picture
+    out = ROOT / "out" / "bench"
+    out.mkdir(parents=True, exist_ok=True)
+    seconds = np.arange(len(capture)) / fps
+    fig, ax = plt.subplots(figsize=(10, 3.5))
+    ax.plot(seconds, capture, label="capture", lw=1.0, color="0.45")
+    ax.plot(seconds, result, label="MPCM result", lw=1.0, color="tab:blue")
+    ax.plot(seconds, cleared, label="result, Clear Footskate", lw=1.0, color="tab:orange", alpha=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("residual force (body weights)")
+    ax.set_title(f"Physics check: per-frame residual force, {clip}")
+    ax.legend(loc="upper right")
+    fig.tight_layout()
+    path = out / "physics_residual.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
 SECTIONS = {"sources": sources, "smoothing": smoothing, "table3": table3, "table1": table1, "e2e": e2e, "scaling": scaling, "constraints": constraints,
             "motion_graph": motion_graph, "live": live, "extension_build": extension_build,
-            "modal": modal, "worst_frames": worst_frames, "samples": samples}
+            "modal": modal, "worst_frames": worst_frames, "samples": samples, "physics": physics_bench}
 
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "_scale":

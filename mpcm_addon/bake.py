@@ -112,6 +112,7 @@ class BakeSettings:
     clip_name: str = "capture"
     path: list[tuple[float, float, float]] | None = None  # polyline to walk along, skeleton space
     speed_curve: list[float] | None = None  # speed per output frame (0.5-2.0); overrides speed
+    physics: bool = True  # the physics check of every track (physics.py); off saves its cost
 
     def validate(self, bone_names: list[str] | None = None) -> None:
         def need(ok: bool, message: str) -> None:
@@ -358,7 +359,7 @@ def bake_iter(
     yield last_fraction
     check = physics.check_tracks(skeleton, poses, info.helpers, info.floor() if env is None or env.ground is None
                                  else env.ground, constraint_settings.contacts, constraint_settings.excluded_contacts,
-                                 crossed(stamps, restarts))
+                                 crossed(stamps, restarts)) if settings.physics else physics.OFF
     for name, values in check.metrics.items():
         scores[name]["physics"] = values
     nearest = provider.nearest_frames(stamps)

@@ -139,39 +139,53 @@ def _window_dynamics(skeleton: Skeleton, model: mass_model.MassModel, quats: np.
     consecutive frames, in its own frame, averaged over the two half frames) and the joint
     accelerations their change over the frame: the generalised velocities and
     accelerations an inverse-dynamics engine takes. Bone velocities and accelerations
-    follow from them down the tree, one depth level at a time, then Newton-Euler sums
-    over the bones give the wrench.
+    are sums of their chain's joint terms (one product with the ancestor matrix, no loop
+    over bones or levels), then Newton-Euler sums over the bones give the wrench.
     """
     dt = 1.0 / fps
     s = model.scale
     turn = quat_log(quat_multiply(quat_conjugate(quats[:-1]), quats[1:])) / dt  # (W-1, B, 3) half frames
     u, du = 0.5 * (turn[1:] + turn[:-1]), np.diff(turn, axis=0) / dt  # at frames 1 .. W-2, bone frames
-    offset = (skeleton.rest_offset + np.einsum("bij,wbj->wbi", skeleton.rest_rotation, locs)) * s  # metres
+    is_root = skeleton.parents < 0
+    # Bones whose offset from their parent moves (animated locations) and the roots.
+    slides = np.flatnonzero(is_root | np.any(np.ptp(locs, axis=0) > 0.0, axis=-1))
+    offset = (skeleton.rest_offset[slides] + np.einsum("bij,wbj->wbi", skeleton.rest_rotation[slides],
+                                                       locs[:, slides])) * s  # metres
     off_v = (offset[2:] - offset[:-2]) * (0.5 / dt)
     off_a = (offset[2:] - 2.0 * offset[1:-1] + offset[:-2]) / (dt * dt)
     inner = world[1:-1]
     rot = inner[..., :3, :3]
+    pos = inner[..., :3, 3] * s
+    parents = np.maximum(skeleton.parents, 0)
     both = np.matmul(rot, np.stack((u, du), axis=-1))  # each joint's own turn rate and its change, world axes
     spin, spin_dot = both[..., 0], both[..., 1]
-    omega, alpha = np.empty_like(spin), np.empty_like(spin)
-    vel, acc = np.empty_like(spin), np.empty_like(spin)
-    roots = skeleton._levels[0]
-    omega[:, roots], alpha[:, roots] = spin[:, roots], spin_dot[:, roots]
-    vel[:, roots], acc[:, roots] = off_v[:, roots], off_a[:, roots]
-    for level in skeleton._levels[1:]:  # over tree depth, vectorised over frames and bones
-        par = skeleton.parents[level]
-        rp, wp, ap = rot[:, par], omega[:, par], alpha[:, par]
-        arms = np.matmul(rp, np.stack((offset[1:-1, level], off_v[:, level], off_a[:, level]), axis=-1))
-        arm, arm_v, arm_a = arms[..., 0], arms[..., 1], arms[..., 2]
-        omega[:, level] = wp + spin[:, level]
-        alpha[:, level] = ap + _cross(wp, spin[:, level]) + spin_dot[:, level]
-        vel[:, level] = vel[:, par] + _cross(wp, arm) + arm_v
-        acc[:, level] = acc[:, par] + _cross(ap, arm) + _cross(wp, _cross(wp, arm)) + 2.0 * _cross(wp, arm_v) + arm_a
+    # A bone's motion is the sum of its joint's and its ancestors' joints' contributions:
+    # one product with the ancestor matrix sums them for every bone and frame at once.
+    chain = skeleton.ancestor.astype(np.float64).T  # chain[c, a]: a is c or an ancestor of c
+
+    def down_the_tree(terms: np.ndarray) -> np.ndarray:
+        return np.einsum("ca,nai->nci", chain, terms, optimize=True)
+
+    omega = down_the_tree(spin)  # world angular velocity of every bone
+    w_par = np.where(is_root[None, :, None], 0.0, omega[:, parents])
+    alpha = down_the_tree(spin_dot + _cross(w_par, spin))
+    a_par = np.where(is_root[None, :, None], 0.0, alpha[:, parents])
+    arm = np.where(is_root[None, :, None], 0.0, pos - pos[:, parents])  # parent's origin to the bone's
+    # A moving offset's rate, from the parent's axes to the world's (a root's is the world's already).
+    arm_v, arm_a = np.zeros_like(arm), np.zeros_like(arm)
+    rooted = is_root[slides]
+    arm_v[:, slides[rooted]], arm_a[:, slides[rooted]] = off_v[:, rooted], off_a[:, rooted]
+    if not rooted.all():
+        inner_slides = slides[~rooted]
+        moved = np.matmul(rot[:, parents[inner_slides]], np.stack((off_v[:, ~rooted], off_a[:, ~rooted]), axis=-1))
+        arm_v[:, inner_slides], arm_a[:, inner_slides] = moved[..., 0], moved[..., 1]
+    # The origins' accelerations (their velocities are not needed: the Coriolis term carries them).
+    acc = down_the_tree(_cross(a_par, arm) + _cross(w_par, _cross(w_par, arm)) + 2.0 * _cross(w_par, arm_v) + arm_a)
     bones = model.massive
     m = model.mass[bones]
     rb, wb, ab = rot[:, bones], omega[:, bones], alpha[:, bones]
     lever = np.matmul(rb, model.com[bones, :, None] * s)[..., 0]  # bone origin to its centre of mass
-    x = inner[:, bones][..., :3, 3] * s + lever
+    x = pos[:, bones] + lever
     x_acc = acc[:, bones] + _cross(ab, lever) + _cross(wb, _cross(wb, lever))
     com = m @ x  # total mass 1 (b) @ (n, b, 3) -> (n, 3)
     up = np.zeros(3)
@@ -391,6 +405,9 @@ class Check:
     metrics: dict  # {track: summary}; empty when there is no check
     residual: dict  # {track: (F,) residual force per frame, body weights}
     about: dict  # what the check used: ground, contact bones, units, note
+
+
+OFF = Check({}, {}, {"note": "physics check off"})  # a bake asked not to check
 
 
 def check_tracks(skeleton: Skeleton, poses: dict[str, Motion], helpers: list[int], ground: float | None,

@@ -106,6 +106,7 @@ class VIEW3D_PT_mpcm(_MPCMPanel, Panel):
         col.prop(settings, "spring")
         col.prop(settings, "damping")
         layout.prop(settings, "speed")
+        layout.prop(settings, "physics")
 
         layout.separator()
         layout.operator("mpcm.bake", icon='ACTION')

@@ -102,3 +102,17 @@ def test_a_hand_bakes_without_a_residual_curve_and_the_panel_says_why(ext):
     assert not [fc for fc in _curves(baked, obj) if fc.data_path == PATH]
     layout = _draw(VIEW3D_PT_mpcm_physics, obj)
     assert any("no contact bones" in str(call) for call in layout.log)
+
+
+def test_the_physics_check_checkbox_turns_the_check_and_its_curve_off(ext):
+    from mpcm.panels.metrics import VIEW3D_PT_mpcm_physics
+
+    obj = import_mocap(BANDAI_RUN, update_scene_duration=True)
+    bpy.context.scene.mpcm.physics = False
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    baked = obj.animation_data.action
+    meta = baked["mpcm"].to_dict()
+    assert not [fc for fc in _curves(baked, obj) if fc.data_path == PATH]
+    assert all("physics" not in values for values in meta["metrics"].values())
+    layout = _draw(VIEW3D_PT_mpcm_physics, obj)
+    assert any("physics check off" in str(call) for call in layout.log)
