@@ -685,7 +685,6 @@ def physics_bench() -> None:
             continue
         cap, base, res = (m[t]["physics"] for t in ("reference", "baseline", "result"))
         fs = cleared.metrics["result"]["physics"]
-        poses = {"result": plain.motion, "baseline": plain.motion, "reference": motion}
         from mpcm_addon.capture import analyse
 
         info = analyse(skeleton, motion)
@@ -706,13 +705,50 @@ def physics_bench() -> None:
               f"{res['residual_force_mean'] / cap['residual_force_mean']:7.2f} | {fs['residual_force_mean']:9.3f} "
               f"{fs['residual_force_mean'] / cap['residual_force_mean']:6.2f} | {100 * cap['lift_fraction']:7.0f}% "
               f"{100 * res['lift_fraction']:7.0f}% | {per_frame:14.4f}")
-        del poses
         if clip == "cmu/12_01_walk.bvh":
             picture = (clip, plain.residual["reference"], plain.residual["result"], cleared.residual["result"],
                        motion.fps)
     print(f"MPCM result <= the capture's residual on every human clip: {verdict(ok)}; "
           f"target cost <= 0.1 ms per frame per track")
+    _physics_costs()
     print(f"picture: {_physics_plot(picture)}")
+
+
+def _physics_costs() -> None:
+    """What the check adds to one bake, and its memory on a 99,000-frame take."""
+    import tracemalloc
+
+    from mpcm_addon import physics
+    from mpcm_addon.capture import analyse
+
+    bvh = load_clip("bandai-namco/dataset-1_kick_normal_001.bvh")
+    if bvh is None:
+        return
+    skeleton, motion = bvh.skeleton(), bvh.motion()
+    rot, loc = bvh.animated_bones()
+    best = {}
+    for on in (True, False, True, False, True, False):
+        start = time.perf_counter()
+        bake(skeleton, motion, rot, loc, BakeSettings(physics=on))
+        best[on] = min(best.get(on, float("inf")), time.perf_counter() - start)
+    print(f"one bake of bandai kick ({motion.frame_count} frames, engine only, best of 3): "
+          f"{1000 * best[True]:.0f} ms with the check, {1000 * best[False]:.0f} ms without "
+          f"(the check: {1000 * (best[True] - best[False]):.0f} ms for 3 tracks); BakeSettings.physics / "
+          f"--no-physics / the sidebar's Physics Check turn it off")
+    info = analyse(skeleton, motion)
+    frames = 99_000
+    index = np.arange(frames) % motion.frame_count
+    long = Motion(motion.quats[index], motion.locs[index], motion.fps)
+    setup = physics.prepare(skeleton, info.helpers, motion.locs[0], info.floor())
+    tracemalloc.start()
+    start = time.perf_counter()
+    physics.frames(skeleton, long, setup)
+    seconds = time.perf_counter() - start
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    print(f"a {frames}-frame take (the kick over and over), one track: {seconds:.1f} s "
+          f"({1000 * seconds / frames:.3f} ms per frame), peak {peak / 2**20:.0f} MB traced "
+          f"(its world transforms at once would be {frames * skeleton.bone_count * 128 / 2**20:.0f} MB)")
 
 
 def _physics_plot(picture) -> str:

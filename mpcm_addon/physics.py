@@ -6,8 +6,10 @@ A deterministic measure of the residual ("hand of god") force of a motion:
    body: the rate of change of its linear momentum minus gravity, and the rate of change
    of its angular momentum about the centre of mass, from the capsule mass model of
    ``mass_model.py``. Derivatives come from the track after a light Gaussian smoothing of
-   ``SMOOTH_SECONDS`` (the same for every track), by central differences: momentum at
-   half frames from consecutive poses, then its change over one frame.
+   ``SMOOTH_SECONDS`` (the same for every track): joint velocities and accelerations by
+   central differences (each joint's turn between frames, in its own axes), bone
+   accelerations from them down the tree, then Newton-Euler sums. It equals MuJoCo's
+   ``mj_inverse`` of the same bodies and joint derivatives (``tests/test_physics.py``).
 2. **Ground reactions.** The forces the ground can give that best explain it: one
    non-negative force at the lowest point of every contact bone (``contacts.contact_bones``;
    of the ends of its capsules), inside a Coulomb friction cone of ``FRICTION`` (an

@@ -333,13 +333,14 @@ def test_bake_cmu_walk_euler(ext):
         r"[\d.]+ frames, discontinuity [\d.]+ \(reference [\d.]+\); human, 1 cut", summary["message"]), \
         summary["message"]  # the CMU conversion's T-pose in frame 0 is a cut
 
-    # Same channels and groups as the source (one per bone), one linear key per frame.
+    # Same channels and groups as the source (one per bone), one linear key per frame, and
+    # last the physics check's residual curve in its own group (tests/test_physics_blender.py).
     src_bag = channelbag_of(source, source_slot)
     new_bag = channelbag_of(new, new.slots[0])
     assert [(f.data_path, f.array_index, f.group.name) for f in new_bag.fcurves] == \
-        [(f.data_path, f.array_index, f.group.name) for f in src_bag.fcurves]
-    assert len(new_bag.groups) == len(obj.pose.bones)
-    for fc in new_bag.fcurves:
+        [(f.data_path, f.array_index, f.group.name) for f in src_bag.fcurves] + [('["mpcm_residual"]', 0, "MPCM")]
+    assert len(new_bag.groups) == len(obj.pose.bones) + 1
+    for fc in list(new_bag.fcurves)[:-1]:
         co = fcurve_keys(fc)
         np.testing.assert_array_equal(co[:, 0], np.arange(1, len(co) + 1))
         assert fc.data_path.startswith(f'pose.bones["{fc.group.name}"].')

@@ -260,3 +260,28 @@ def test_the_command_line_report_has_the_physics_figures_and_no_physics_drops_th
         else:
             assert data["capture"]["physics"]["note"] == "physics check off"
             assert "physics: physics check off" in done.stdout
+
+
+def test_a_99000_frame_take_is_checked_in_bounded_memory():
+    import tracemalloc
+
+    _, skeleton, motion, info = _clip(BANDAI_WALK)
+    frames = 99_000
+    index = np.arange(frames) % motion.frame_count  # the walk over and over
+    long = Motion(motion.quats[index], motion.locs[index], motion.fps)
+    setup = physics.prepare(skeleton, info.helpers, motion.locs[0], info.floor())
+    tracemalloc.start()
+    try:
+        figures = physics.frames(skeleton, long, setup)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    whole_fk = frames * skeleton.bone_count * 16 * 8  # bytes of the take's world transforms at once
+    assert peak < min(0.5 * whole_fk, 128 * 2**20), peak / 2**20
+    assert figures.valid[1:-1].all() and np.isfinite(figures.residual_force).all()
+    # Chunk borders change nothing: the frames around one match a one-pass check of the same frames.
+    border = physics.FK_CHUNK
+    span = slice(border - 40, border + 40)
+    part = Motion(long.quats[border - 60:border + 60], long.locs[border - 60:border + 60], motion.fps)
+    alone = physics.frames(skeleton, part, setup)
+    assert np.allclose(figures.residual_force[span], alone.residual_force[20:100], atol=1e-9)
