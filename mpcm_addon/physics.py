@@ -156,11 +156,11 @@ def _window_dynamics(skeleton: Skeleton, model: mass_model.MassModel, quats: np.
     off_v = (offset[2:] - offset[:-2]) * (0.5 / dt)
     off_a = (offset[2:] - 2.0 * offset[1:-1] + offset[:-2]) / (dt * dt)
     inner = world[1:-1]
-    rot = inner[..., :3, :3]
+    rot = np.ascontiguousarray(inner[..., :3, :3])  # gathered and multiplied below: one copy first
     pos = inner[..., :3, 3] * s
     parents = np.maximum(skeleton.parents, 0)
-    both = np.matmul(rot, np.stack((u, du), axis=-1))  # each joint's own turn rate and its change, world axes
-    spin, spin_dot = both[..., 0], both[..., 1]
+    # Each joint's own turn rate and its change, in world axes (einsum mat-vecs: faster than stacked matmuls).
+    spin, spin_dot = np.einsum("nbij,nbj->nbi", rot, u), np.einsum("nbij,nbj->nbi", rot, du)
     # A bone's motion is the sum of its joint's and its ancestors' joints' contributions:
     # one product with the ancestor matrix sums them for every bone and frame at once.
     chain = skeleton.ancestor.astype(np.float64).T  # chain[c, a]: a is c or an ancestor of c
@@ -179,27 +179,28 @@ def _window_dynamics(skeleton: Skeleton, model: mass_model.MassModel, quats: np.
     arm_v[:, slides[rooted]], arm_a[:, slides[rooted]] = off_v[:, rooted], off_a[:, rooted]
     if not rooted.all():
         inner_slides = slides[~rooted]
-        moved = np.matmul(rot[:, parents[inner_slides]], np.stack((off_v[:, ~rooted], off_a[:, ~rooted]), axis=-1))
-        arm_v[:, inner_slides], arm_a[:, inner_slides] = moved[..., 0], moved[..., 1]
+        turned = rot[:, parents[inner_slides]]
+        arm_v[:, inner_slides] = np.einsum("nbij,nbj->nbi", turned, off_v[:, ~rooted])
+        arm_a[:, inner_slides] = np.einsum("nbij,nbj->nbi", turned, off_a[:, ~rooted])
     # The origins' accelerations (their velocities are not needed: the Coriolis term carries them).
     acc = down_the_tree(_cross(a_par, arm) + _cross(w_par, _cross(w_par, arm)) + 2.0 * _cross(w_par, arm_v) + arm_a)
-    bones = model.massive
-    m = model.mass[bones]
-    rb, wb, ab = rot[:, bones], omega[:, bones], alpha[:, bones]
-    lever = np.matmul(rb, model.com[bones, :, None] * s)[..., 0]  # bone origin to its centre of mass
-    x = pos[:, bones] + lever
-    x_acc = acc[:, bones] + _cross(ab, lever) + _cross(wb, _cross(wb, lever))
+    # Every bone takes part (a massless one adds nothing): no gathers of the bones with mass.
+    m = model.mass
+    rb, wb, ab = rot, omega, alpha
+    lever = np.matmul(rb, model.com[:, :, None] * s)[..., 0]  # bone origin to its centre of mass
+    x = pos + lever
+    x_acc = acc + _cross(ab, lever) + _cross(wb, _cross(wb, lever))
     com = m @ x  # total mass 1 (b) @ (n, b, 3) -> (n, 3)
     up = np.zeros(3)
     up[skeleton.up_axis] = 1.0
     force = m @ x_acc + GRAVITY * up
     # Angular momentum's rate about the centre of mass: orbital part plus each bone's
     # I alpha + omega x I omega (inertia turned into world axes through the bone's frame).
-    inertia = model.inertia[bones]
-    local = np.matmul(np.swapaxes(rb, -1, -2), np.stack((wb, ab), axis=-1))  # omega, alpha in bone axes
-    held = np.matmul(inertia, local)  # I omega, I alpha
-    own = held[..., 1] + _cross(local[..., 0], held[..., 0])
-    torque = m @ _cross(x - com[:, None], x_acc) + np.matmul(rb, own[..., None])[..., 0].sum(axis=1)
+    inertia = model.inertia
+    local_w, local_a = np.einsum("nbji,nbj->nbi", rb, wb), np.einsum("nbji,nbj->nbi", rb, ab)  # bone axes
+    held_w = np.matmul(inertia, local_w[..., None])[..., 0]  # I omega (matmul: einsum broadcasts slowly)
+    own = np.matmul(inertia, local_a[..., None])[..., 0] + _cross(local_w, held_w)
+    torque = m @ _cross(x - com[:, None], x_acc) + np.einsum("nbij,nbj->ni", rb, own)
     weight = GRAVITY  # body mass 1
     return force / weight, torque / (weight * mass_model.BODY_HEIGHT_M), com / s
 

@@ -9,6 +9,8 @@ the residual F-curve of the new action, the report and the Physics panel.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 from conftest import MOCAP, read_mocap
@@ -35,8 +37,9 @@ def _clip(relative: str):
     return bvh, skeleton, motion, analyse(skeleton, motion)
 
 
+@functools.lru_cache(maxsize=1)
 def _human_clips() -> list:
-    """Every shared clip whose detected kind is human (capture.analyse)."""
+    """Every shared clip whose detected kind is human (capture.analyse); read once per session."""
     out = []
     for clip in CLIPS:
         _, skeleton, motion, info = _clip(clip)
