@@ -36,7 +36,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from . import mass_model
-from .contacts import contact_bones, true_runs
+from .contacts import ContactError, contact_bones, true_runs
 from .rotations import quat_conjugate, quat_continuous, quat_log, quat_multiply
 from .skeleton import FK_CHUNK, Motion, Skeleton
 
@@ -91,7 +91,10 @@ def prepare(skeleton: Skeleton, helpers: list[int], template_locs: np.ndarray, g
     names = list(excluded)
     if contacts is None:
         names += [skeleton.names[b] for b in helpers]  # a footsteps helper is named like a foot
-    bones = contact_bones(skeleton, contacts, names)
+    try:
+        bones = contact_bones(skeleton, contacts, names)
+    except ContactError as exc:  # the bake reports bad contacts itself when its environment uses them
+        return f"{exc}: no physics check"
     if not bones:
         return "no contact bones: no physics check"
     if ground is None:

@@ -288,3 +288,13 @@ def test_a_99000_frame_take_is_checked_in_bounded_memory():
     part = Motion(long.quats[border - 60:border + 60], long.locs[border - 60:border + 60], motion.fps)
     alone = physics.frames(skeleton, part, setup)
     assert np.allclose(figures.residual_force[span], alone.residual_force[20:100], atol=1e-9)
+
+
+def test_unknown_contact_bones_leave_the_bake_without_a_check_not_broken():
+    from mpcm_addon.constraints import ConstraintSettings
+
+    bvh, skeleton, motion, _ = _clip(BANDAI_RUN)
+    rot, loc = bvh.animated_bones()
+    # The ground and footskate are off, so nothing else reads the contacts.
+    result = bake(skeleton, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(contacts=["NoSuchFoot"])))
+    assert "NoSuchFoot" in result.capture["physics"]["note"] and result.residual == {}
