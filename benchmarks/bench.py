@@ -668,7 +668,7 @@ def physics_bench() -> None:
         return
     print("bakes with the ground on (auto); footskate: the result baked with Clear Footskate on as well")
     print(f"{'clip':<44} {'kind':<9} {'frames':>6} | {'capture':>7} {'baseline':>8} {'result':>7} {'res/cap':>7} | "
-          f"{'footskate':>9} {'fs/cap':>6} | {'lift cap':>8} {'lift res':>8} | {'ms/frame/track':>14}")
+          f"{'footskate':>9} {'fs/cap':>6} | {'lift cap':>8} {'lift res':>8} | ms/frame/track (CPU)")
     picture = None
     ok = True
     for clip in clips:
@@ -688,15 +688,17 @@ def physics_bench() -> None:
         from mpcm_addon.capture import analyse
 
         info = analyse(skeleton, motion)
-        seconds = float("inf")
+        seconds = cpu = float("inf")
         for _ in range(3):  # the check of three distinct tracks, best of three
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             physics.check_tracks(skeleton, {"result": plain.motion, "reference": motion,
                                             "baseline": Motion(plain.motion.quats.copy(), plain.motion.locs,
                                                                motion.fps)},
                                  info.helpers, plain.capture["physics"]["ground"])
             seconds = min(seconds, time.perf_counter() - start)
+            cpu = min(cpu, time.process_time() - start_cpu)
         per_frame = 1000.0 * seconds / (3 * motion.frame_count)
+        per_frame_cpu = 1000.0 * cpu / (3 * motion.frame_count)
         kind = plain.capture["skeleton_kind"]
         if kind == "human":
             ok &= res["residual_force_mean"] <= cap["residual_force_mean"]
@@ -704,12 +706,14 @@ def physics_bench() -> None:
               f"{base['residual_force_mean']:8.3f} {res['residual_force_mean']:7.3f} "
               f"{res['residual_force_mean'] / cap['residual_force_mean']:7.2f} | {fs['residual_force_mean']:9.3f} "
               f"{fs['residual_force_mean'] / cap['residual_force_mean']:6.2f} | {100 * cap['lift_fraction']:7.0f}% "
-              f"{100 * res['lift_fraction']:7.0f}% | {per_frame:14.4f}")
+              f"{100 * res['lift_fraction']:7.0f}% | {per_frame:6.3f} ({per_frame_cpu:.3f})")
         if clip == "cmu/12_01_walk.bvh":
             picture = (clip, plain.residual["reference"], plain.residual["result"], cleared.residual["result"],
                        motion.fps)
     print(f"MPCM result <= the capture's residual on every human clip: {verdict(ok)}; "
-          f"target cost <= 0.1 ms per frame per track")
+          f"target cost <= 0.1 ms per frame per track (wall clock, best of 3; CPU time of this process in "
+          f"brackets, which other processes on a shared machine inflate less); load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     _physics_costs()
     print(f"picture: {_physics_plot(picture)}")
 
