@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field, replace
-from typing import Generator
+from typing import Callable, Generator
 
 import numpy as np
 
@@ -19,11 +19,11 @@ from .capture import CaptureInfo, analyse
 from .cuts import Breaks
 from .constraints import ConstraintSettings
 from .contacts import ContactError, true_runs
-from .dofs import DofLayout
-from .environment import ConstraintError, Environment, constraint_metrics
+from .dofs import DofLayout, TrackPoses
+from .environment import ConstraintError, Environment, track_constraint_figures
 from .matchers import SOLVERS, Matcher
 from .provider import SPEED_RANGE, Provider, frame_steps
-from .skeleton import Motion, Skeleton
+from .skeleton import FK_CHUNK, Motion, Skeleton
 from .stepper import MODES, OnlineStepper
 
 PROGRESS_STEPS = 100
@@ -313,43 +313,59 @@ def bake_iter(
     if constraint_settings.active or obstacles:
         env = make_environment(skeleton, layout, motion, constraint_settings, obstacles, bundles.weights, info)
     t1 = time.perf_counter()
-    if env is None:
+    seen = [0.0]  # the loop's progress so far (the metrics' progress holds at least there)
+    if env is None or not env.answers_bundles:
         stamps = provider.time_stamps()
         obs = provider.observe(stamps)  # (T, 2, n)
-        tracks = yield from _run(steppers, obs, crossed(stamps, restarts), bone_jump_frames(stamps, provider.bone_jumps))
+        cut_frames = crossed(stamps, restarts)
+        if env is not None:  # the corrections depend on the capture alone: all frames first
+            own = not settings.smoothing and len(stamps) == motion.frame_count and \
+                np.array_equal(stamps, np.arange(len(stamps)))
+            for done in env.corrections(stamps, obs, cut_frames, own_frames=own):
+                seen[0] = 0.5 * min(done, (len(stamps) - 1) / len(stamps))
+                yield seen[0]
+        steps = _run(steppers, obs, cut_frames, bone_jump_frames(stamps, provider.bone_jumps))
+        tracks = yield from (_scaled(steps, 0.0, 1.0, seen) if env is None else _scaled(steps, 0.5, 0.5, seen))
     else:
-        stamps, obs, tracks = yield from _run_constrained(steppers, provider, env, restarts)
+        stamps, obs, tracks = yield from _scaled(_run_constrained(steppers, provider, env, restarts), 0.0, 1.0, seen)
+        cut_frames = crossed(stamps, restarts)  # the output frames where the loop restarted
     frames = len(stamps)
     notes = [] if env is None else push_notes(env, stamps, provider)
     t2 = time.perf_counter()
-    # The reference is the capture at the time stamps, before any smoothing or constraint correction.
-    reference = provider.capture_at(stamps) if env is not None or settings.smoothing else obs[:, 0].copy()
+    # The reference is the capture at the time stamps, before any smoothing or constraint
+    # correction: the capture itself where the stamps are its frames (no copy of a long take).
+    same_frames = frames == motion.frame_count and np.array_equal(stamps, np.arange(frames))
+    reference = provider.capture if same_frames else provider.capture_at(stamps)
     del obs  # the observations (positions and velocities) are done with: a long take needs the memory
+    provider.done_observing()
     # A diverged result must never reach a file: refuse it before decoding or scoring it.
     check_diverged(tracks[0], reference, settings)
     named = {"result": tracks[0], "baseline": tracks[-1], "reference": reference}
-    # One decode per track serves the result and the metrics. In baseline mode the result
-    # is the baseline; at speed 1 the reference poses are the source's own.
-    own = {"result": tracks[0]}
-    if len(steppers) > 1:
-        own["baseline"] = tracks[-1]
-    if not (frames == motion.frame_count and np.array_equal(stamps, np.arange(frames))):
-        own["reference"] = reference
     # The metrics are whole-take array work; yielding between their stages lets a
     # modal caller redraw (and see a cancel) between them. Progress holds at the loop's last.
-    last_fraction = max(0.99, (frames - 1) / frames)
+    last_fraction = max(0.99, (frames - 1) / frames, seen[0])  # the loop's last stays below 1
     yield last_fraction
-    poses = {name: layout.decode(track, motion) for name, track in own.items()}  # one track at a time
-    check_diverged(np.concatenate((poses["result"].quats, poses["result"].locs), axis=-1), reference, settings)
-    poses.setdefault("baseline", poses["result"])
-    poses.setdefault("reference", motion)
+    # The metrics decode the tracks a chunk at a time where they measure them; the result
+    # is decoded whole once they are done (it is written out). In baseline mode the result
+    # is the baseline; where the stamps are the capture's frames, the reference poses are its own.
+    # (A short take's result is decoded whole at once: it is measured and written.)
+    poses = {"result": TrackPoses(layout, tracks[0], motion) if frames > FK_CHUNK else layout.decode(tracks[0], motion)}
+    poses["baseline"] = TrackPoses(layout, tracks[-1], motion) if len(steppers) > 1 else poses["result"]
+    poses["reference"] = motion if same_frames else TrackPoses(layout, reference, motion)
     yield last_fraction
     figures: dict[str, dict] = {}
-    scores, points = evaluate(skeleton, poses, named, reference, figures, crossed(stamps, restarts))
+    constrained: dict[str, dict] = {}  # the constraint figures, from the same joint positions
+    per_frame: dict[str, dict[str, np.ndarray]] = {}
+
+    def constraint_figures(name: str, pts: np.ndarray) -> None:
+        constrained[name] = track_constraint_figures(env, poses[name], pts, stamps, per_frame.setdefault(name, {}))
+
+    scores, points = evaluate(skeleton, poses, named, reference, figures, cut_frames, keep_points=graph is not None,
+                              reference_points=info.points if same_frames else None,
+                              on_points=None if env is None else constraint_figures)
     if env is not None:
         yield last_fraction
-        per_frame: dict[str, dict[str, np.ndarray]] = {}
-        for name, values in constraint_metrics(env, poses, stamps, per_frame).items():
+        for name, values in constrained.items():
             scores[name].update(values)
         for name, series in per_frame.items():  # ground and obstacle depths, from frame 0
             figures[name].update({metric: (depths, 0) for metric, depths in series.items()})
@@ -359,7 +375,7 @@ def bake_iter(
     yield last_fraction
     check = physics.check_tracks(skeleton, poses, info.helpers, info.floor() if env is None or env.ground is None
                                  else env.ground, constraint_settings.contacts, constraint_settings.excluded_contacts,
-                                 crossed(stamps, restarts)) if settings.physics else physics.OFF
+                                 cut_frames) if settings.physics else physics.OFF
     for name, values in check.metrics.items():
         scores[name]["physics"] = values
     nearest = provider.nearest_frames(stamps)
@@ -375,9 +391,10 @@ def bake_iter(
         "height": None if env is None or env.ground is None else float(env.ground),
         "note": "" if env is None else env.ground_note,
     }, physics=check.about)
+    baked = poses["result"] if isinstance(poses["result"], Motion) else layout.decode(tracks[0], motion)
     t3 = time.perf_counter()
     return BakeResult(
-        motion=poses["result"],
+        motion=baked,
         dofs=tracks[0],
         time_stamps=stamps,
         metrics=scores,
@@ -512,7 +529,8 @@ def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_fram
         }
 
     for name, pts in points.items():
-        fig = figures(poses[name], pts)
+        pose = poses[name]
+        fig = figures(pose.motion() if isinstance(pose, TrackPoses) else pose, pts)
         per, per_pos = per_frame[name]["discontinuity"][0], per_frame[name]["position_discontinuity"][0]
         pick = near[:len(per)]
         fig["transition_discontinuity"] = float(per[pick].mean()) if pick.any() else 0.0
@@ -556,15 +574,29 @@ def _passed(jumps: dict, before: float, now: float) -> np.ndarray | None:
 
 def bone_jump_frames(stamps: np.ndarray, jumps: dict) -> dict[int, np.ndarray]:
     """``{output frame: (n,) bool}``: the DOFs of bones that jump (``provider.bone_jumps``)
-    at each output frame of the time stamps ``stamps``."""
-    if not jumps:
-        return {}
-    out = {}
-    for t in range(1, len(stamps)):
-        mask = _passed(jumps, stamps[t - 1], stamps[t]) if int(stamps[t]) > int(stamps[t - 1]) else None
-        if mask is not None:
-            out[t] = mask
+    at each output frame of the (non-decreasing) time stamps ``stamps``: the first whose
+    time stamp reaches the jump's frame, as :func:`_passed` finds it frame by frame."""
+    reached = np.floor(np.asarray(stamps) + 1e-9).astype(np.int64)
+    out: dict[int, np.ndarray] = {}
+    for frame, mask in jumps.items():  # a handful per take
+        t = int(np.searchsorted(reached, frame, side="left"))
+        if 0 < t < len(reached):
+            out[t] = out[t] | mask if t in out else mask
     return out
+
+
+def _scaled(steps: Generator, start: float, share: float, seen: list[float] | None = None) -> Generator:
+    """``steps``' progress mapped to ``start + share * fraction`` (the latest also put in
+    ``seen[0]``); returns what it returns."""
+    while True:
+        try:
+            fraction = next(steps)
+        except StopIteration as stop:
+            return stop.value
+        value = start + share * fraction
+        if seen is not None:
+            seen[0] = value
+        yield value
 
 
 def _run(steppers: list[OnlineStepper], obs: np.ndarray, restart: np.ndarray | None = None,
@@ -574,6 +606,10 @@ def _run(steppers: list[OnlineStepper], obs: np.ndarray, restart: np.ndarray | N
     at those of ``jumps`` (``{frame: (n,) bool}``), only the DOFs of the bones that jump do."""
     frames = len(obs)
     tracks = np.empty((len(steppers), frames, obs.shape[-1]))
+    if all(stepper.linear for stepper in steppers):  # the default: the whole take at once
+        for k, stepper in enumerate(steppers):
+            tracks[k] = yield from _scaled(stepper.track(obs, restart, jumps), k / len(steppers), 1 / len(steppers))
+        return tracks
     for k, stepper in enumerate(steppers):
         stepper.reset(obs[0])
         tracks[k, 0] = obs[0, 0]
@@ -651,37 +687,65 @@ def _run_constrained(
 
 def evaluate(
     skeleton: Skeleton,
-    poses: dict[str, Motion],
+    poses: dict,
     tracks: dict[str, np.ndarray],
     reference: np.ndarray,
     figures: dict | None = None,
     restarts: np.ndarray | None = None,
+    keep_points: bool = True,
+    reference_points: np.ndarray | None = None,
+    on_points: Callable[[str, np.ndarray], None] | None = None,
 ) -> tuple[dict[str, dict[str, float]], dict[str, np.ndarray]]:
     """Discontinuity and delay of each DOF track, on DOFs and on joint positions.
 
-    ``restarts``: ``(F,)`` bool, output frames where the capture jumps (a cut): the
-    ``jerk_ratio`` leaves out the second differences that straddle one.
+    ``poses`` holds each track's poses: a :class:`Motion`, or a :class:`TrackPoses`
+    decoded chunk by chunk. ``restarts``: ``(F,)`` bool, output frames where the capture
+    jumps (a cut): the ``jerk_ratio`` leaves out the second differences that straddle one.
 
-    ``poses`` holds each track's decoded motion. Also returns each track's joint
-    positions ``(F, P, 3)`` in body sizes, for the other reports to reuse. The scores
-    are means of the per-frame figures (``metrics.frame_figures``), which are put in
-    ``figures`` if it is given (for the worst-frame report).
+    The tracks are measured one at a time against the reference, so a long take holds
+    the joint positions of two tracks at most. Also returns each track's joint positions
+    ``(F, P, 3)`` in body sizes, for the other reports to reuse (with ``keep_points``;
+    else ``{}``). The scores are means of the per-frame figures
+    (``metrics.track_figures``), which are put in ``figures`` if it is given (for the
+    worst-frame report). ``reference_points``: the reference's joint positions in body
+    sizes if known (``CaptureInfo.points``: no second FK of the capture); ``on_points``:
+    called with each track's name and joint positions, for more figures from them.
     """
-    names = list(tracks)
     fps = poses["reference"].fps
     frames = len(reference)
-    first = skeleton.points(poses[names[0]].quats[:1], poses[names[0]].locs[:1]).reshape(1, -1)
-    points = np.empty((len(names), frames, first.shape[1]))  # filled track by track: no stacked copies
-    for k, n in enumerate(names):
-        points[k] = skeleton.points(poses[n].quats, poses[n].locs).reshape(frames, -1)
-    points /= skeleton.size()
-    ref_points = points[names.index("reference")]
-    # The reference is its own zero-delay alignment; the others share its spectrum.
-    moving = [n for n in names if n != "reference"]
-    lag_dofs = dict(zip(moving, metrics.delays([tracks[n] for n in moving], reference)))
-    lag_points = dict(zip(moving, metrics.delays([points[names.index(n)] for n in moving], ref_points)))
-    joints = {name: pts.reshape(frames, -1, 3) for name, pts in zip(names, points)}
-    per_frame = metrics.frame_figures(tracks, joints)
+    size = skeleton.size()
+
+    def joints_of(pose) -> np.ndarray:
+        pts = skeleton.points_of(pose)
+        pts /= size
+        return pts
+
+    ref_points = joints_of(poses["reference"]) if reference_points is None else reference_points
+    ref_flat = ref_points.reshape(frames, -1)
+    per_frame: dict[str, dict] = {}
+    kept: dict[str, np.ndarray] = {}
+    measured: dict[int, np.ndarray] = {}  # the points of a pose two tracks share (baseline mode)
+    moving = [name for name in tracks if name != "reference"]
+    # The DOF tracks are all in memory: one call shares the reference's spectrum.
+    lag_dofs = dict(zip(moving, metrics.delays([tracks[name] for name in moving], reference)))
+    lag_points = {}
+    for name, track in tracks.items():
+        pose = poses[name]
+        if name == "reference":
+            pts = ref_points
+        else:
+            pts = measured.get(id(pose))
+            if pts is None:
+                if not keep_points:
+                    measured.clear()  # the last track's points are done with: two tracks' at most
+                pts = measured[id(pose)] = joints_of(pose)
+            # The reference is its own zero-delay alignment; the others are measured against it.
+            lag_points[name] = metrics.delays([pts.reshape(frames, -1)], ref_flat)[0]
+        per_frame[name] = metrics.track_figures(track, pts, None if name == "reference" else ref_points)
+        if on_points is not None:
+            on_points(name, pts)
+        if keep_points:
+            kept[name] = pts
     if figures is not None:
         figures.update(per_frame)
 
@@ -689,7 +753,7 @@ def evaluate(
         return float(values.mean()) if len(values) else 0.0
 
     out: dict[str, dict[str, float]] = {}
-    for name in names:
+    for name in tracks:
         lag_dof = lag_dofs.get(name, 0.0)
         lag_pos = lag_points.get(name, 0.0)
         figure = per_frame[name]
@@ -706,17 +770,12 @@ def evaluate(
     # Smoothness against the capture's own: the joints' second difference (what a viewer
     # sees as jitter) as a fraction of the capture's; with position_error (the deviation,
     # body sizes) and position_delay_frames (the lag) it places a bake on the trade-off.
-    keep = np.ones(max(frames - 2, 0), dtype=bool)  # index i: the second difference at frame i + 1
-    if restarts is not None and restarts.any():
-        at = np.flatnonzero(restarts[:frames])
-        for shift in (1, 2):  # a restart at c raises the second differences at frames c - 1 and c
-            hit = at - shift
-            keep[hit[(hit >= 0) & (hit < len(keep))]] = False
+    keep = metrics.away_from_restarts(np.flatnonzero(restarts[:frames]) if restarts is not None else [], frames)
     own = mean(per_frame["reference"]["position_discontinuity"][0][keep])
-    for name in names:
+    for name in tracks:
         mine = mean(per_frame[name]["position_discontinuity"][0][keep])
         out[name]["jerk_ratio"] = mine / own if own > 0.0 else 1.0
-    return out, joints
+    return out, kept
 
 
 def bake(

@@ -27,7 +27,7 @@ the return, so the feet stay put), so drift from planted feet stays bounded over
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +35,7 @@ from scipy.linalg import get_lapack_funcs
 
 from .capture import CaptureInfo, analyse
 from .constraints import ConstraintSettings
-from .contacts import Contacts, capture_points, contact_bones, detect, world_points
+from .contacts import Contacts, capture_points, contact_bones, detect, point_index, world_points
 from .dofs import DofLayout
 from .kinematics import PoseKinematics
 from .skeleton import FK_CHUNK, Motion, Skeleton
@@ -50,6 +50,7 @@ DAMPING = 0.01  # IK damping, body sizes
 COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
 MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time stamp
 LIFT_SECONDS = 0.2  # a planned ground lift rises (and falls) over this long: no pop
+SNAP = 1e-9  # radians, or body sizes: a correction faded below this is gone (the state is clean again)
 
 
 # The Cholesky factor and solve behind scipy's cho_factor / cho_solve, called directly:
@@ -170,7 +171,7 @@ class Environment:
         if settings.contacts is None:
             excluded += [names[b] for b in capture.helpers]
         bones = contact_bones(skeleton, settings.contacts, excluded) if need_contacts else []
-        points = capture_points(skeleton, motion, bones) if bones else None
+        points = capture_points(skeleton, motion, bones, capture.points) if bones else None
         self.contacts = detect(skeleton, None, bones, motion.fps, settings.contact_ranges, points) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
         self.ground_note = ""
@@ -187,7 +188,10 @@ class Environment:
         self._plan_x = np.arange(motion.frame_count, dtype=np.float64)
         # Contact points as homogeneous points in their bones' frames (one matmul per query).
         self._contact_h = np.concatenate((self.contacts.offsets, np.ones((self.contacts.count, 1))), axis=1)[:, :, None]
-        self.chain_masks = np.array([self._chain_mask(int(b)) for b in self.contacts.bones]).reshape(-1, n)
+        # The DOFs an IK step may move for a constraint on each bone, once for every bone.
+        self._bone_masks = np.array([self._chain_mask(b) for b in range(skeleton.bone_count)]).reshape(-1, n)
+        self._rootless = ~self._bone_masks.any(axis=1)  # (B,) bones no IK chain can move
+        self.chain_masks = self._bone_masks[self.contacts.bones]
 
         # Capsule proxies.
         self.cap_owner, self.cap_end_bone, end_is_tip = _capsules(skeleton)
@@ -198,9 +202,7 @@ class Environment:
         for name, value in settings.capsule_radii.items():
             radii[self.cap_owner == bone(name, "a capsule radius")] = value
         self.cap_radius = radii
-        self.cap_masks = np.array([self._chain_mask(int(b)) for b in self.cap_owner]).reshape(-1, n)
-        self._bone_masks = np.array([self._chain_mask(b) for b in range(skeleton.bone_count)]).reshape(-1, n)
-        self._rootless = ~self._bone_masks.any(axis=1)  # (B,) bones no IK chain can move
+        self.cap_masks = self._bone_masks[self.cap_owner]
         if self.obstacles is not None:  # broad phase: capsule boxes against the obstacles' box grown by each radius
             lo, hi = self.obstacles.bounds
             self._near_lo, self._near_hi = lo - radii[:, None], hi + radii[:, None]
@@ -247,10 +249,6 @@ class Environment:
             chain.append(b)
             b = self.sk.parents[b]
         return np.isin(self.kin.dof_bone, chain)
-
-    def _chain_masks_of(self, bones: np.ndarray) -> np.ndarray:
-        """``(k, n)`` chain masks (:meth:`_chain_mask`) of ``bones``."""
-        return self._bone_masks[bones]
 
     def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""
@@ -320,10 +318,10 @@ class Environment:
         world, _, _ = kin.frame(pos, directions=False)  # directions only if a row needs them
         delta = np.zeros_like(pos)
 
+        frame = min(max(int(round(xi)), 0), len(self._excused) - 1)  # the capture frame shown
         # Footskate: planted contacts keep their point where the contact began (their rows below).
         plant_idx = _NONE
         if self.settings.footskate and self.contacts.count:
-            frame = min(max(int(round(xi)), 0), len(self.contacts.planted) - 1)
             planted = self.contacts.planted[frame]
             fresh = planted & np.isnan(self.anchors[:, 0])
             if fresh.any():
@@ -381,7 +379,7 @@ class Environment:
         # The floor: a limb the other corrections took below it (a landing foot still bent
         # by the last plant's reach) is lifted by its own chain's IK, not the whole body.
         floors = 0
-        if plant_floor is not None and not self._excused[min(max(int(round(xi)), 0), len(self._excused) - 1)]:
+        if plant_floor is not None and not self._excused[frame]:
             skip = self._rootless  # bones no chain moves, and the planted feet (their own rows)
             if len(plant_idx):
                 skip = skip.copy()
@@ -394,7 +392,7 @@ class Environment:
                 rows_pts.append(low_pts)
                 rows_bones.append(low_bones)
                 rows_err.append(err)
-                rows_mask.append(self._chain_masks_of(low_bones))
+                rows_mask.append(self._bone_masks[low_bones])
 
         # Push points join the constraint points: one Jacobian serves the IK rows and
         # the force map.
@@ -433,6 +431,7 @@ class Environment:
         released = self.obstacles is not None and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
         self.offset *= np.where(fade, self.release, 1.0)  # x * 1.0 is x: the same as scaling offset[fade]
         self.offset += delta
+        self._snap(fade)
 
         # A fast limb swept into an obstacle is not cleared by one linearised step
         # (the contact moves along a curved surface), and a limb let go of may sink back
@@ -471,6 +470,136 @@ class Environment:
         if not starting:  # later, the correction's change is motion
             corrected[1] += (self.offset - before) * self.fps
         return corrected
+
+    def _snap(self, faded: np.ndarray) -> None:
+        """Let go of what a fade has all but removed: faded DOFs below ``SNAP``, and a root
+        drift below ``SNAP`` body sizes, are zero again, so the state can be clean
+        (:meth:`_clean`) and the whole-take path (:meth:`corrections`) take over again."""
+        gone = faded & (np.abs(self.offset) < SNAP)
+        if gone.any():
+            self.offset[gone] = 0.0
+        if self._root is not None:
+            drift = self.root_frame @ self.offset[self._root]
+            lift = drift[self.up]
+            drift[self.up] = 0.0
+            if drift.any() and np.abs(drift).max() < SNAP * self.size:
+                self.offset[self._root] = self.root_up * lift
+
+    # --- the whole take at once ----------------------------------------------------
+    @property
+    def answers_bundles(self) -> bool:
+        """Whether the environment reacts to the bundles: pushes (they push, and hold the
+        time stamp while a pushed chain recovers) and obstacles (their reaction answers
+        the bundles' lag). Without either, the corrections depend on the capture alone
+        and no force ever acts (nothing moves the bundles off their targets), so
+        :meth:`corrections` computes them for the whole take before the bundles run."""
+        return bool(self.pushes) or self.obstacles is not None
+
+    def _clean(self) -> bool:
+        """Nothing but the ground's lift is held: no anchor, no IK offset, no root drift."""
+        if not np.isnan(self.anchors).all():
+            return False
+        if self._root is None:
+            return not self.offset.any()
+        rest = self.offset.copy()
+        rest[self._root] -= self.root_up * self.lift
+        return np.abs(rest).max(initial=0.0) <= SNAP * self.size
+
+    def corrections(self, stamps: np.ndarray, obs: np.ndarray, restarts: np.ndarray | None = None,
+                    own_frames: bool = False) -> Generator[float, None, None]:
+        """Correct the observations ``obs`` ``(T, 2, n)`` at time stamps ``stamps`` for the
+        constraints, in place, as :meth:`target` does frame by frame, starting again at
+        the output frames ``restarts`` marks (cuts). Only for an environment that does
+        not answer the bundles (:attr:`answers_bundles`). Yields the fraction done.
+
+        Stretches where nothing needs correcting but the planned lift (no planted
+        contact held, nothing below the floor) are done as arrays, their poses checked
+        ``FK_CHUNK`` frames at a time by one batched FK; the rest (planted feet, a limb
+        kept out of the floor, and the fade after it) goes frame by frame through
+        :meth:`target`. ``own_frames``: ``obs`` is the capture itself at its own frames
+        (speed 1, no smoothing), so the capture's lowest points tell what is below the
+        floor without the FK (when one lift moves the whole body: a single root).
+        """
+        frames = len(stamps)
+        starts = [0] + [int(f) for f in np.flatnonzero(restarts[:frames])] if restarts is not None else [0]
+        bounds = sorted(set(starts)) + [frames]
+        shown = np.clip(np.rint(stamps).astype(np.int64), 0, len(self._excused) - 1)  # capture frame shown
+        held = self.contacts.planted[shown].any(axis=1) if self.settings.footskate and self.contacts.count \
+            else np.zeros(frames, bool)
+        chunk = max(1, frames // 100)
+        lowest = self.capture.lowest if own_frames and int((self.sk.parents < 0).sum()) == 1 else None
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            self.reset()
+            t = a
+            while t < b:
+                t = self._quiet_stretch(t, b, stamps, obs, shown, held, lowest)
+                if t < b:
+                    obs[t] = self.target(t, float(stamps[t]), obs[t])
+                    t += 1
+                    if t % chunk == 0:
+                        yield t / frames
+            yield b / frames
+
+    def _quiet_stretch(self, t: int, stop: int, stamps: np.ndarray, obs: np.ndarray, shown: np.ndarray,
+                       held: np.ndarray, lowest: np.ndarray | None = None) -> int:
+        """Correct frames ``t, t+1, ...`` (before ``stop``) that need nothing but the
+        planned lift, in place, while the state is clean; returns the first frame that
+        needs :meth:`target` (or ``stop``). ``lowest``: the lowest body point of each
+        output frame's pose before any lift, where known (no FK then)."""
+        if not self._clean() or held[t]:
+            return t
+        later = np.flatnonzero(held[t:stop])
+        stop = t + int(later[0]) if len(later) else stop  # a planted contact ends the stretch
+        floors = self.ground is not None and self._root is not None
+        while t < stop:
+            end = min(stop, t + FK_CHUNK)
+            starting = self.geometry is None
+            lifts = self._lifts(stamps[t:end]) if floors else None
+            if floors:
+                # The pose target() sees: the capture with the last frame's lift; it needs
+                # a floor row where a body point is below the ground less this frame's rise.
+                before = np.concatenate(([self.lift], lifts[:-1]))
+                floor = self.ground - (lifts - before) - 1e-4 * self.size
+                if lowest is not None:
+                    # The lift moves every body point up by itself; the root's own head, which
+                    # no IK moves, counts here too: a frame it flags goes through target().
+                    low = lowest[t:end] + before < floor
+                else:
+                    x = obs[t:end, 0].copy()
+                    x[:, self._root] += before[:, None] * self.root_up
+                    heights = self.kin.heights_many(self.kin.world_many(x), self.up)
+                    low = ((heights < floor[:, None]) & ~self._rootless[self.kin.point_bones]).any(axis=1)
+                low &= ~self._excused[shown[t:end]]
+                need = np.flatnonzero(low)
+                if len(need):
+                    end = t + int(need[0])
+                    lifts, before = lifts[:end - t], before[:end - t]
+                if end > t:
+                    obs[t:end, 0, self._root] += lifts[:, None] * self.root_up
+                    rise = (lifts - before) * self.fps
+                    if starting:
+                        rise[0] = 0.0  # the first frame after a (re)start: the correction is where it starts
+                    obs[t:end, 1, self._root] += rise[:, None] * self.root_up
+                    self.lift = float(lifts[-1])
+                    self.offset[self._root] = self.root_up * self.lift
+            if end > t:
+                self.geometry = FrameGeometry()
+            if floors and len(need):
+                return end
+            t = end
+        return stop
+
+    def _lifts(self, stamps: np.ndarray) -> np.ndarray:
+        """The running lift at each of ``stamps`` after ``self.lift``:
+        ``lift_k = max(planned_k, release * lift_(k-1))`` (:meth:`target`), in closed
+        form: ``lift_k = r^k max(lift r, max_(j <= k) planned_j r^-j)``, in logs."""
+        planned = np.zeros(len(stamps)) if self._lift_plan is None else np.interp(stamps, self._plan_x, self._lift_plan)
+        log_r = np.log(self.release)
+        k = np.arange(len(stamps))
+        with np.errstate(divide="ignore"):
+            scaled = np.log(planned) - k * log_r
+            scaled[0] = max(scaled[0], np.log(self.lift * self.release))
+        return np.exp(np.maximum.accumulate(scaled) + k * log_r)
 
     def forces(self, t: int, perturbations: list[np.ndarray],
                lags: list[np.ndarray] | None = None) -> list[np.ndarray | None]:
@@ -572,56 +701,61 @@ class Environment:
         return [None if end is None else end - p.start for end, p in zip(ends, self.pushes)]
 
 
-def constraint_metrics(env: Environment, poses: dict[str, Motion], stamps: np.ndarray,
+def constraint_metrics(env: Environment, poses: dict, stamps: np.ndarray,
                        per_frame: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, dict]:
-    """Foot slide, ground and obstacle penetration of each track, in body sizes.
+    """Foot slide, ground and obstacle penetration of each track, in body sizes
+    (:func:`track_constraint_figures` of every track of ``poses``: each track's
+    :class:`Motion` or :class:`dofs.TrackPoses`)."""
+    out = {}
+    for name, pose in poses.items():
+        pts = env.sk.points_of(pose)
+        pts /= env.size
+        series = per_frame.setdefault(name, {}) if per_frame is not None else None
+        out[name] = track_constraint_figures(env, pose, pts, stamps, series)
+    return out
+
+
+def track_constraint_figures(env: Environment, pose, pts: np.ndarray, stamps: np.ndarray,
+                             series: dict[str, np.ndarray] | None = None) -> dict:
+    """Foot slide, ground and obstacle penetration of one track, in body sizes, from its
+    joint positions ``pts`` ``(F, P, 3)`` (:meth:`Skeleton.points` in body sizes: the
+    contact points are among them) and, for the obstacles, its poses ``pose``.
 
     Contacts are the ones detected on the capture, at each output frame's time stamp:
     the same planted frames judge the input, the baseline and the result. If given,
-    ``per_frame`` receives each track's per-frame ground and obstacle depths (where
-    there is a ground or there are obstacles), for the worst-frame report.
+    ``series`` receives the per-frame ground and obstacle depths (where there is a
+    ground or there are obstacles), for the worst-frame report.
     """
-    sk, size, up = env.sk, env.size, env.up
+    up = env.up
     frames_src = np.clip(np.rint(stamps).astype(np.int64), 0, len(env.contacts.planted) - 1)
     planted = env.contacts.planted[frames_src]  # (T, K)
     both = planted[1:] & planted[:-1]
-    out: dict[str, dict] = {}
-    for name, motion in poses.items():
-        slide = np.zeros(env.contacts.count)
-        lowest, depth_max = [], []
-        for s in range(0, motion.frame_count, FK_CHUNK):
-            # One frame of overlap so slides across chunk borders are counted once.
-            lo = max(0, s - 1)
-            world = sk.world_transforms(motion.quats[lo:s + FK_CHUNK], motion.locs[lo:s + FK_CHUNK])
-            body = world if s == 0 else world[1:]
-            if env.contacts.count:
-                cp = world_points(world, env.contacts.bones, env.contacts.offsets)
-                step = np.diff(cp, axis=0)
-                step[..., up] = 0.0
-                moved = np.linalg.norm(step, axis=-1)
-                slide += (moved * both[lo:lo + len(moved)]).sum(axis=0)
-            pts = env.kin.points_many(body)[:, env.capture.body_points]
-            lowest.append(pts[..., up].min(axis=1) if pts.shape[1] else np.full(len(pts), np.inf))
-            if env.obstacles is not None:
-                depth_max.append(env.capsule_depths(body).max(axis=1))
-        lowest = np.concatenate(lowest)
-        per_bone: dict[str, float] = {}
-        for k, bone_name in enumerate(env.contacts.names):
-            per_bone[bone_name] = per_bone.get(bone_name, 0.0) + float(slide[k] / size)
-        ground_pen = np.maximum(0.0, env.ground - lowest) / size if env.ground is not None else np.zeros(1)
-        obstacle = np.concatenate(depth_max) / size if depth_max else np.zeros(1)
-        if per_frame is not None:
-            series = per_frame.setdefault(name, {})
-            if env.ground is not None:
-                series["ground_penetration"] = ground_pen
-            if depth_max:
-                series["obstacle_penetration"] = obstacle
-        out[name] = {
-            "foot_slide": float(slide.sum() / size),
-            "foot_slide_per_bone": per_bone,
-            "ground_penetration_max": float(ground_pen.max()),
-            "ground_penetration_mean": float(ground_pen.mean()),
-            "obstacle_penetration_max": float(obstacle.max()),
-            "obstacle_penetration_mean": float(obstacle.mean()),
-        }
-    return out
+    slide = np.zeros(env.contacts.count)
+    if env.contacts.count:
+        step = np.diff(pts[:, point_index(env.sk, env.contacts.bones)], axis=0)
+        step[..., up] = 0.0
+        slide = (np.linalg.norm(step, axis=-1) * both[:len(step)]).sum(axis=0)
+    body = env.capture.body_points
+    lowest = pts[:, body, up].min(axis=1) if body.any() else np.full(len(pts), np.inf)
+    depth_max = []
+    if env.obstacles is not None:
+        for s in range(0, pose.frame_count, FK_CHUNK):
+            depth_max.append(env.capsule_depths(env.sk.world_transforms(*pose.chunk(s, s + FK_CHUNK))).max(axis=1))
+    per_bone: dict[str, float] = {}
+    for k, bone_name in enumerate(env.contacts.names):
+        per_bone[bone_name] = per_bone.get(bone_name, 0.0) + float(slide[k])
+    ground_pen = np.maximum(0.0, env.ground / env.size - lowest) if env.ground is not None else np.zeros(1)
+    obstacle = np.concatenate(depth_max) / env.size if depth_max else np.zeros(1)
+    if series is not None:
+        if env.ground is not None:
+            series["ground_penetration"] = ground_pen
+        if depth_max:
+            series["obstacle_penetration"] = obstacle
+    return {
+        "foot_slide": float(slide.sum()),
+        "foot_slide_per_bone": per_bone,
+        "ground_penetration_max": float(ground_pen.max()),
+        "ground_penetration_mean": float(ground_pen.mean()),
+        "obstacle_penetration_max": float(obstacle.max()),
+        "obstacle_penetration_mean": float(obstacle.mean()),
+    }

@@ -18,7 +18,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft
 
-DIM_CHUNK = 16  # dimensions per FFT batch: bounds the spectra of long takes
+FFT_BUDGET = 1 << 20  # samples per FFT batch (dimensions x padded frames): bounds a long take's spectra
+ERROR_CHUNK = 8192  # frames per batch of the per-frame figures: bounds their temporaries
 
 
 def flat(signal: np.ndarray) -> np.ndarray:
@@ -26,12 +27,17 @@ def flat(signal: np.ndarray) -> np.ndarray:
 
 
 def discontinuity_per_frame(signal: np.ndarray) -> np.ndarray:
+    """Eq. 18's summand per frame: the norm of the second difference; index ``i`` is frame ``i + 1``."""
     x = flat(signal)
     if len(x) < 3:
         return np.zeros(0)
-    second = x[2:] - 2.0 * x[1:-1]
-    second += x[:-2]  # in place: one temporary less on long takes
-    return np.sqrt(np.einsum("ij,ij->i", second, second))
+    out = np.empty(len(x) - 2)
+    for start in range(0, len(out), ERROR_CHUNK):  # chunks: a long take's temporaries stay small
+        stop = min(len(out), start + ERROR_CHUNK)
+        second = x[start + 2:stop + 2] - 2.0 * x[start + 1:stop + 1]
+        second += x[start:stop]
+        out[start:stop] = np.sqrt(np.einsum("ij,ij->i", second, second))
+    return out
 
 
 def discontinuity(signal: np.ndarray) -> float:
@@ -54,19 +60,20 @@ def lag_errors(results: list[np.ndarray], reference: np.ndarray, max_lag: int) -
     lags = np.arange(-max_lag, max_lag + 1)
     pos = np.abs(lags)
     errs = [np.empty((y.shape[1], len(lags))) for _ in results]
-    for start in range(0, y.shape[1], DIM_CHUNK):  # dimension chunks bound the FFT memory
+    dims = max(1, FFT_BUDGET // size)  # a short take in one batch, a long one a few dimensions at a time
+    for start in range(0, y.shape[1], dims):  # dimension chunks bound the FFT memory
         # Transposed copies put time on the contiguous axis, where the FFT is fastest.
-        yc = np.ascontiguousarray(y[:, start:start + DIM_CHUNK].T)
+        yc = np.ascontiguousarray(y[:, start:start + dims].T)
         fy = np.conj(scipy.fft.rfft(yc, size, axis=-1))
         ey = _energy_prefix(yc)
         # lag >= 0 compares x[lag:] with y[:F-lag]; lag < 0 compares x[:F+lag] with y[-lag:].
         sy = np.where(lags >= 0, ey[:, frames - pos], ey[:, frames:frames + 1] - ey[:, pos])
         for result, err in zip(results, errs):
-            xc = np.ascontiguousarray(flat(result)[:frames, start:start + DIM_CHUNK].T)
+            xc = np.ascontiguousarray(flat(result)[:frames, start:start + dims].T)
             corr = scipy.fft.irfft(scipy.fft.rfft(xc, size, axis=-1) * fy, size, axis=-1)[:, lags % size]
             ex = _energy_prefix(xc)
             sx = np.where(lags >= 0, ex[:, frames:frames + 1] - ex[:, pos], ex[:, frames - pos])
-            err[start:start + DIM_CHUNK] = np.maximum((sx + sy - 2.0 * corr) / (frames - pos), 0.0)
+            err[start:start + dims] = np.maximum((sx + sy - 2.0 * corr) / (frames - pos), 0.0)
     return lags, errs
 
 
@@ -172,18 +179,24 @@ def frame_figures(tracks: dict[str, np.ndarray],
     must hold ``"reference"``.
     """
     ref = points["reference"]
-    out: dict[str, dict[str, tuple[np.ndarray, int]]] = {}
-    for name, dofs in tracks.items():
-        pts = points[name]
-        figures = {
-            "discontinuity": (discontinuity_per_frame(dofs), 1),
-            "position_discontinuity": (discontinuity_per_frame(pts), 1),
-        }
-        if name != "reference":
-            err = flat(pts - ref)
-            figures["position_error"] = (np.sqrt(np.einsum("ij,ij->i", err, err) / pts.shape[1]), 0)
-        out[name] = figures
-    return out
+    return {name: track_figures(dofs, points[name], None if name == "reference" else ref)
+            for name, dofs in tracks.items()}
+
+
+def track_figures(dofs: np.ndarray, pts: np.ndarray, ref: np.ndarray | None) -> dict[str, tuple[np.ndarray, int]]:
+    """:func:`frame_figures` of one track: ``dofs`` ``(F, n)``, its joints ``pts`` ``(F, P, 3)``
+    and the reference's ``ref`` (None: this is the reference, it has no position error)."""
+    figures = {
+        "discontinuity": (discontinuity_per_frame(dofs), 1),
+        "position_discontinuity": (discontinuity_per_frame(pts), 1),
+    }
+    if ref is not None:
+        error = np.empty(len(pts))
+        for start in range(0, len(pts), ERROR_CHUNK):  # chunks: no whole-take difference array
+            err = flat(pts[start:start + ERROR_CHUNK] - ref[start:start + ERROR_CHUNK])
+            error[start:start + len(err)] = np.sqrt(np.einsum("ij,ij->i", err, err) / pts.shape[1])
+        figures["position_error"] = (error, 0)
+    return figures
 
 
 def worst_report(figures: dict[str, dict[str, tuple[np.ndarray, int]]],
@@ -220,3 +233,16 @@ def fidelity(reference_points: np.ndarray, result_points: np.ndarray, size: floa
     return {"rms_error": float(np.sqrt(np.mean(err * err))) if err.size else 0.0,
             "worst_frame_error": float(per_frame[worst]) if len(per_frame) else 0.0,
             "worst_frame": worst}
+
+
+def away_from_restarts(restarts, frames: int) -> np.ndarray:
+    """``(F - 2,)`` bool over the second differences of ``frames`` frames (index ``i``: the
+    one at frame ``i + 1``): False where one straddles a frame of ``restarts`` (a cut: a
+    restart at ``c`` raises the second differences at frames ``c - 1`` and ``c``). The
+    smoothness of a bake is judged without the jumps it follows on purpose."""
+    keep = np.ones(max(frames - 2, 0), dtype=bool)
+    at = np.asarray(restarts, dtype=np.int64)
+    for shift in (1, 2):
+        hit = at - shift
+        keep[hit[(hit >= 0) & (hit < len(keep))]] = False
+    return keep

@@ -318,10 +318,12 @@ def _ground_solve(setup: Setup, force: np.ndarray, torque: np.ndarray, com: np.n
     return wrench[:, :3], wrench[:, 3:]
 
 
-def frames(skeleton: Skeleton, motion: Motion, setup: Setup | None = None,
+def frames(skeleton: Skeleton, motion, setup: Setup | None = None,
            model: mass_model.MassModel | None = None) -> Frames:
-    """The check's per-frame figures of ``motion``, ``FK_CHUNK`` frames at a time. Without
-    ``setup`` (but with ``model``) only the needed wrench is computed (ground figures 0)."""
+    """The check's per-frame figures of ``motion`` (a :class:`Motion`, or anything with its
+    ``fps``, ``frame_count`` and ``chunk(start, stop)``, as ``dofs.TrackPoses``), ``FK_CHUNK``
+    frames at a time. Without ``setup`` (but with ``model``) only the needed wrench is
+    computed (ground figures 0)."""
     model = setup.model if setup is not None else model
     count = motion.frame_count
     out = {key: np.zeros((count, 3)) for key in ("nf", "nt", "gf", "gt", "com")}
@@ -332,7 +334,7 @@ def frames(skeleton: Skeleton, motion: Motion, setup: Setup | None = None,
         a, b = max(0, lo - pad), min(count, hi + pad)
         if b - a < 3:
             continue
-        q, l = smoothed(motion.quats[a:b], motion.locs[a:b], motion.fps)
+        q, l = smoothed(*motion.chunk(a, b), motion.fps)
         world = skeleton.world_transforms(q, l)
         force, torque, com = _window_dynamics(skeleton, model, q, l, world, motion.fps)
         # Window frames 1 .. W-2 are take frames a+1 .. b-2; keep those in [lo, hi).
@@ -416,13 +418,13 @@ class Check:
 OFF = Check({}, {}, {"note": "physics check off"})  # a bake asked not to check
 
 
-def check_tracks(skeleton: Skeleton, poses: dict[str, Motion], helpers: list[int], ground: float | None,
+def check_tracks(skeleton: Skeleton, poses: dict, helpers: list[int], ground: float | None,
                  contacts: list[str] | None = None, excluded: list[str] = (),
                  restarts: np.ndarray | None = None) -> Check:
-    """The physics figures of every track of ``poses`` (one mass model and setup for all,
-    from the reference's first frame)."""
+    """The physics figures of every track of ``poses`` (each a :class:`Motion` or a
+    ``dofs.TrackPoses``; one mass model and setup for all, from the reference's first frame)."""
     reference = poses["reference"]
-    setup = prepare(skeleton, helpers, reference.locs[0], ground, contacts, excluded)
+    setup = prepare(skeleton, helpers, reference.chunk(0, 1)[1][0], ground, contacts, excluded)
     if isinstance(setup, str):
         return Check({}, {}, {"note": setup})
     excused = excused_frames(restarts, reference.frame_count, reference.fps)

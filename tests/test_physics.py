@@ -298,3 +298,20 @@ def test_unknown_contact_bones_leave_the_bake_without_a_check_not_broken():
     # The ground and footskate are off, so nothing else reads the contacts.
     result = bake(skeleton, motion, rot, loc, BakeSettings(constraints=ConstraintSettings(contacts=["NoSuchFoot"])))
     assert "NoSuchFoot" in result.capture["physics"]["note"] and result.residual == {}
+
+
+def test_poses_decoded_a_chunk_at_a_time_give_the_same_figures(monkeypatch):
+    from mpcm_addon.dofs import DofLayout, TrackPoses
+
+    bvh, skeleton, motion, info = _clip(BANDAI_WALK)
+    rot, loc = bvh.animated_bones()
+    layout = DofLayout.fit(motion, rot, loc)
+    dofs = layout.encode(motion)
+    setup = physics.prepare(skeleton, info.helpers, motion.locs[0], info.floor())
+    monkeypatch.setattr(physics, "FK_CHUNK", 50)  # several chunks, as a long take's TrackPoses has
+    whole = physics.frames(skeleton, layout.decode(dofs, motion), setup)
+    chunked = physics.frames(skeleton, TrackPoses(layout, dofs, motion), setup)
+    assert np.allclose(whole.residual_force, chunked.residual_force, atol=1e-9)
+    check = physics.check_tracks(skeleton, {"reference": TrackPoses(layout, dofs, motion)}, info.helpers, info.floor())
+    assert check.metrics["reference"]["residual_force_mean"] == pytest.approx(
+        physics.summary(whole, skeleton.up_axis)["residual_force_mean"])
