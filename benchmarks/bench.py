@@ -795,8 +795,8 @@ def physics_bench() -> None:
             picture = (clip, plain.residual["reference"], plain.residual["result"], cleared.residual["result"],
                        motion.fps)
     print(f"MPCM result <= the capture's residual on every human clip: {verdict(ok)}; "
-          f"target cost <= 0.1 ms per frame per track (wall clock, best of 3; CPU time of this process in "
-          f"brackets, which other processes on a shared machine inflate less); load average "
+          f"target cost <= 0.1 ms per frame per track (wall clock, best of 3; in brackets the CPU time of "
+          f"this process, all its threads: more than the wall clock where BLAS runs on several cores); load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     _physics_costs()
     print(f"picture: {_physics_plot(picture)}")
