@@ -298,6 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--smoothing", type=_unit_interval, default=None, metavar="S",
                       help="0-1: how strongly to smooth, without lag (0: the capture, cleaned, the default; "
                            "1: strong, about a 2.5 Hz low-pass); the bake looks ahead in the capture")
+    bake.add_argument("--no-physics", dest="physics", action="store_const", const=False, default=None,
+                      help="skip the physics check (the residual force of the capture, baseline and result "
+                           "in the report); it costs about 0.1 ms per frame per track")
     bake.add_argument("--mode", choices=MODES, default=None,
                       help="mpcm (matchers + bundles, default) or baseline (bundles chase the capture)")
     bake.add_argument("--weight", type=_positive_float, default=None,
@@ -364,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # The flags that set a BakeSettings field of the same name.
 SETTING_FLAGS = ("mode", "solver", "iterations", "weight", "spring", "damping", "speed", "velocity_weight",
-                 "smoothing", "extend", "turn", "seed", "graph_threshold")
+                 "smoothing", "extend", "turn", "seed", "graph_threshold", "physics")
 
 
 def flag_overrides(args) -> dict:
@@ -714,6 +717,18 @@ def _say_baked(what: str, result, preset: str | None = None, first_frame: int = 
         print(f"mpcm: {found}" + (f"; {preset.lower()} preset" if preset else ""))
     for line in _graph_lines(result.motion_graph, result.metrics):
         print(f"mpcm: {line}")
+    print(f"mpcm: {physics_line(result.metrics, result.capture)}")
+
+
+def physics_line(metrics: dict, capture: dict | None) -> str:
+    """The physics check in one line: the result's residual force against the capture's."""
+    about = (capture or {}).get("physics", {})
+    r, ref = metrics["result"].get("physics"), metrics["reference"].get("physics")
+    if not r or not ref:
+        return f"physics: {about.get('note') or 'not checked'}"
+    return (f"physics: residual force {r['residual_force_mean']:.3g} body weights (capture "
+            f"{ref['residual_force_mean']:.3g}), needs a lift on {100 * r['lift_fraction']:.0f}% of frames, "
+            f"a pull on {100 * r['pull_fraction']:.0f}%, {len(r['flagged'])} flagged ranges")
 
 
 def _say_notes(notes: list[str], who: str = "") -> None:

@@ -178,6 +178,12 @@ class MPCM_PG_settings(PropertyGroup):
                     "(about a 2.5 Hz low-pass). The bake looks ahead in the capture, so nothing lags",
         default=0.0, min=0.0, max=1.0, subtype='FACTOR',
     )
+    physics: BoolProperty(
+        name="Physics Check",
+        description="Measure where the capture, the baseline and the result need forces no ground can give "
+                    "(residual force; Metrics > Physics, and the mpcm_residual curve of the baked action)",
+        default=True,
+    )
     velocity_weight: FloatProperty(
         name="Velocity Weight",
         description="Matcher weight of velocity errors relative to position errors",
@@ -223,7 +229,7 @@ class MPCM_PG_settings(PropertyGroup):
     )
     worst_track: EnumProperty(
         name="Frames Of",
-        description="Whose worst frames the Metrics panel lists",
+        description="Whose worst frames and physics flagged ranges the Metrics panels list",
         items=(
             ('result', "Result", "Worst frames of the baked result"),
             ('baseline', "Baseline", "Worst frames of the baseline (bundles without matchers)"),
@@ -544,6 +550,7 @@ def to_settings(pg: MPCM_PG_settings, obj: Object | None = None, overrides: dict
         speed=float(pg.speed),
         velocity_weight=float(pg.velocity_weight),
         smoothing=float(pg.smoothing),
+        physics=bool(pg.physics),
         bone_weights=bone_weights(obj),
         constraints=constraint_settings(pg, obj, constraint_overrides),
         extend=extend,
