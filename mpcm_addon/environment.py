@@ -39,6 +39,7 @@ from .contacts import Contacts, capture_points, contact_bones, detect, point_ind
 from .dofs import DofLayout
 from .kinematics import PoseKinematics
 from .skeleton import FK_CHUNK, Motion, Skeleton
+from .smoothing import smooth
 
 CHAIN_LEVELS = 4  # IK moves at most this many joints above a constrained bone
 RELEASE_SECONDS = 0.15  # corrections fade with this time constant once not needed
@@ -50,6 +51,7 @@ DAMPING = 0.01  # IK damping, body sizes
 COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
 MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time stamp
 LIFT_SECONDS = 0.2  # a planned ground lift rises (and falls) over this long: no pop
+ROOT_PATH_SMOOTHING = 1.0  # strength (smoothing.smooth) of the zero-phase smoothing of footskate's root path
 SNAP = 1e-9  # radians, or body sizes: a correction faded below this is gone (the state is clean again)
 
 
@@ -172,6 +174,8 @@ class Environment:
             excluded += [names[b] for b in capture.helpers]
         bones = contact_bones(skeleton, settings.contacts, excluded) if need_contacts else []
         points = capture_points(skeleton, motion, bones, capture.points) if bones else None
+        # The heights of the contact points in the capture: a planted point keeps its own.
+        self._contact_heights = points[..., skeleton.up_axis].copy() if points is not None else None
         self.contacts = detect(skeleton, None, bones, motion.fps, settings.contact_ranges, points) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
         self.ground_note = ""
@@ -191,7 +195,7 @@ class Environment:
         # The DOFs an IK step may move for a constraint on each bone, once for every bone.
         self._bone_masks = np.array([self._chain_mask(b) for b in range(skeleton.bone_count)]).reshape(-1, n)
         self._rootless = ~self._bone_masks.any(axis=1)  # (B,) bones no IK chain can move
-        self.chain_masks = self._bone_masks[self.contacts.bones]
+        self.chain_masks = np.array([self._leg_mask(b) for b in self.contacts.bones]).reshape(-1, n)
 
         # Capsule proxies.
         self.cap_owner, self.cap_end_bone, end_is_tip = _capsules(skeleton)
@@ -209,6 +213,9 @@ class Environment:
 
         self.pushes = [PushState(bone(p.bone, "a push"), int(p.frame), max(1, int(p.frames)),
                                  np.asarray(p.force, dtype=np.float64)) for p in settings.pushes]
+        # The root's horizontal offset per output frame (world), when a second pass
+        # prescribes it (``corrections``); None: it follows the planted feet.
+        self.root_path: np.ndarray | None = None
         # Running state.
         self.offset = np.zeros(n)
         self.lift = 0.0
@@ -246,6 +253,17 @@ class Environment:
         """DOFs an IK step may move for a constraint on ``bone``: its own and a few parents', not the root's."""
         chain, b = [], bone
         while b >= 0 and len(chain) < CHAIN_LEVELS and self.sk.parents[b] >= 0:
+            chain.append(b)
+            b = self.sk.parents[b]
+        return np.isin(self.kin.dof_bone, chain)
+
+    def _leg_mask(self, bone: int) -> np.ndarray:
+        """:meth:`_chain_mask` for a planted contact: the chain stops below the pelvis (a
+        bone with several children), so holding a foot never swings the hips, and with
+        them the whole upper body: accelerations no ground can supply."""
+        children = np.bincount(self.sk.parents[self.sk.parents >= 0], minlength=self.sk.bone_count)
+        chain, b = [], bone
+        while b >= 0 and len(chain) < CHAIN_LEVELS and self.sk.parents[b] >= 0 and (b == bone or children[b] <= 1):
             chain.append(b)
             b = self.sk.parents[b]
         return np.isin(self.kin.dof_bone, chain)
@@ -299,16 +317,32 @@ class Environment:
         """World positions ``(k, 3)`` of the contacts ``idx`` in the pose ``world`` ``(B, 4, 4)``."""
         return (world[self.contacts.bones[idx], :3, :] @ self._contact_h[idx])[..., 0]
 
-    def _planted_points(self, world: np.ndarray, plant_idx: np.ndarray,
-                        floor: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """The planted contact points of ``world`` and their drift from their anchors:
-        horizontal, plus how far a point is below ``floor`` (the ground, in ``world``'s
-        heights): the leg's IK keeps a planted foot out of the floor, so the ground never
-        has to lift the whole body, in one frame, for a foot the other corrections moved."""
+    def _planted_points(self, world: np.ndarray, plant_idx: np.ndarray, floor: float | None = None,
+                        heights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The planted contact points of ``world`` and their drift from where they belong:
+        horizontally their anchors; vertically, a point below ``floor`` (the ground, in
+        ``world``'s heights) or above ``heights`` (the capture's own, likewise) is brought
+        back. The leg's IK keeps a planted foot out of the floor, so the ground never has
+        to lift the whole body, in one frame, for a foot the other corrections moved, and
+        no higher than the capture has it: a foot the corrections raised would leave the
+        body hanging in the air, needing a lift no ground gives (the physics check)."""
         cp = self._contact_points(world, plant_idx)
         drift = self.anchors[plant_idx] - cp
-        drift[:, self.up] = 0.0 if floor is None else np.maximum(0.0, floor - cp[:, self.up])
+        height = cp[:, self.up]
+        goal = height if heights is None else np.minimum(height, heights)
+        if floor is not None:
+            goal = np.maximum(goal, floor if heights is None else np.minimum(floor, np.maximum(heights, floor)))
+        drift[:, self.up] = goal - height
         return cp, drift
+
+    def _capture_heights(self, xi: float, plant_idx: np.ndarray) -> np.ndarray | None:
+        """The capture's heights ``(k,)`` of the contacts ``plant_idx`` at time stamp ``xi``."""
+        if self._contact_heights is None:
+            return None
+        table = self._contact_heights
+        i0 = min(max(int(xi), 0), len(table) - 2)
+        frac = min(max(xi - i0, 0.0), 1.0)
+        return table[i0, plant_idx] * (1.0 - frac) + table[i0 + 1, plant_idx] * frac
 
     def target(self, t: int, xi: float, obs: np.ndarray) -> np.ndarray:
         """The observation ``(2, n)`` at time stamp ``xi``, corrected for the constraints."""
@@ -332,6 +366,7 @@ class Environment:
         # Ground: lift the root by the planned lift, which keeps the capture itself above
         # the floor; what the other corrections take below it, limbs lift (below).
         plant_floor = None  # the ground in the heights of ``world`` (before this frame's lift)
+        lifted = self.lift  # the lift ``world`` has (this frame's comes with the root)
         if self.ground is not None and self._root is not None:
             planned = 0.0 if self._lift_plan is None else float(np.interp(xi, self._plan_x, self._lift_plan))
             lift = max(planned, self.lift * self.release)
@@ -346,14 +381,24 @@ class Environment:
         if self._root is not None:
             back = self.root_frame @ self.offset[self._root]
             back[up] = 0.0
-            back *= -(1.0 - self.root_release)
+            if self.root_path is not None:
+                # A second pass of the whole take: the root travels its smoothed path of the
+                # first (planted feet, return and all); the planted legs reach for the rest.
+                back = self.root_path[min(t, len(self.root_path) - 1)] - back
+            else:
+                back *= -(1.0 - self.root_release)
             delta[self._root] += self.root_frame.T @ back
 
         rows_pts, rows_bones, rows_err, rows_mask = [], [], [], []
         geometry = FrameGeometry()
+        heights = None  # the planted points' capture heights, as ``world`` has them
         if len(plant_idx):
-            cp, drift = self._planted_points(world, plant_idx, plant_floor)
-            if self._root is not None:
+            heights = self._capture_heights(xi, plant_idx)
+            heights = None if heights is None else heights + lifted
+            cp, drift = self._planted_points(world, plant_idx, plant_floor, heights)
+            if self._root is not None and self.root_path is not None:
+                drift = drift - back  # the root's move moves every point: the legs reach back
+            elif self._root is not None:
                 # The body follows its planted feet: exact for one planted foot.
                 mean = drift.sum(axis=0) / len(drift)  # drift.mean(axis=0), without its overhead
                 mean[up] = 0.0  # only the travel: the legs, not the body, lift a foot out of the floor
@@ -440,7 +485,8 @@ class Environment:
         for _ in range(COLLISION_PASSES - 1) if len(hit) or len(plant_idx) or released else ():
             pose = kin.frame(obs[0] + self.offset, directions=False)[0]
             extra, normal2, depth2, point2 = self._collisions(pose) if self.obstacles is not None else _NO_HITS
-            p_pts, p_err = (self._planted_points(pose, plant_idx, self.ground if self._root is not None else None)
+            p_pts, p_err = (self._planted_points(pose, plant_idx, self.ground if self._root is not None else None,
+                                                 None if heights is None else heights + (self.lift - lifted))
                             if len(plant_idx) else (_EMPTY3, _EMPTY3))
             if not len(extra) and (not len(p_err) or np.abs(p_err).max() < PLANT_TOLERANCE * size):
                 break
@@ -521,6 +567,31 @@ class Environment:
         floor without the FK (when one lift moves the whole body: a single root).
         """
         frames = len(stamps)
+        if self.settings.footskate and self.contacts.count and self._root is not None and self.root_path is None:
+            # Two passes: the first finds where planted feet take the root; its path,
+            # smoothed zero phase, is what the second makes the root travel (the legs pin
+            # the feet). Following the feet frame by frame jitters the root where they
+            # switch (heel, toe, the other foot), accelerations no ground can supply.
+            raw = obs.copy()
+            for done in self._pass(stamps, obs, restarts, own_frames):
+                yield 0.5 * done
+            moved = (obs[:, 0, self._root] - raw[:, 0, self._root]) @ self.root_frame.T  # world offsets
+            moved[:, self.up] = 0.0
+            cuts = None if restarts is None else np.asarray(restarts[:frames], dtype=bool)
+            self.root_path = smooth(moved, ROOT_PATH_SMOOTHING, self.fps, cuts)
+            obs[:] = raw
+            try:
+                for done in self._pass(stamps, obs, restarts, own_frames):
+                    yield 0.5 + 0.5 * done
+            finally:
+                self.root_path = None
+            return
+        yield from self._pass(stamps, obs, restarts, own_frames)
+
+    def _pass(self, stamps: np.ndarray, obs: np.ndarray, restarts: np.ndarray | None,
+              own_frames: bool) -> Generator[float, None, None]:
+        """One pass of :meth:`corrections` over the whole take."""
+        frames = len(stamps)
         starts = [0] + [int(f) for f in np.flatnonzero(restarts[:frames])] if restarts is not None else [0]
         bounds = sorted(set(starts)) + [frames]
         shown = np.clip(np.rint(stamps).astype(np.int64), 0, len(self._excused) - 1)  # capture frame shown
@@ -546,7 +617,7 @@ class Environment:
         planned lift, in place, while the state is clean; returns the first frame that
         needs :meth:`target` (or ``stop``). ``lowest``: the lowest body point of each
         output frame's pose before any lift, where known (no FK then)."""
-        if not self._clean() or held[t]:
+        if not self._clean() or held[t] or self.root_path is not None:  # a prescribed root path: frame by frame
             return t
         later = np.flatnonzero(held[t:stop])
         stop = t + int(later[0]) if len(later) else stop  # a planted contact ends the stretch

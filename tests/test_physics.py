@@ -17,6 +17,7 @@ from conftest import MOCAP, read_mocap
 
 from mpcm_addon import BakeSettings, bake, mass_model, physics
 from mpcm_addon.capture import analyse
+from mpcm_addon.constraints import ConstraintSettings
 from mpcm_addon.rotations import quat_exp, quat_multiply
 from mpcm_addon.skeleton import Motion
 
@@ -153,6 +154,32 @@ def test_the_mpcm_result_needs_no_more_residual_force_than_the_capture(clip):
     assert ours["residual_force_mean"] <= capture["residual_force_mean"], (ours, capture)
     assert set(result.residual) == {"result", "baseline", "reference"}
     assert result.residual["result"].shape == (len(result.time_stamps),)
+
+
+FOOTSKATE_RESIDUAL_LIMIT = 1.25  # x the capture's residual force (issue 13)
+# Lift fraction footskate clearing may add, in frames of the take: the CMU walk, whose
+# feet sink about 3% of body size over the take below the floor its start sets, needs a
+# lift on 29% of its frames cleared against 26% as captured (the rest add none).
+FOOTSKATE_LIFT_SLACK = 0.05
+
+
+@pytest.mark.parametrize("clip", _human_clips())
+def test_clearing_footskate_adds_no_force_the_ground_cannot_give(clip):
+    """With footskate clearing, the residual force stays within 1.25x the capture's, no
+    frame more needs a pull, and floating (lift fraction) is not added beyond the slack."""
+    bvh, skeleton, motion, _ = _clip(clip)
+    rot, loc = bvh.animated_bones()
+    settings = BakeSettings(constraints=ConstraintSettings(ground="auto", footskate=True))
+    result = bake(skeleton, motion, rot, loc, settings)
+    ours, capture = result.metrics["result"]["physics"], result.metrics["reference"]["physics"]
+    assert ours["residual_force_mean"] <= FOOTSKATE_RESIDUAL_LIMIT * capture["residual_force_mean"], (ours, capture)
+    assert ours["pull_fraction"] <= capture["pull_fraction"] + 0.01, (ours, capture)
+    assert ours["lift_fraction"] <= capture["lift_fraction"] + FOOTSKATE_LIFT_SLACK, (ours, capture)
+    # ... and it still clears the slide, without sinking a foot the capture did not sink
+    # (the Kinect take's tracking loss dives through the floor, and is followed, not lifted).
+    m = result.metrics
+    assert m["result"]["foot_slide"] <= m["reference"]["foot_slide"]
+    assert m["result"]["ground_penetration_max"] <= max(0.005, m["reference"]["ground_penetration_max"])
 
 
 def test_a_hand_gets_no_physics_figures_and_the_report_says_why():

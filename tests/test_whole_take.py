@@ -6,7 +6,7 @@ filters (``OnlineStepper.track``); the frame-by-frame paths (``Environment.targe
 ``OnlineStepper.step``, which the live preview and the pushed or obstacle bakes use)
 are the definition they must reproduce: on every clip, with its cuts and bone jumps,
 at speed 1 (the capture's own frames) and 0.7 (between them), with the ground and with
-footskate clearing.
+footskate clearing (two passes: the root then travels the first pass's path, smoothed).
 """
 
 from __future__ import annotations
@@ -53,11 +53,25 @@ def test_whole_take_corrections_are_the_frame_by_frame_ones(clip, speed, footska
     provider, _, stamps, cuts, _, env, fresh, motion = _parts(clip, speed, footskate)
     assert not env.answers_bundles
     obs = provider.observe(stamps)
-    one_by_one = np.empty_like(obs)
-    for t, xi in enumerate(stamps):  # the frame-by-frame definition, resetting at the cuts
-        if t == 0 or cuts[t]:
-            fresh.reset()
-        one_by_one[t] = fresh.target(t, float(xi), obs[t])
+
+    def frame_by_frame() -> np.ndarray:  # the definition, resetting at the cuts
+        out = np.empty_like(obs)
+        for t, xi in enumerate(stamps):
+            if t == 0 or cuts[t]:
+                fresh.reset()
+            out[t] = fresh.target(t, float(xi), obs[t])
+        return out
+
+    one_by_one = frame_by_frame()
+    if footskate and fresh.contacts.count and fresh._root is not None:
+        # Footskate clearing takes two passes: the root then travels the first's path, smoothed.
+        from mpcm_addon.environment import ROOT_PATH_SMOOTHING
+        from mpcm_addon.smoothing import smooth
+
+        moved = (one_by_one[:, 0, fresh._root] - obs[:, 0, fresh._root]) @ fresh.root_frame.T
+        moved[:, fresh.up] = 0.0
+        fresh.root_path = smooth(moved, ROOT_PATH_SMOOTHING, fresh.fps, cuts)
+        one_by_one = frame_by_frame()
     own = speed == 1.0 and len(stamps) == motion.frame_count
     _drain(env.corrections(stamps, obs, cuts, own_frames=own))
     scale = max(1.0, float(np.abs(one_by_one).max()))
