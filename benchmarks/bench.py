@@ -312,52 +312,11 @@ def _matched(reference: np.ndarray, found: np.ndarray) -> int:
     return int((gap.min(axis=1) <= 1).sum())
 
 
-def _exact_distance(p: np.ndarray, v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Exact unsigned point-mesh distances, independent of the engine: closest points by
-    Voronoi regions on candidates from a KD-tree over triangle centroids, certified by
-    the largest centroid-to-vertex radius; brute force for the points left."""
-    from scipy.spatial import cKDTree
-
-    s = v[f]
-    cen = s.mean(axis=1)
-    rho = np.linalg.norm(s - cen[:, None], axis=2).max()
-    tree = cKDTree(cen)
-
-    def nearest(q, a, b, c):  # Ericson, Real-Time Collision Detection 5.1.5
-        ab, ac, ap, bp, cp = b - a, c - a, q - a, q - b, q - c
-        d1, d2, d3, d4 = (ab * ap).sum(-1), (ac * ap).sum(-1), (ab * bp).sum(-1), (ac * bp).sum(-1)
-        d5, d6 = (ab * cp).sum(-1), (ac * cp).sum(-1)
-        va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-        with np.errstate(divide="ignore", invalid="ignore"):
-            den = 1.0 / (va + vb + vc)
-            r = a + ab * (vb * den)[..., None] + ac * (vc * den)[..., None]
-            w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-            r = np.where(((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0))[..., None], b + w[..., None] * (c - b), r)
-            w = d2 / (d2 - d6)
-            r = np.where(((vb <= 0) & (d2 >= 0) & (d6 <= 0))[..., None], a + w[..., None] * ac, r)
-            r = np.where(((d6 >= 0) & (d5 <= d6))[..., None], c, r)
-            w = d1 / (d1 - d3)
-            r = np.where(((vc <= 0) & (d1 >= 0) & (d3 <= 0))[..., None], a + w[..., None] * ab, r)
-            r = np.where(((d3 >= 0) & (d4 <= d3))[..., None], b, r)
-            r = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, r)
-        return np.linalg.norm(q - r, axis=-1)
-
-    dist = np.full(len(p), np.inf)
-    todo = np.arange(len(p))
-    for k in (64, 1024):
-        k = min(k, len(f))
-        cd, ci = tree.query(p[todo], k=k)
-        dist[todo] = nearest(p[todo][:, None], s[ci, 0], s[ci, 1], s[ci, 2]).min(axis=1)
-        todo = todo[dist[todo] > cd[:, -1] - rho] if k < len(f) else todo[:0]
-    for i in todo:  # the few points near a medial axis: every triangle
-        dist[i] = nearest(p[i], s[:, 0], s[:, 1], s[:, 2]).min()
-    return dist
-
-
 def obstacles() -> None:
     """Issue 12: preparing an obstacle (MeshObstacle) at production sizes, and what the
     result answers against an exact point-triangle search."""
     from mpcm_addon.obstacles import MeshObstacle
+    from tests.mesh_reference import exact_distance  # the tests' engine-independent reference
     from sample_scenes.shapes import icosphere, torus_mesh
 
     print("\n== Obstacles: preparation time (best of 3) and accuracy at 4,000 random points ==")
@@ -380,7 +339,7 @@ def obstacles() -> None:
         nrm = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
         nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
         p = np.r_[rng.uniform(lo, hi, (2000, 3)), surf + nrm * rng.uniform(-2, 2, (2000, 1)) * ob.cell]
-        err = np.abs(np.abs(ob.signed_distance(p)[0]) - _exact_distance(p, ob.vertices, ob.triangles))
+        err = np.abs(np.abs(ob.signed_distance(p)[0]) - exact_distance(p, ob.vertices, ob.triangles)[0])
         goal = f"{target:.1f} s {verdict(best <= target)}" if target else "-"
         lattice = "x".join(str(int(n)) for n in ob._dims)
         print(f"{name:<22} | {len(ob.triangles):9,d} | {best:9.2f} | {goal:>10} | {lattice:>14} | {err.max():10.2e} | "

@@ -3,7 +3,7 @@ and the physics check (residual forces and the frame ranges that need impossible
 
 from bpy.types import Context, Panel, UILayout
 
-from .sidebar import _MPCMPanel, baked_metadata, metric_number, value_text
+from .sidebar import _MPCMPanel, baked_metadata, metric_number, report_metrics, value_text
 
 COLUMNS = (("reference", "Input"), ("baseline", "Baseline"), ("result", "Result"))
 # Known scalar metrics in display order: key, label, digits. Other numbers the engine
@@ -69,7 +69,7 @@ class VIEW3D_PT_mpcm_metrics(_MPCMPanel, Panel):
     def draw(self, context: Context) -> None:
         layout = self.layout
         name, meta = baked_metadata(context)
-        metrics = meta.get("metrics", {}) if isinstance(meta.get("metrics"), dict) else {}
+        metrics = report_metrics(meta)
         if not metrics:
             layout.label(text="Nothing baked yet", icon='INFO')
             return
@@ -134,7 +134,7 @@ class VIEW3D_PT_mpcm_physics(_MPCMPanel, Panel):
     def draw(self, context: Context) -> None:
         layout = self.layout
         _, meta = baked_metadata(context)
-        metrics = meta.get("metrics", {}) if isinstance(meta.get("metrics"), dict) else {}
+        metrics = report_metrics(meta)
         columns = [(key, label) for key, label in COLUMNS if physics_of(metrics, key)]
         if not columns:
             about = meta.get("capture", {}).get("physics", {}) if isinstance(meta.get("capture"), dict) else {}

@@ -38,6 +38,12 @@ def baked_metadata(context: Context) -> tuple[str, dict]:
     return action.name, meta.to_dict() if hasattr(meta, "to_dict") else {}
 
 
+def report_metrics(meta: dict) -> dict:
+    """The ``metrics`` of a bake's report (``baked_metadata``); ``{}`` if it has none."""
+    metrics = meta.get("metrics")
+    return metrics if isinstance(metrics, dict) else {}
+
+
 def metric_number(value) -> float | None:
     """A metric value as a float; None for anything that is not a number (a bool is not)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -298,7 +304,7 @@ class VIEW3D_PT_mpcm_results(_MPCMPanel, Panel):
     def draw(self, context: Context) -> None:
         layout = self.layout
         name, meta = baked_metadata(context)
-        metrics = meta.get("metrics", {}) if isinstance(meta.get("metrics"), dict) else {}
+        metrics = report_metrics(meta)
         if not metrics:
             layout.label(text="Nothing baked yet")
             return

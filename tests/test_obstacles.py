@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from mesh_reference import brute_distance
 from scipy.spatial.transform import Rotation
 
 from mpcm_addon.obstacles import MeshObstacle, ObstacleSet
@@ -61,37 +62,6 @@ def l_shape():
     for a, b, c in [(0, 1, 2), (0, 2, 3), (0, 3, 4), (0, 4, 5)]:
         f += [(a, c, b), (n + a, n + b, n + c)]
     return v, np.array(f)
-
-
-def brute_distance(p, v, f):
-    """Unsigned distance from points to a triangle mesh: every point against every
-    triangle, closest point by Voronoi regions (Ericson, Real-Time Collision Detection)."""
-    out = []
-    a0, b0, c0 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    for s in range(0, len(p), 64):
-        q = p[s:s + 64, None, :]
-        a, b, c = a0[None], b0[None], c0[None]
-        ab, ac, ap = b - a, c - a, q - a
-        d1, d2 = (ab * ap).sum(-1), (ac * ap).sum(-1)
-        bp = q - b
-        d3, d4 = (ab * bp).sum(-1), (ac * bp).sum(-1)
-        cp = q - c
-        d5, d6 = (ab * cp).sum(-1), (ac * cp).sum(-1)
-        va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-        with np.errstate(divide="ignore", invalid="ignore"):
-            denom = 1.0 / (va + vb + vc)
-            res = a + ab * (vb * denom)[..., None] + ac * (vc * denom)[..., None]
-            w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-            res = np.where(((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0))[..., None], b + w[..., None] * (c - b), res)
-            w = d2 / (d2 - d6)
-            res = np.where(((vb <= 0) & (d2 >= 0) & (d6 <= 0))[..., None], a + w[..., None] * ac, res)
-            res = np.where(((d6 >= 0) & (d5 <= d6))[..., None], c, res)
-            w = d1 / (d1 - d3)
-            res = np.where(((vc <= 0) & (d1 >= 0) & (d3 <= 0))[..., None], a + w[..., None] * ab, res)
-            res = np.where(((d3 >= 0) & (d4 <= d3))[..., None], b, res)
-            res = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, res)
-        out.append(np.linalg.norm(q - res, axis=-1).min(axis=1))
-    return np.concatenate(out)
 
 
 @pytest.fixture(scope="module")
