@@ -18,7 +18,7 @@ from .bundles import BundleParams, DiscreteBundles
 from .capture import CaptureInfo, analyse
 from .cuts import Breaks
 from .constraints import ConstraintSettings
-from .contacts import ContactError, capture_contacts, dragged_chains, true_runs
+from .contacts import ContactError, capture_contacts, contact_exclusions, dragged_chains, true_runs
 from .dofs import DofLayout, TrackPoses
 from .environment import CHAIN_LEVELS, ConstraintError, Environment, track_constraint_figures
 from .matchers import SOLVERS, Matcher
@@ -248,13 +248,13 @@ def _held(skeleton: Skeleton, layout: DofLayout, motion: Motion, settings: BakeS
     c = settings.constraints if constraints is None else constraints
     if not settings.smoothing or not c.footskate or capture is None:
         return None
-    excluded = list(c.excluded_contacts) + ([skeleton.names[b] for b in capture.helpers] if c.contacts is None else [])
+    excluded = contact_exclusions(skeleton, c.contacts, c.excluded_contacts, capture.helpers)
     try:
-        found = capture_contacts(skeleton, motion, c.contacts, excluded, c.contact_ranges)
+        found = capture_contacts(skeleton, motion, c.contacts, excluded, c.contact_ranges, capture.points)
     except ContactError:
         return None  # the environment reports it
     plain = smooth(reference_dofs, float(settings.smoothing), motion.fps, restarts, jumps)
-    return dragged_chains(skeleton, layout, motion, plain, found, CHAIN_LEVELS)
+    return dragged_chains(skeleton, layout, motion, plain, found, CHAIN_LEVELS, capture.points)
 
 
 def _merged(a: dict, b: dict) -> dict:

@@ -151,18 +151,27 @@ def detect(
     return Contacts(bones_arr, offsets, planted, names)
 
 
+def contact_exclusions(skeleton: Skeleton, names: list[str] | None, excluded: Iterable[str],
+                       helpers: Iterable[int]) -> list[str]:
+    """Bones :func:`contact_bones` leaves out: ``excluded``, and, where the contacts are
+    detected (``names`` None), the helper bones (a footsteps helper is named like a foot)."""
+    return list(excluded) + ([skeleton.names[b] for b in helpers] if names is None else [])
+
+
 def capture_contacts(skeleton: Skeleton, motion, names: list[str] | None, excluded: Iterable[str],
-                     ranges: dict[str, list[tuple[int, int]]] | None = None) -> Contacts:
+                     ranges: dict[str, list[tuple[int, int]]] | None = None,
+                     points: np.ndarray | None = None) -> Contacts:
     """The contacts of ``motion`` as the environment detects them (``contact_bones`` of
-    ``names`` without ``excluded``, planted frames by :func:`detect` on the capture)."""
+    ``names`` without ``excluded``, planted frames by :func:`detect` on the capture);
+    ``points``: the capture's joint positions if known (:func:`capture_points`)."""
     bones = contact_bones(skeleton, names, excluded)
     if not bones:
         return Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
-    return detect(skeleton, None, bones, motion.fps, ranges, capture_points(skeleton, motion, bones))
+    return detect(skeleton, None, bones, motion.fps, ranges, capture_points(skeleton, motion, bones, points))
 
 
 def dragged_chains(skeleton: Skeleton, layout, motion, smoothed: np.ndarray, contacts: Contacts,
-                   levels: int) -> list[tuple[np.ndarray, np.ndarray]]:
+                   levels: int, points: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
     """``[(DOFs (n,) bool, frames (F,) bool)]``: for each contact, the DOFs of its leg (its
     bone and up to ``levels`` bones above it, not the root's: the environment's IK chain)
     and the plants (runs of planted frames) over which the ``smoothed`` DOFs ``(F, n)``
@@ -180,7 +189,7 @@ def dragged_chains(skeleton: Skeleton, layout, motion, smoothed: np.ndarray, con
     for s in range(0, len(smoothed), FK_CHUNK):
         world = skeleton.world_transforms(*poses.chunk(s, s + FK_CHUNK))
         mine[s:s + FK_CHUNK] = world_points(world, contacts.bones, contacts.offsets)
-    theirs = capture_points(skeleton, motion, list(contacts.bones))
+    theirs = capture_points(skeleton, motion, list(contacts.bones), points)
 
     def slides(pts: np.ndarray) -> np.ndarray:  # (F, K): horizontal step into each frame
         step = np.diff(pts, axis=0, prepend=pts[:1])
@@ -199,9 +208,5 @@ def dragged_chains(skeleton: Skeleton, layout, motion, smoothed: np.ndarray, con
             if (drag[start:stop, k] * both[start:stop]).sum() > 0.0:
                 held[start:stop] = True
         if held.any():
-            chain, b = [], int(bone)
-            while b >= 0 and len(chain) < levels and skeleton.parents[b] >= 0:
-                chain.append(b)
-                b = int(skeleton.parents[b])
-            out.append((np.isin(layout.bone_of_dof, chain), held))
+            out.append((np.isin(layout.bone_of_dof, skeleton.chain(int(bone), levels)), held))
     return out

@@ -35,7 +35,7 @@ from scipy.linalg import get_lapack_funcs
 
 from .capture import CaptureInfo, analyse
 from .constraints import ConstraintSettings
-from .contacts import Contacts, capture_points, contact_bones, detect, point_index, world_points
+from .contacts import Contacts, capture_points, contact_bones, contact_exclusions, detect, point_index
 from .dofs import DofLayout
 from .kinematics import PoseKinematics
 from .skeleton import FK_CHUNK, Motion, Skeleton
@@ -169,9 +169,7 @@ class Environment:
         # Contacts and ground, from the capture. Detected contacts leave out the bones
         # that are not body parts (a footsteps helper is named like a foot).
         need_contacts = settings.footskate or settings.ground == "auto"
-        excluded = list(settings.excluded_contacts)
-        if settings.contacts is None:
-            excluded += [names[b] for b in capture.helpers]
+        excluded = contact_exclusions(skeleton, settings.contacts, settings.excluded_contacts, capture.helpers)
         bones = contact_bones(skeleton, settings.contacts, excluded) if need_contacts else []
         points = capture_points(skeleton, motion, bones, capture.points) if bones else None
         # The heights of the contact points in the capture: a planted point keeps its own.
@@ -195,7 +193,7 @@ class Environment:
         # The DOFs an IK step may move for a constraint on each bone, once for every bone.
         self._bone_masks = np.array([self._chain_mask(b) for b in range(skeleton.bone_count)]).reshape(-1, n)
         self._rootless = ~self._bone_masks.any(axis=1)  # (B,) bones no IK chain can move
-        self.chain_masks = np.array([self._leg_mask(b) for b in self.contacts.bones]).reshape(-1, n)
+        self.chain_masks = np.array([self._chain_mask(b, leg=True) for b in self.contacts.bones]).reshape(-1, n)
 
         # Capsule proxies.
         self.cap_owner, self.cap_end_bone, end_is_tip = _capsules(skeleton)
@@ -249,24 +247,12 @@ class Environment:
         self.geometry = None
 
     # --- setup helpers -------------------------------------------------------------
-    def _chain_mask(self, bone: int) -> np.ndarray:
-        """DOFs an IK step may move for a constraint on ``bone``: its own and a few parents', not the root's."""
-        chain, b = [], bone
-        while b >= 0 and len(chain) < CHAIN_LEVELS and self.sk.parents[b] >= 0:
-            chain.append(b)
-            b = self.sk.parents[b]
-        return np.isin(self.kin.dof_bone, chain)
-
-    def _leg_mask(self, bone: int) -> np.ndarray:
-        """:meth:`_chain_mask` for a planted contact: the chain stops below the pelvis (a
-        bone with several children), so holding a foot never swings the hips, and with
-        them the whole upper body: accelerations no ground can supply."""
-        children = np.bincount(self.sk.parents[self.sk.parents >= 0], minlength=self.sk.bone_count)
-        chain, b = [], bone
-        while b >= 0 and len(chain) < CHAIN_LEVELS and self.sk.parents[b] >= 0 and (b == bone or children[b] <= 1):
-            chain.append(b)
-            b = self.sk.parents[b]
-        return np.isin(self.kin.dof_bone, chain)
+    def _chain_mask(self, bone: int, leg: bool = False) -> np.ndarray:
+        """DOFs an IK step may move for a constraint on ``bone``: its own and a few parents',
+        not the root's (``Skeleton.chain``). A planted contact's (``leg``) stops below the
+        pelvis (a bone with several children), so holding a foot never swings the hips,
+        and with them the whole upper body: accelerations no ground can supply."""
+        return np.isin(self.kin.dof_bone, self.sk.chain(bone, CHAIN_LEVELS, below_branch=leg))
 
     def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""

@@ -36,9 +36,9 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from . import mass_model
-from .contacts import ContactError, contact_bones, true_runs
+from .contacts import ContactError, contact_bones, contact_exclusions, true_runs
 from .rotations import quat_conjugate, quat_continuous, quat_log, quat_multiply
-from .skeleton import FK_CHUNK, Motion, Skeleton
+from .skeleton import FK_CHUNK, Skeleton
 
 GRAVITY = 9.81  # m/s^2, along -up
 SMOOTH_SECONDS = 0.005  # Gaussian sigma (s) of the derivative smoothing, the same for every track
@@ -88,11 +88,8 @@ class Frames:
 def prepare(skeleton: Skeleton, helpers: list[int], template_locs: np.ndarray, ground: float | None,
             contacts: list[str] | None = None, excluded: list[str] = ()) -> Setup | str:
     """The check's setup, or a note saying why there is no check (no contact bones, no ground)."""
-    names = list(excluded)
-    if contacts is None:
-        names += [skeleton.names[b] for b in helpers]  # a footsteps helper is named like a foot
     try:
-        bones = contact_bones(skeleton, contacts, names)
+        bones = contact_bones(skeleton, contacts, contact_exclusions(skeleton, contacts, excluded, helpers))
     except ContactError as exc:  # the bake reports bad contacts itself when its environment uses them
         return f"{exc}: no physics check"
     if not bones:

@@ -53,6 +53,17 @@ class Skeleton:
     def index(self, name: str) -> int:
         return self.names.index(name)
 
+    def chain(self, bone: int, levels: int, below_branch: bool = False) -> list[int]:
+        """``bone`` and its ancestors, ``levels`` bones at most and never a root: the
+        joints an IK step on ``bone`` may turn. With ``below_branch`` the chain also stops
+        below a bone with several children (a leg's stops below the pelvis)."""
+        children = np.bincount(self.parents[self.parents >= 0], minlength=self.bone_count)
+        out, b = [], int(bone)
+        while b >= 0 and len(out) < levels and self.parents[b] >= 0 and not (below_branch and out and children[b] > 1):
+            out.append(b)
+            b = int(self.parents[b])
+        return out
+
     def world_transforms(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
         """World transforms ``(F, B, 4, 4)`` of every bone (rotation and head position).
 
