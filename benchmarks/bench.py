@@ -711,9 +711,10 @@ def physics_bench() -> None:
         return
     print("bakes with the ground on (auto); footskate: the result baked with Clear Footskate on as well")
     print(f"{'clip':<44} {'kind':<9} {'frames':>6} | {'capture':>7} {'baseline':>8} {'result':>7} {'res/cap':>7} | "
-          f"{'footskate':>9} {'fs/cap':>6} | {'lift cap':>8} {'lift res':>8} | ms/frame/track (CPU)")
+          f"{'footskate':>9} {'fs/cap':>6} | {'lift cap':>8} {'lift res':>8} {'lift fs':>7} | ms/frame/track (CPU)")
     picture = None
-    ok = True
+    ok = footskate_ok = lift_ok = True
+    worst_cost = 0.0
     for clip in clips:
         bvh = load_clip(clip)
         skeleton, motion = bvh.skeleton(), bvh.motion()
@@ -732,7 +733,7 @@ def physics_bench() -> None:
 
         info = analyse(skeleton, motion)
         seconds = cpu = float("inf")
-        for _ in range(3):  # the check of three distinct tracks, best of three
+        for _ in range(5):  # the check of three distinct tracks, best of five
             start, start_cpu = time.perf_counter(), time.process_time()
             physics.check_tracks(skeleton, {"result": plain.motion, "reference": motion,
                                             "baseline": Motion(plain.motion.quats.copy(), plain.motion.locs,
@@ -743,19 +744,23 @@ def physics_bench() -> None:
         per_frame = 1000.0 * seconds / (3 * motion.frame_count)
         per_frame_cpu = 1000.0 * cpu / (3 * motion.frame_count)
         kind = plain.capture["skeleton_kind"]
+        worst_cost = max(worst_cost, per_frame)
         if kind == "human":
             ok &= res["residual_force_mean"] <= cap["residual_force_mean"]
+            footskate_ok &= fs["residual_force_mean"] <= 1.25 * cap["residual_force_mean"]
+            lift_ok &= fs["lift_fraction"] <= cap["lift_fraction"]
         print(f"{clip:<44} {kind:<9} {motion.frame_count:6d} | {cap['residual_force_mean']:7.3f} "
               f"{base['residual_force_mean']:8.3f} {res['residual_force_mean']:7.3f} "
               f"{res['residual_force_mean'] / cap['residual_force_mean']:7.2f} | {fs['residual_force_mean']:9.3f} "
-              f"{fs['residual_force_mean'] / cap['residual_force_mean']:6.2f} | {100 * cap['lift_fraction']:7.0f}% "
-              f"{100 * res['lift_fraction']:7.0f}% | {per_frame:6.3f} ({per_frame_cpu:.3f})")
+              f"{fs['residual_force_mean'] / cap['residual_force_mean']:6.2f} | {100 * cap['lift_fraction']:7.1f}% "
+              f"{100 * res['lift_fraction']:7.0f}% {100 * fs['lift_fraction']:6.1f}% | {per_frame:6.3f} ({per_frame_cpu:.3f})")
         if clip == "cmu/12_01_walk.bvh":
             picture = (clip, plain.residual["reference"], plain.residual["result"], cleared.residual["result"],
                        motion.fps)
-    print(f"MPCM result <= the capture's residual on every human clip: {verdict(ok)}; "
-          f"target cost <= 0.1 ms per frame per track (wall clock, best of 3; in brackets the CPU time of "
-          f"this process, all its threads: more than the wall clock where BLAS runs on several cores); load average "
+    print(f"MPCM result <= the capture's residual on every human clip: {verdict(ok)}; with footskate "
+          f"<= 1.25x the capture's: {verdict(footskate_ok)}, lift fraction <= the capture's: {verdict(lift_ok)}")
+    print(f"cost: worst {worst_cost:.3f} ms per frame per track, target <= 0.1: {verdict(worst_cost <= 0.1)} "
+          f"(wall clock, best of 5; in brackets the CPU time of this process, all its threads); load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     _physics_costs()
     print(f"picture: {_physics_plot(picture)}")

@@ -24,7 +24,7 @@ A deterministic measure of the residual ("hand of god") force of a motion:
 
 The ground is the bake's (``Environment.ground``) when one is on, else the capture's own
 floor (``CaptureInfo.floor``). A skeleton without contact bones (a hand) gets no check.
-Everything is vectorised over frames and bones and computed ``FK_CHUNK`` frames at a
+Everything is vectorised over frames and bones and computed ``CHUNK`` frames at a
 time (plus a halo for the smoothing), so a 99,000-frame take stays bounded in memory.
 """
 
@@ -35,10 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from . import mass_model
+from . import mass_model, soa
 from .contacts import ContactError, contact_bones, contact_exclusions, true_runs
-from .rotations import quat_conjugate, quat_continuous, quat_log, quat_multiply
-from .skeleton import FK_CHUNK, Skeleton
+from .rotations import quat_continuous
+from .skeleton import Skeleton
 
 GRAVITY = 9.81  # m/s^2, along -up
 SMOOTH_SECONDS = 0.005  # Gaussian sigma (s) of the derivative smoothing, the same for every track
@@ -52,6 +52,9 @@ FLAG_FORCE = 0.25  # body weights: frames whose residual force is beyond this ar
 FLAG_GAP = 3  # frames: flagged runs this close are merged
 MAX_RANGES = 20  # flagged ranges listed in a report (the largest residuals)
 NNLS_TOL = 1e-10
+# Frames per window: a window's arrays stay small enough to be cheap to allocate (a few
+# hundred KB), and a window's fixed cost is still small against its frames.
+CHUNK = 256
 
 
 @dataclass
@@ -125,91 +128,96 @@ def halo(fps: float) -> int:
     return int(np.ceil(TRUNCATE * SMOOTH_SECONDS * fps)) + 2
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis (written out: ``np.cross`` is slow on small batches)."""
-    return np.stack((a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]), axis=-1)
-
-
 def _window_dynamics(skeleton: Skeleton, model: mass_model.MassModel, quats: np.ndarray, locs: np.ndarray,
-                     world: np.ndarray, fps: float):
+                     rot: np.ndarray, pos: np.ndarray, fps: float):
     """Needed force and torque (body weights, body weights x body sizes) and the centre of
     mass (file units) at frames ``1 .. W-2`` of a smoothed window (``quats``, ``locs``, and
-    their world transforms ``world`` ``(W, B, 4, 4)``).
+    their world frames ``rot`` ``(3, 3, B, W)``, ``pos`` ``(3, B, W)``: ``Skeleton.world_frames``).
 
     The joint velocities are central differences of the poses (each bone's turn between
     consecutive frames, in its own frame, averaged over the two half frames) and the joint
     accelerations their change over the frame: the generalised velocities and
     accelerations an inverse-dynamics engine takes. Bone velocities and accelerations
-    are sums of their chain's joint terms (one product with the ancestor matrix, no loop
-    over bones or levels), then Newton-Euler sums over the bones give the wrench.
+    are sums of their chain's joint terms (down the tree a level at a time, never a loop
+    over bones), then Newton-Euler sums over the bones give the wrench. All
+    vectors are component-first (``soa``): ``(3, B, N)``.
     """
     dt = 1.0 / fps
     s = model.scale
-    turn = quat_log(quat_multiply(quat_conjugate(quats[:-1]), quats[1:])) / dt  # (W-1, B, 3) half frames
-    u, du = 0.5 * (turn[1:] + turn[:-1]), np.diff(turn, axis=0) / dt  # at frames 1 .. W-2, bone frames
+    q = np.ascontiguousarray(quats.transpose(2, 1, 0))  # (4, B, W)
+    turn = soa.quat_log(soa.conjugate_multiply(q[..., :-1], q[..., 1:])) / dt  # (3, B, W-1) half frames
+    u, du = 0.5 * (turn[..., 1:] + turn[..., :-1]), np.diff(turn, axis=-1) / dt  # frames 1 .. W-2, bone axes
     is_root = skeleton.parents < 0
+    roots = np.flatnonzero(is_root)
     # Bones whose offset from their parent moves (animated locations) and the roots.
     slides = np.flatnonzero(is_root | np.any(np.ptp(locs, axis=0) > 0.0, axis=-1))
-    offset = (skeleton.rest_offset[slides] + np.einsum("bij,wbj->wbi", skeleton.rest_rotation[slides],
-                                                       locs[:, slides])) * s  # metres
-    off_v = (offset[2:] - offset[:-2]) * (0.5 / dt)
-    off_a = (offset[2:] - 2.0 * offset[1:-1] + offset[:-2]) / (dt * dt)
-    inner = world[1:-1]
-    rot = np.ascontiguousarray(inner[..., :3, :3])  # gathered and multiplied below: one copy first
-    pos = inner[..., :3, 3] * s
+    rest = skeleton.rest_rotation[slides].transpose(1, 2, 0)[..., None]  # (3, 3, S, 1)
+    offset = (skeleton.rest_offset[slides].T[..., None] + soa.matvec(rest, locs[:, slides].transpose(2, 1, 0))) * s
+    off_v = (offset[..., 2:] - offset[..., :-2]) * (0.5 / dt)  # (3, S, N) metres
+    off_a = (offset[..., 2:] - 2.0 * offset[..., 1:-1] + offset[..., :-2]) / (dt * dt)
+    rot = rot[..., 1:-1]
+    pos = pos[..., 1:-1] * s
     parents = np.maximum(skeleton.parents, 0)
-    # Each joint's own turn rate and its change, in world axes (einsum mat-vecs: faster than stacked matmuls).
-    spin, spin_dot = np.einsum("nbij,nbj->nbi", rot, u), np.einsum("nbij,nbj->nbi", rot, du)
-    # A bone's motion is the sum of its joint's and its ancestors' joints' contributions:
-    # one product with the ancestor matrix sums them for every bone and frame at once.
-    chain = skeleton.ancestor.astype(np.float64).T  # chain[c, a]: a is c or an ancestor of c
+    # Each joint's own turn rate and its change, in world axes.
+    spin, spin_dot = soa.matvec(rot, u), soa.matvec(rot, du)
+    # A bone's motion is the sum of its joint's and its ancestors' joints' contributions,
+    # summed down the tree a depth level at a time (parents come first).
+    levels = skeleton.levels[1:]
 
     def down_the_tree(terms: np.ndarray) -> np.ndarray:
-        return np.einsum("ca,nai->nci", chain, terms, optimize=True)
+        out = terms.copy()
+        for level in levels:
+            out[:, level] += out[:, skeleton.parents[level]]
+        return out
+
+    def of_parents(values: np.ndarray) -> np.ndarray:
+        out = values[:, parents]
+        out[:, roots] = 0.0  # a root's parent is the world, at rest
+        return out
 
     omega = down_the_tree(spin)  # world angular velocity of every bone
-    w_par = np.where(is_root[None, :, None], 0.0, omega[:, parents])
-    alpha = down_the_tree(spin_dot + _cross(w_par, spin))
-    a_par = np.where(is_root[None, :, None], 0.0, alpha[:, parents])
-    arm = np.where(is_root[None, :, None], 0.0, pos - pos[:, parents])  # parent's origin to the bone's
+    w_par = of_parents(omega)
+    alpha = down_the_tree(spin_dot + soa.cross(w_par, spin))
+    a_par = of_parents(alpha)
+    arm = pos - of_parents(pos)  # parent's origin to the bone's
+    arm[:, roots] = 0.0
     # A moving offset's rate, from the parent's axes to the world's (a root's is the world's already).
     arm_v, arm_a = np.zeros_like(arm), np.zeros_like(arm)
     rooted = is_root[slides]
     arm_v[:, slides[rooted]], arm_a[:, slides[rooted]] = off_v[:, rooted], off_a[:, rooted]
     if not rooted.all():
         inner_slides = slides[~rooted]
-        turned = rot[:, parents[inner_slides]]
-        arm_v[:, inner_slides] = np.einsum("nbij,nbj->nbi", turned, off_v[:, ~rooted])
-        arm_a[:, inner_slides] = np.einsum("nbij,nbj->nbi", turned, off_a[:, ~rooted])
+        turned = rot[:, :, parents[inner_slides]]
+        arm_v[:, inner_slides] = soa.matvec(turned, off_v[:, ~rooted])
+        arm_a[:, inner_slides] = soa.matvec(turned, off_a[:, ~rooted])
     # The origins' accelerations (their velocities are not needed: the Coriolis term carries them).
-    acc = down_the_tree(_cross(a_par, arm) + _cross(w_par, _cross(w_par, arm)) + 2.0 * _cross(w_par, arm_v) + arm_a)
+    w_arm = soa.cross(w_par, arm)
+    acc = down_the_tree(soa.cross(a_par, arm) + soa.cross(w_par, w_arm + 2.0 * arm_v) + arm_a)
     # Every bone takes part (a massless one adds nothing): no gathers of the bones with mass.
     m = model.mass
-    rb, wb, ab = rot, omega, alpha
-    lever = np.matmul(rb, model.com[:, :, None] * s)[..., 0]  # bone origin to its centre of mass
+    lever = soa.matvec(rot, model.com.T[..., None] * s)  # bone origin to its centre of mass
     x = pos + lever
-    x_acc = acc + _cross(ab, lever) + _cross(wb, _cross(wb, lever))
-    com = m @ x  # total mass 1 (b) @ (n, b, 3) -> (n, 3)
-    up = np.zeros(3)
+    x_acc = acc + soa.cross(alpha, lever) + soa.cross(omega, soa.cross(omega, lever))
+    com = m @ x  # total mass 1: (B,) @ (3, B, N) -> (3, N)
+    up = np.zeros((3, 1))
     up[skeleton.up_axis] = 1.0
     force = m @ x_acc + GRAVITY * up
     # Angular momentum's rate about the centre of mass: orbital part plus each bone's
     # I alpha + omega x I omega (inertia turned into world axes through the bone's frame).
-    inertia = model.inertia
-    local_w, local_a = np.einsum("nbji,nbj->nbi", rb, wb), np.einsum("nbji,nbj->nbi", rb, ab)  # bone axes
-    held_w = np.matmul(inertia, local_w[..., None])[..., 0]  # I omega (matmul: einsum broadcasts slowly)
-    own = np.matmul(inertia, local_a[..., None])[..., 0] + _cross(local_w, held_w)
-    torque = m @ _cross(x - com[:, None], x_acc) + np.einsum("nbij,nbj->ni", rb, own)
+    inertia = model.inertia.transpose(1, 2, 0)[..., None]  # (3, 3, B, 1)
+    local_w, local_a = soa.matvec_t(rot, omega), soa.matvec_t(rot, alpha)  # bone axes
+    own = soa.matvec(inertia, local_a) + soa.cross(local_w, soa.matvec(inertia, local_w))
+    torque = m @ soa.cross(x - com[:, None], x_acc) + soa.matvec(rot, own).sum(axis=1)
     weight = GRAVITY  # body mass 1
-    return force / weight, torque / (weight * mass_model.BODY_HEIGHT_M), com / s
+    return force.T / weight, torque.T / (weight * mass_model.BODY_HEIGHT_M), com.T / s
 
 
-def _contact_state(setup: Setup, world: np.ndarray, fps: float):
+def _contact_state(setup: Setup, rot: np.ndarray, pos: np.ndarray, fps: float):
     """Lowest candidate point of every contact bone ``(W-2, K, 3)`` (file units) and its
-    horizontal speed (body sizes per second) at frames ``1 .. W-2``."""
-    w = world[:, setup.cand_bones]  # (W, K, C, 4, 4)
-    pts = w[..., :3, 3] + np.einsum("wkcij,kcj->wkci", w[..., :3, :3], setup.cand_offsets)
+    horizontal speed (body sizes per second) at frames ``1 .. W-2``, from the window's
+    world frames ``rot`` ``(3, 3, B, W)`` and ``pos`` ``(3, B, W)``."""
+    pts = pos[:, setup.cand_bones] + soa.matvec(rot[:, :, setup.cand_bones], setup.cand_offsets.transpose(2, 0, 1)[..., None])
+    pts = pts.transpose(3, 1, 2, 0)  # (W, K, C, 3): a few contact points, the usual layout
     vel = (pts[2:] - pts[:-2]) * (0.5 * fps)
     pts = pts[1:-1]
     lowest = np.argmin(pts[..., setup.up], axis=-1)  # (W-2, K)
@@ -318,7 +326,7 @@ def _ground_solve(setup: Setup, force: np.ndarray, torque: np.ndarray, com: np.n
 def frames(skeleton: Skeleton, motion, setup: Setup | None = None,
            model: mass_model.MassModel | None = None) -> Frames:
     """The check's per-frame figures of ``motion`` (a :class:`Motion`, or anything with its
-    ``fps``, ``frame_count`` and ``chunk(start, stop)``, as ``dofs.TrackPoses``), ``FK_CHUNK``
+    ``fps``, ``frame_count`` and ``chunk(start, stop)``, as ``dofs.TrackPoses``), ``CHUNK``
     frames at a time. Without ``setup`` (but with ``model``) only the needed wrench is
     computed (ground figures 0)."""
     model = setup.model if setup is not None else model
@@ -326,14 +334,14 @@ def frames(skeleton: Skeleton, motion, setup: Setup | None = None,
     out = {key: np.zeros((count, 3)) for key in ("nf", "nt", "gf", "gt", "com")}
     valid = np.zeros(count, dtype=bool)
     pad = halo(motion.fps)
-    for lo in range(0, count, FK_CHUNK):
-        hi = min(count, lo + FK_CHUNK)
+    for lo in range(0, count, CHUNK):
+        hi = min(count, lo + CHUNK)
         a, b = max(0, lo - pad), min(count, hi + pad)
         if b - a < 3:
             continue
         q, l = smoothed(*motion.chunk(a, b), motion.fps)
-        world = skeleton.world_transforms(q, l)
-        force, torque, com = _window_dynamics(skeleton, model, q, l, world, motion.fps)
+        rot, pos = skeleton.world_frames(q, l)
+        force, torque, com = _window_dynamics(skeleton, model, q, l, rot, pos, motion.fps)
         # Window frames 1 .. W-2 are take frames a+1 .. b-2; keep those in [lo, hi).
         first, last = max(lo, a + 1), min(hi, b - 1)
         if last <= first:
@@ -342,7 +350,7 @@ def frames(skeleton: Skeleton, motion, setup: Setup | None = None,
         out["nf"][first:last], out["nt"][first:last], out["com"][first:last] = force[keep], torque[keep], com[keep]
         valid[first:last] = True
         if setup is not None:
-            point, speed = _contact_state(setup, world, motion.fps)
+            point, speed = _contact_state(setup, rot, pos, motion.fps)
             gf, gt = _ground_solve(setup, force[keep], torque[keep], com[keep], point[keep], speed[keep])
             out["gf"][first:last], out["gt"][first:last] = gf, gt
     return Frames(out["nf"], out["nt"], out["gf"], out["nf"] - out["gf"], out["nt"] - out["gt"], out["com"], valid)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .rotations import quat_to_matrix
+from . import soa
 
 FK_CHUNK = 4096  # frames per FK chunk: bounds memory on very long takes
 
@@ -50,6 +50,12 @@ class Skeleton:
     def bone_count(self) -> int:
         return len(self.names)
 
+    @property
+    def levels(self) -> list[np.ndarray]:
+        """Bone indices by tree depth, the roots' level first: a loop over them visits
+        every parent before its children."""
+        return self._levels
+
     def index(self, name: str) -> int:
         return self.names.index(name)
 
@@ -64,21 +70,35 @@ class Skeleton:
             b = int(self.parents[b])
         return out
 
-    def world_transforms(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
-        """World transforms ``(F, B, 4, 4)`` of every bone (rotation and head position).
+    def world_frames(self, quats: np.ndarray, locs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World rotations ``(3, 3, B, F)`` and head positions ``(3, B, F)`` of every bone,
+        component-first (``soa``) for whole-take kinematics.
 
         Bones at one depth are computed together, so the Python loop runs over tree
-        depth (about 10 for a human), never over bones; one 4x4 product per level
-        carries rotation and position at once.
+        depth (about 10 for a human), never over bones; a level gathers its parents'
+        rows (contiguous in this layout) and composes them elementwise.
         """
-        frames, bones = quats.shape[:2]
-        local = np.zeros((frames, bones, 4, 4))
-        local[..., :3, :3] = np.matmul(self.rest_rotation, quat_to_matrix(quats))
-        local[..., :3, 3] = self.rest_offset + np.matmul(self.rest_rotation, locs[..., None])[..., 0]
-        local[..., 3, 3] = 1.0
-        world = local  # filled in place, parents first
+        q = np.ascontiguousarray(np.asarray(quats, dtype=np.float64).transpose(2, 1, 0))  # (4, B, F)
+        loc = np.ascontiguousarray(np.asarray(locs, dtype=np.float64).transpose(2, 1, 0))  # (3, B, F)
+        rest = self.rest_rotation.transpose(1, 2, 0)[..., None]  # (3, 3, B, 1)
+        rot = soa.matmul(rest, soa.quat_to_matrix(q))  # local, then world in place (parents first)
+        pos = self.rest_offset.T[..., None] + soa.matvec(rest, loc)
         for level in self._levels[1:]:
-            world[:, level] = np.matmul(world[:, self.parents[level]], local[:, level])
+            par = self.parents[level]
+            parent_rot = rot[:, :, par]
+            pos[:, level] = pos[:, par] + soa.matvec(parent_rot, pos[:, level])
+            rot[:, :, level] = soa.matmul(parent_rot, rot[:, :, level])
+        return rot, pos
+
+    def world_transforms(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
+        """World transforms ``(F, B, 4, 4)`` of every bone (rotation and head position):
+        :meth:`world_frames` laid out as 4x4 matrices."""
+        rot, pos = self.world_frames(quats, locs)
+        world = np.empty((len(quats), self.bone_count, 4, 4))
+        world[..., :3, :3] = rot.transpose(3, 2, 0, 1)
+        world[..., :3, 3] = pos.transpose(2, 1, 0)
+        world[..., 3, :3] = 0.0
+        world[..., 3, 3] = 1.0
         return world
 
     def world_transforms_chunked(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
@@ -94,11 +114,11 @@ class Skeleton:
         heads = self.bone_count
         out = np.empty((len(quats), heads + int(has_tip.sum()), 3))  # filled chunk by chunk: held once
         for start in range(0, len(quats), FK_CHUNK):
-            world = self.world_transforms(quats[start:start + FK_CHUNK], locs[start:start + FK_CHUNK])
-            rot, pos = world[..., :3, :3], world[..., :3, 3]
-            part = out[start:start + len(world)]
-            part[:, :heads] = pos
-            part[:, heads:] = pos[:, has_tip] + np.matmul(rot[:, has_tip], self.tips[has_tip, :, None])[..., 0]
+            rot, pos = self.world_frames(quats[start:start + FK_CHUNK], locs[start:start + FK_CHUNK])
+            part = out[start:start + pos.shape[-1]]
+            part[:, :heads] = pos.transpose(2, 1, 0)
+            tips = pos[:, has_tip] + soa.matvec(rot[:, :, has_tip], self.tips[has_tip].T[..., None])
+            part[:, heads:] = tips.transpose(2, 1, 0)
         return out
 
     def points_of(self, poses, out: np.ndarray | None = None) -> np.ndarray:

@@ -231,7 +231,7 @@ def test_chunks_give_the_same_figures_as_one_pass(monkeypatch):
     _, skeleton, motion, info = _clip(BANDAI_WALK)
     setup = physics.prepare(skeleton, info.helpers, motion.locs[0], info.floor())
     whole = physics.frames(skeleton, motion, setup)
-    monkeypatch.setattr(physics, "FK_CHUNK", 37)
+    monkeypatch.setattr(physics, "CHUNK", 37)
     chunked = physics.frames(skeleton, motion, setup)
     for key in ("needed_force", "needed_torque", "residual_force", "residual_torque", "com"):
         assert np.allclose(getattr(whole, key), getattr(chunked, key), atol=1e-9), key
@@ -310,7 +310,7 @@ def test_a_99000_frame_take_is_checked_in_bounded_memory():
     assert peak < min(0.5 * whole_fk, 128 * 2**20), peak / 2**20
     assert figures.valid[1:-1].all() and np.isfinite(figures.residual_force).all()
     # Chunk borders change nothing: the frames around one match a one-pass check of the same frames.
-    border = physics.FK_CHUNK
+    border = 3 * physics.CHUNK
     span = slice(border - 40, border + 40)
     part = Motion(long.quats[border - 60:border + 60], long.locs[border - 60:border + 60], motion.fps)
     alone = physics.frames(skeleton, part, setup)
@@ -335,7 +335,7 @@ def test_poses_decoded_a_chunk_at_a_time_give_the_same_figures(monkeypatch):
     layout = DofLayout.fit(motion, rot, loc)
     dofs = layout.encode(motion)
     setup = physics.prepare(skeleton, info.helpers, motion.locs[0], info.floor())
-    monkeypatch.setattr(physics, "FK_CHUNK", 50)  # several chunks, as a long take's TrackPoses has
+    monkeypatch.setattr(physics, "CHUNK", 50)  # several chunks, as a long take's TrackPoses has
     whole = physics.frames(skeleton, layout.decode(dofs, motion), setup)
     chunked = physics.frames(skeleton, TrackPoses(layout, dofs, motion), setup)
     assert np.allclose(whole.residual_force, chunked.residual_force, atol=1e-9)

@@ -1,0 +1,52 @@
+"""The component-first vector algebra (``mpcm_addon.soa``) and the FK built on it, against
+the component-last forms, on a real capture's rotations."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mpcm_addon import read_bvh, soa
+from mpcm_addon.rotations import quat_conjugate, quat_log, quat_multiply, quat_to_matrix
+
+
+def _walk(mocap):
+    bvh = read_bvh(str(mocap("cmu/12_01_walk.bvh")))
+    return bvh.skeleton(), bvh.motion()
+
+
+def test_component_first_products_match_the_component_last_ones(mocap):
+    _, motion = _walk(mocap)
+    q = motion.quats[1:200]  # (F, B, 4) real rotations, turns between frames below
+    first = lambda a: np.moveaxis(a, -1, 0)  # noqa: E731  (..., k) -> (k, ...)
+    m = quat_to_matrix(q)
+    rng = np.random.default_rng(3)
+    v, w = rng.normal(size=q.shape[:2] + (3,)), rng.normal(size=q.shape[:2] + (3,))
+    np.testing.assert_allclose(soa.quat_to_matrix(first(q)), np.moveaxis(m, (-2, -1), (0, 1)), atol=1e-12)
+    rot = np.moveaxis(m, (-2, -1), (0, 1))
+    np.testing.assert_allclose(soa.matvec(rot, first(v)), first(np.einsum("...ij,...j->...i", m, v)), atol=1e-12)
+    np.testing.assert_allclose(soa.matvec_t(rot, first(v)), first(np.einsum("...ji,...j->...i", m, v)), atol=1e-12)
+    np.testing.assert_allclose(soa.matmul(rot, rot), np.moveaxis(m @ m, (-2, -1), (0, 1)), atol=1e-12)
+    np.testing.assert_allclose(soa.cross(first(v), first(w)), first(np.cross(v, w)), atol=1e-12)
+    turn = quat_multiply(quat_conjugate(q[:-1]), q[1:])
+    np.testing.assert_allclose(soa.conjugate_multiply(first(q[:-1]), first(q[1:])), first(turn), atol=1e-12)
+    np.testing.assert_allclose(soa.quat_multiply(first(q[:-1]), first(q[1:])), first(quat_multiply(q[:-1], q[1:])),
+                               atol=1e-12)
+    np.testing.assert_allclose(soa.quat_log(first(turn)), first(quat_log(turn)), atol=1e-12)
+    np.testing.assert_allclose(soa.rotate(first(q), first(v)), first(np.einsum("...ij,...j->...i", m, v)), atol=1e-12)
+
+
+def test_world_frames_compose_rest_and_pose_down_the_tree(mocap):
+    """Each bone's world frame is its parent's times its own rest-then-pose transform."""
+    sk, motion = _walk(mocap)
+    quats, locs = motion.quats[100:140], motion.locs[100:140]
+    rot, pos = sk.world_frames(quats, locs)
+    world = sk.world_transforms(quats, locs)
+    np.testing.assert_allclose(world[..., :3, :3], rot.transpose(3, 2, 0, 1), atol=1e-12)
+    np.testing.assert_allclose(world[..., :3, 3], pos.transpose(2, 1, 0), atol=1e-12)
+    local = np.zeros(quats.shape[:2] + (4, 4))
+    local[..., :3, :3] = sk.rest_rotation @ quat_to_matrix(quats)
+    local[..., :3, 3] = sk.rest_offset + (sk.rest_rotation @ locs[..., None])[..., 0]
+    local[..., 3, 3] = 1.0
+    for bone, parent in enumerate(sk.parents):
+        expected = local[:, bone] if parent < 0 else world[:, parent] @ local[:, bone]
+        np.testing.assert_allclose(world[:, bone], expected, atol=1e-9 * sk.size())
