@@ -52,12 +52,31 @@ COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
 MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time stamp
 LIFT_SECONDS = 0.2  # a planned ground lift rises (and falls) over this long: no pop
 ROOT_PATH_SMOOTHING = 1.0  # strength (smoothing.smooth) of the zero-phase smoothing of footskate's root path
+# A planted foot's heel is held no higher than the capture's by a soft IK row (this
+# weight against the held points' 1: the reach for the planted point comes first), and
+# out of the floor by a hard one aimed this far above it (body sizes).
+HEEL_WEIGHT = 0.2
+HEEL_FLOOR_MARGIN = 0.003
 SNAP = 1e-9  # radians, or body sizes: a correction faded below this is gone (the state is clean again)
 
 
 # The Cholesky factor and solve behind scipy's cho_factor / cho_solve, called directly:
 # the same LAPACK routines without their per-call checks (this runs every frame).
 _POTRF, _POTRS = get_lapack_funcs(("potrf", "potrs"), (np.zeros(1),))
+
+
+def _capture_head_heights(skeleton: Skeleton, motion: Motion, bones: list[int],
+                          points: np.ndarray | None) -> np.ndarray:
+    """Heights ``(F, K)`` of the heads of ``bones`` over the capture ``motion``: read off
+    ``points`` (``CaptureInfo.points``, body sizes) where kept, else by FK a chunk at a time."""
+    up = skeleton.up_axis
+    if points is not None:
+        return points[:, bones, up] * skeleton.size()
+    out = np.empty((motion.frame_count, len(bones)))
+    for s in range(0, motion.frame_count, FK_CHUNK):
+        _, pos = skeleton.world_frames(motion.quats[s:s + FK_CHUNK], motion.locs[s:s + FK_CHUNK])
+        out[s:s + pos.shape[-1]] = pos[up][bones].T
+    return out
 
 
 class ConstraintError(ValueError):
@@ -174,6 +193,8 @@ class Environment:
         points = capture_points(skeleton, motion, bones, capture.points) if bones else None
         # The heights of the contact points in the capture: a planted point keeps its own.
         self._contact_heights = points[..., skeleton.up_axis].copy() if points is not None else None
+        # ... and of the contact bones' heads (a foot's ankle): a planted foot's heel stays as low.
+        self._head_heights = _capture_head_heights(skeleton, motion, bones, capture.points) if bones else None
         self.contacts = detect(skeleton, None, bones, motion.fps, settings.contact_ranges, points) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
         self.ground_note = ""
@@ -281,22 +302,31 @@ class Environment:
         return near[keep], normal[keep], depth[keep], point[keep]
 
     def _ik_step(self, jac: np.ndarray, falloff: np.ndarray, err: np.ndarray, masks: np.ndarray,
-                 d: np.ndarray | None = None) -> np.ndarray:
+                 d: np.ndarray | None = None, vertical: int = 0, weights: np.ndarray | None = None) -> np.ndarray:
         """One damped least-squares step ``(n,)`` moving the points of rows ``jac`` ``(k, 3, n)``
         by ``err`` ``(k, 3)`` with the DOFs their chains ``masks`` ``(k, n)`` allow (``d``:
-        the DOF weights ``(falloff * masks).max(axis=0)``, if the caller has them)."""
+        the DOF weights ``(falloff * masks).max(axis=0)``, if the caller has them). The last
+        ``vertical`` rows hold only their height (a heel): they leave their point free to slide."""
         # Rows keep their full Jacobian: a DOF one constraint may move still moves
         # every other constrained point. The chains only choose which DOFs move.
         if d is None:
             d = (falloff * masks).max(axis=0)
-        flat = jac.reshape(-1, jac.shape[-1])
+        flat, rhs = jac.reshape(-1, jac.shape[-1]), err.reshape(-1)
+        if vertical:
+            keep = np.ones(jac.shape[:2], dtype=bool)
+            keep[len(jac) - vertical:] = False
+            keep[len(jac) - vertical:, self.up] = True
+            flat, rhs = flat[keep.reshape(-1)], rhs[keep.reshape(-1)]
+            if weights is not None:
+                flat[-vertical:] *= weights[:, None]
+                rhs[-vertical:] *= weights
         lhs = (flat * d) @ flat.T
         lhs.flat[:: len(flat) + 1] += (DAMPING * self.size) ** 2
         # Cholesky: the damped system is symmetric positive definite.
         factor, info = _POTRF(lhs, lower=False, overwrite_a=True, clean=False)
         if info:
             raise np.linalg.LinAlgError("IK system not positive definite")
-        x, info = _POTRS(factor, err.reshape(-1), lower=False, overwrite_b=False)
+        x, info = _POTRS(factor, rhs, lower=False, overwrite_b=False)
         return d * (flat.T @ x)
 
     def _contact_points(self, world: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -321,11 +351,38 @@ class Environment:
         drift[:, self.up] = goal - height
         return cp, drift
 
-    def _capture_heights(self, xi: float, plant_idx: np.ndarray) -> np.ndarray | None:
-        """The capture's heights ``(k,)`` of the contacts ``plant_idx`` at time stamp ``xi``."""
-        if self._contact_heights is None:
+    def _raised_heads(self, world: np.ndarray, plant_idx: np.ndarray, heights: np.ndarray | None,
+                      floor: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Heads of the planted contact bones ``plant_idx`` that are above the capture's
+        ``heights`` (as ``world`` has them) or below ``floor``: their points ``(k, 3)``, how
+        far they are from where they belong ``(k, 3)``, vertically, which contacts they are
+        ``(k,)`` and the weights of their rows ``(k,)`` (``HEEL_WEIGHT``; 1 out of the floor).
+
+        Holding a planted point (a foot's ball) lets the leg's IK turn the foot about it;
+        turned so the heel rises, the foot stands on a point higher than the capture's,
+        and the body needs support no ground gives there (the physics check's lift)."""
+        if heights is None:
+            return _EMPTY3, _EMPTY3, _NONE, _EMPTY
+        bones = self.contacts.bones[plant_idx]
+        head = world[bones, :3, 3]
+        height = head[:, self.up]
+        goal = np.minimum(height, heights)
+        if floor is not None:  # and never into the floor (the floor's rows leave planted bones to theirs)
+            goal = np.maximum(goal, floor + HEEL_FLOOR_MARGIN * self.size)
+        off = np.abs(goal - height) > 1e-4 * self.size
+        if not off.any():
+            return _EMPTY3, _EMPTY3, _NONE, _EMPTY
+        err = np.zeros((int(off.sum()), 3))
+        err[:, self.up] = goal[off] - height[off]
+        low = height[off] < (floor if floor is not None else -np.inf)
+        return head[off], err, plant_idx[off], np.where(low, 1.0, HEEL_WEIGHT)
+
+    def _capture_heights(self, xi: float, plant_idx: np.ndarray, table: np.ndarray | None = None) -> np.ndarray | None:
+        """The capture's heights ``(k,)`` of the contacts ``plant_idx`` at time stamp ``xi``
+        (of their points; of the bones' heads from ``self._head_heights``)."""
+        table = self._contact_heights if table is None else table
+        if table is None:
             return None
-        table = self._contact_heights
         i0 = min(max(int(xi), 0), len(table) - 2)
         frac = min(max(xi - i0, 0.0), 1.0)
         return table[i0, plant_idx] * (1.0 - frac) + table[i0 + 1, plant_idx] * frac
@@ -425,6 +482,21 @@ class Environment:
                 rows_err.append(err)
                 rows_mask.append(self._bone_masks[low_bones])
 
+        # A planted foot's heel stays as low as the capture's: height-only rows, last, that
+        # take no force (counted with the floor's).
+        head_heights, heels, heel_w = None, 0, _EMPTY
+        if len(plant_idx):
+            head_heights = self._capture_heights(xi, plant_idx, self._head_heights)
+            head_heights = None if head_heights is None else head_heights + lifted
+            heel_pts, heel_err, heel_idx, heel_w = self._raised_heads(world, plant_idx, head_heights, plant_floor)
+            heels = len(heel_idx)
+            if heels:
+                floors += len(heel_idx)
+                rows_pts.append(heel_pts)
+                rows_bones.append(self.contacts.bones[heel_idx])
+                rows_err.append(heel_err)
+                rows_mask.append(self.chain_masks[heel_idx])
+
         # Push points join the constraint points: one Jacobian serves the IK rows and
         # the force map.
         pushed = [i for i, p in enumerate(self.pushes)
@@ -451,7 +523,8 @@ class Environment:
             rows = len(plant_idx) + len(hit) + floors
             masks = np.concatenate(rows_mask)
             d = (falloff[:rows] * masks).max(axis=0)
-            delta += self._ik_step(jac[:rows], falloff[:rows], np.concatenate(rows_err), masks, d)
+            delta += self._ik_step(jac[:rows], falloff[:rows], np.concatenate(rows_err), masks, d, vertical=heels,
+                                   weights=heel_w if heels else None)
             active_dofs = d > 0.0
 
         # Corrections nobody needs any more fade out (root translation: see its return above).
@@ -471,17 +544,23 @@ class Environment:
         for _ in range(COLLISION_PASSES - 1) if len(hit) or len(plant_idx) or released else ():
             pose = kin.frame(obs[0] + self.offset, directions=False)[0]
             extra, normal2, depth2, point2 = self._collisions(pose) if self.obstacles is not None else _NO_HITS
-            p_pts, p_err = (self._planted_points(pose, plant_idx, self.ground if self._root is not None else None,
+            p_floor = self.ground if self._root is not None else None
+            p_pts, p_err = (self._planted_points(pose, plant_idx, p_floor,
                                                  None if heights is None else heights + (self.lift - lifted))
                             if len(plant_idx) else (_EMPTY3, _EMPTY3))
-            if not len(extra) and (not len(p_err) or np.abs(p_err).max() < PLANT_TOLERANCE * size):
+            h_pts, h_err, h_idx, h_w = self._raised_heads(pose, plant_idx, None if head_heights is None else
+                                                          head_heights + (self.lift - lifted), p_floor) \
+                if len(plant_idx) else (_EMPTY3, _EMPTY3, _NONE, _EMPTY)
+            # A soft heel row is never quite met: while one is there, every pass is taken.
+            if not len(extra) and not len(h_idx) and np.abs(p_err).max(initial=0.0) < PLANT_TOLERANCE * size:
                 break
             axes2, pivots2 = kin.directions(pose)
-            bones2 = np.concatenate((self.contacts.bones[plant_idx], self.cap_owner[extra]))
-            jac2 = kin.jacobian(np.concatenate((p_pts, point2)), bones2, axes2, pivots2)
-            masks2 = np.concatenate((self.chain_masks[plant_idx], self.cap_masks[extra]))
-            err2 = np.concatenate((p_err, normal2 * (depth2 + margin)[:, None]))
-            self.offset += self._ik_step(jac2, kin.falloff(bones2, self.jac_mult), err2, masks2)
+            bones2 = np.concatenate((self.contacts.bones[plant_idx], self.cap_owner[extra], self.contacts.bones[h_idx]))
+            jac2 = kin.jacobian(np.concatenate((p_pts, point2, h_pts)), bones2, axes2, pivots2)
+            masks2 = np.concatenate((self.chain_masks[plant_idx], self.cap_masks[extra], self.chain_masks[h_idx]))
+            err2 = np.concatenate((p_err, normal2 * (depth2 + margin)[:, None], h_err))
+            self.offset += self._ik_step(jac2, kin.falloff(bones2, self.jac_mult), err2, masks2, vertical=len(h_idx),
+                                         weights=h_w)
 
         if len(hit):
             # The force answers what is left after the correction: the target no longer

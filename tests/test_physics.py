@@ -157,24 +157,23 @@ def test_the_mpcm_result_needs_no_more_residual_force_than_the_capture(clip):
 
 
 FOOTSKATE_RESIDUAL_LIMIT = 1.25  # x the capture's residual force (issue 13)
-# Lift fraction footskate clearing may add, in frames of the take: the CMU walk, whose
-# feet sink about 3% of body size over the take below the floor its start sets, needs a
-# lift on 29% of its frames cleared against 26% as captured (the rest add none).
-FOOTSKATE_LIFT_SLACK = 0.05
 
 
 @pytest.mark.parametrize("clip", _human_clips())
 def test_clearing_footskate_adds_no_force_the_ground_cannot_give(clip):
-    """With footskate clearing, the residual force stays within 1.25x the capture's, no
-    frame more needs a pull, and floating (lift fraction) is not added beyond the slack."""
+    """With footskate clearing (and the ground), the residual force stays within 1.25x the
+    capture's, no frame more needs a pull than captured, and no frame more needs a lift
+    (floating) than the capture or the same bake without any correction: the corrections
+    add neither, with no slack."""
     bvh, skeleton, motion, _ = _clip(clip)
     rot, loc = bvh.animated_bones()
     settings = BakeSettings(constraints=ConstraintSettings(ground="auto", footskate=True))
     result = bake(skeleton, motion, rot, loc, settings)
     ours, capture = result.metrics["result"]["physics"], result.metrics["reference"]["physics"]
+    without = bake(skeleton, motion, rot, loc, BakeSettings()).metrics["result"]["physics"]  # ground off too
     assert ours["residual_force_mean"] <= FOOTSKATE_RESIDUAL_LIMIT * capture["residual_force_mean"], (ours, capture)
-    assert ours["pull_fraction"] <= capture["pull_fraction"] + 0.01, (ours, capture)
-    assert ours["lift_fraction"] <= capture["lift_fraction"] + FOOTSKATE_LIFT_SLACK, (ours, capture)
+    assert ours["pull_fraction"] <= capture["pull_fraction"], (ours, capture)
+    assert ours["lift_fraction"] <= max(capture["lift_fraction"], without["lift_fraction"]), (ours, capture, without)
     # ... and it still clears the slide, without sinking a foot the capture did not sink
     # (the Kinect take's tracking loss dives through the floor, and is followed, not lifted).
     m = result.metrics
