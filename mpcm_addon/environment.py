@@ -194,7 +194,8 @@ class Environment:
         # The heights of the contact points in the capture: a planted point keeps its own.
         self._contact_heights = points[..., skeleton.up_axis].copy() if points is not None else None
         # ... and of the contact bones' heads (a foot's ankle): a planted foot's heel stays as low.
-        self._head_heights = _capture_head_heights(skeleton, motion, bones, capture.points) if bones else None
+        self._head_heights = _capture_head_heights(skeleton, motion, bones, capture.points) \
+            if bones and settings.footskate else None
         self.contacts = detect(skeleton, None, bones, motion.fps, settings.contact_ranges, points) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
         self.ground_note = ""
@@ -377,10 +378,11 @@ class Environment:
         low = height[off] < (floor if floor is not None else -np.inf)
         return head[off], err, plant_idx[off], np.where(low, 1.0, HEEL_WEIGHT)
 
-    def _capture_heights(self, xi: float, plant_idx: np.ndarray, table: np.ndarray | None = None) -> np.ndarray | None:
+    @staticmethod
+    def _capture_heights(xi: float, plant_idx: np.ndarray, table: np.ndarray | None) -> np.ndarray | None:
         """The capture's heights ``(k,)`` of the contacts ``plant_idx`` at time stamp ``xi``
-        (of their points; of the bones' heads from ``self._head_heights``)."""
-        table = self._contact_heights if table is None else table
+        from ``table`` ``(F, K)`` (``_contact_heights``: their points; ``_head_heights``:
+        their bones' heads); None without a table."""
         if table is None:
             return None
         i0 = min(max(int(xi), 0), len(table) - 2)
@@ -436,7 +438,7 @@ class Environment:
         geometry = FrameGeometry()
         heights = None  # the planted points' capture heights, as ``world`` has them
         if len(plant_idx):
-            heights = self._capture_heights(xi, plant_idx)
+            heights = self._capture_heights(xi, plant_idx, self._contact_heights)
             heights = None if heights is None else heights + lifted
             cp, drift = self._planted_points(world, plant_idx, plant_floor, heights)
             if self._root is not None and self.root_path is not None:
