@@ -99,17 +99,19 @@ def point_index(skeleton: Skeleton, bones) -> np.ndarray:
     return np.where(tipped[bones], tip_slot[bones], bones)
 
 
-def capture_points(skeleton: Skeleton, motion, bones: list[int], points: np.ndarray | None = None) -> np.ndarray:
-    """World positions ``(F, K, 3)`` of the contact points of ``bones`` over ``motion``:
-    read off ``points`` (the capture's :meth:`Skeleton.points` in body sizes,
-    ``CaptureInfo.points``) where given, else from forward kinematics ``FK_CHUNK``
-    frames at a time (a long take's world transforms never exist at once)."""
+def capture_points(skeleton: Skeleton, motion, bones: list[int], points: np.ndarray | None = None,
+                   heads: bool = False) -> np.ndarray:
+    """World positions ``(F, K, 3)`` of the contact points of ``bones`` over ``motion``
+    (with ``heads``: of the bones' heads): read off ``points`` (the capture's
+    :meth:`Skeleton.points` in body sizes, ``CaptureInfo.points``) where given, else from
+    forward kinematics ``FK_CHUNK`` frames at a time (a long take's world transforms never
+    exist at once)."""
     from .skeleton import FK_CHUNK
 
-    if points is not None:
-        return points[:, point_index(skeleton, bones)] * skeleton.size()
     bones_arr = np.asarray(bones, dtype=np.int64)
-    offsets = contact_points(skeleton, bones)
+    if points is not None:
+        return points[:, bones_arr if heads else point_index(skeleton, bones)] * skeleton.size()
+    offsets = np.zeros((len(bones_arr), 3)) if heads else contact_points(skeleton, bones)
     out = np.empty((motion.frame_count, len(bones_arr), 3))
     for s in range(0, motion.frame_count, FK_CHUNK):
         world = skeleton.world_transforms(motion.quats[s:s + FK_CHUNK], motion.locs[s:s + FK_CHUNK])

@@ -65,20 +65,6 @@ SNAP = 1e-9  # radians, or body sizes: a correction faded below this is gone (th
 _POTRF, _POTRS = get_lapack_funcs(("potrf", "potrs"), (np.zeros(1),))
 
 
-def _capture_head_heights(skeleton: Skeleton, motion: Motion, bones: list[int],
-                          points: np.ndarray | None) -> np.ndarray:
-    """Heights ``(F, K)`` of the heads of ``bones`` over the capture ``motion``: read off
-    ``points`` (``CaptureInfo.points``, body sizes) where kept, else by FK a chunk at a time."""
-    up = skeleton.up_axis
-    if points is not None:
-        return points[:, bones, up] * skeleton.size()
-    out = np.empty((motion.frame_count, len(bones)))
-    for s in range(0, motion.frame_count, FK_CHUNK):
-        _, pos = skeleton.world_frames(motion.quats[s:s + FK_CHUNK], motion.locs[s:s + FK_CHUNK])
-        out[s:s + pos.shape[-1]] = pos[up][bones].T
-    return out
-
-
 class ConstraintError(ValueError):
     """Constraint settings that do not fit the skeleton."""
 
@@ -194,7 +180,7 @@ class Environment:
         # The heights of the contact points in the capture: a planted point keeps its own.
         self._contact_heights = points[..., skeleton.up_axis].copy() if points is not None else None
         # ... and of the contact bones' heads (a foot's ankle): a planted foot's heel stays as low.
-        self._head_heights = _capture_head_heights(skeleton, motion, bones, capture.points) \
+        self._head_heights = capture_points(skeleton, motion, bones, capture.points, heads=True)[..., skeleton.up_axis] \
             if bones and settings.footskate else None
         self.contacts = detect(skeleton, None, bones, motion.fps, settings.contact_ranges, points) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
