@@ -298,9 +298,11 @@ def build_parser() -> argparse.ArgumentParser:
     bake.add_argument("--smoothing", type=_unit_interval, default=None, metavar="S",
                       help="0-1: how strongly to smooth, without lag (0: the capture, cleaned, the default; "
                            "1: strong, about a 2.5 Hz low-pass); the bake looks ahead in the capture")
-    bake.add_argument("--no-physics", dest="physics", action="store_const", const=False, default=None,
-                      help="skip the physics check (the residual force of the capture, baseline and result "
-                           "in the report); it costs about 0.1 ms per frame per track")
+    bake.add_argument("--physics", dest="physics", action="store_const", const=True, default=None,
+                      help="run the physics check (the residual force of the capture, baseline and result in "
+                           "the report): the default for a .bvh; a .blend follows its scene's Physics Check")
+    bake.add_argument("--no-physics", dest="physics", action="store_const", const=False,
+                      help="skip the physics check; it costs about 0.1 ms per frame per track")
     bake.add_argument("--mode", choices=MODES, default=None,
                       help="mpcm (matchers + bundles, default) or baseline (bundles chase the capture)")
     bake.add_argument("--weight", type=_positive_float, default=None,

@@ -131,10 +131,12 @@ def e2e() -> None:
     load_package()
     from mpcm.benchmarks.blender_e2e import compare_with_butterworth
 
-    click, ours, floor, blender, detail = compare_with_butterworth(str(path))
+    click, checked, ours, floor, blender, detail = compare_with_butterworth(str(path))
     print(f"Bake MPCM click (the operator, default settings): {click * 1000:8.2f} ms")
-    print(f"MPCM bake through the bridge (read + bake + metrics + write, ground auto): {ours * 1000:8.2f} ms  "
-          f"[{detail}]")
+    print(f"  the same click with Physics Check on:        {checked * 1000:8.2f} ms "
+          f"({checked / blender:.1f}x Butterworth)")
+    print(f"MPCM bake through the bridge (read + bake + metrics + write, ground auto, no physics): "
+          f"{ours * 1000:8.2f} ms  [{detail}]")
     print(f"  of which read + write alone (no engine):  {floor * 1000:8.2f} ms")
     print(f"Blender Butterworth smooth, same F-curves: {blender * 1000:8.2f} ms")
     print(f"  click {click / blender:.2f}x Butterworth, bridge {ours / blender:.2f}x "

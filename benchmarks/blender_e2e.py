@@ -58,12 +58,15 @@ def _io_floor(rig: bpy.types.Object) -> float:
     return best
 
 
-def _click(rig: bpy.types.Object) -> float:
-    """Best-of-N seconds of one Bake MPCM click with the scene's default settings: the
-    operator itself (``execute``, as the sidebar's button runs it without a window)."""
+def _click(rig: bpy.types.Object, physics: bool = False) -> float:
+    """Best-of-N seconds of one Bake MPCM click with the scene's default settings (and
+    ``physics``, the sidebar's Physics Check, off by default): the operator itself
+    (``execute``, as the sidebar's button runs it without a window)."""
     from .. import register
 
-    register()
+    if not hasattr(bpy.types.Scene, "mpcm"):
+        register()
+    bpy.context.scene.mpcm.physics = physics
     source, slot = rig.animation_data.action, rig.animation_data.action_slot
     best = float("inf")
     for _ in range(REPEATS):
@@ -78,9 +81,10 @@ def _click(rig: bpy.types.Object) -> float:
     return best
 
 
-def compare_with_butterworth(path: str) -> tuple[float, float, float, float, str]:
-    """Best-of-N seconds for a Bake MPCM click (the operator, default settings), for the
-    bake through the bridge, for the I/O alone, and for Butterworth on the same F-curves."""
+def compare_with_butterworth(path: str) -> tuple[float, float, float, float, float, str]:
+    """Best-of-N seconds for a Bake MPCM click (the operator, default settings), the same
+    click with the Physics Check on, the bake through the bridge (the click's settings),
+    the I/O alone, and Butterworth on the same F-curves."""
     from ..mpcm_addon.constraints import ConstraintSettings
 
     rig = _import(path)
@@ -88,10 +92,12 @@ def compare_with_butterworth(path: str) -> tuple[float, float, float, float, str
     slot = rig.animation_data.action_slot
     floor = _io_floor(rig)
     click = _click(rig)
+    checked = _click(rig, physics=True)
     ours = float("inf")
     for _ in range(REPEATS):
         start = time.perf_counter()
-        action, result = bridge.bake_object(rig, BakeSettings(constraints=ConstraintSettings(ground="auto")))
+        action, result = bridge.bake_object(rig, BakeSettings(constraints=ConstraintSettings(ground="auto"),
+                                                              physics=False))
         ours = min(ours, time.perf_counter() - start)
         assign(rig.animation_data, source, slot)
         bpy.data.actions.remove(action)
@@ -112,4 +118,4 @@ def compare_with_butterworth(path: str) -> tuple[float, float, float, float, str
         if outcome != {'FINISHED'}:
             raise RuntimeError(f"Butterworth smooth did not run: {outcome}")
         bpy.ops.ed.undo_push()
-    return click, ours, floor, theirs, detail
+    return click, checked, ours, floor, theirs, detail

@@ -258,6 +258,7 @@ def read_armature(obj: Object) -> SourceClip:
     rot_bones: list[int] = []
     loc_bones: list[int] = []
     source_rotations: dict[int, np.ndarray] = {}
+    raw: dict[str, tuple[list[int], list[np.ndarray]]] = {}  # mode -> bones and their channels
 
     for i, bone in enumerate(bones):
         pose_bone = obj.pose.bones[bone.name]
@@ -270,7 +271,9 @@ def read_armature(obj: Object) -> SourceClip:
         location = _channels(curves, loc_path, tuple(pose_bone.location), frames)
         if not (np.all(np.isfinite(values)) and np.all(np.isfinite(location))):
             raise BridgeError(f"bone '{bone.name}' has non-finite animation values in '{action.name}'")
-        quats[:, i] = _to_quats(mode, values)
+        taken = raw.setdefault(mode, ([], []))
+        taken[0].append(i)
+        taken[1].append(values)
         locs[:, i] = location
         if any((rot_path, k) in curves for k in range(width)):
             rot_bones.append(i)
@@ -282,6 +285,8 @@ def read_armature(obj: Object) -> SourceClip:
 
     if not rot_bones and not loc_bones:
         raise BridgeError(f"action '{action.name}' animates no bone rotation or location")
+    for mode, (index, values) in raw.items():  # one conversion per rotation mode, all its bones at once
+        quats[:, index] = _to_quats(mode, np.stack(values, axis=1))
     return SourceClip(
         obj=obj,
         action=action,

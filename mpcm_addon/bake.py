@@ -759,6 +759,16 @@ def evaluate(
     # The DOF tracks are all in memory: one call shares the reference's spectrum.
     lag_dofs = dict(zip(moving, metrics.delays([tracks[name] for name in moving], reference)))
     lag_points = {}
+    # A short take (or one whose points are kept anyway) holds every track's points at
+    # once, so one delay call shares the reference's spectrum; a long one measures a
+    # track at a time and holds two tracks' points at most.
+    together = keep_points or frames <= FK_CHUNK
+    if together:
+        for name in moving:
+            if id(poses[name]) not in measured:
+                measured[id(poses[name])] = joints_of(poses[name])
+        lag_points = dict(zip(moving, metrics.delays(
+            [measured[id(poses[name])].reshape(frames, -1) for name in moving], ref_flat)))
     for name, track in tracks.items():
         pose = poses[name]
         if name == "reference":
@@ -766,11 +776,10 @@ def evaluate(
         else:
             pts = measured.get(id(pose))
             if pts is None:
-                if not keep_points:
-                    measured.clear()  # the last track's points are done with: two tracks' at most
+                measured.clear()  # the last track's points are done with: two tracks' at most
                 pts = measured[id(pose)] = joints_of(pose)
-            # The reference is its own zero-delay alignment; the others are measured against it.
-            lag_points[name] = metrics.delays([pts.reshape(frames, -1)], ref_flat)[0]
+            if not together:  # the reference is its own zero-delay alignment; the others are measured against it
+                lag_points[name] = metrics.delays([pts.reshape(frames, -1)], ref_flat)[0]
         per_frame[name] = metrics.track_figures(track, pts, None if name == "reference" else ref_points)
         if on_points is not None:
             on_points(name, pts)

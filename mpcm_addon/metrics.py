@@ -49,14 +49,15 @@ def lag_errors(results: list[np.ndarray], reference: np.ndarray, max_lag: int) -
     """Mean squared misalignment of every dimension for every lag in ``[-max_lag, max_lag]``.
 
     Returns ``(lags, errors)``, one ``(D, 2 max_lag + 1)`` array per result.
-    Cross-correlation by FFT plus prefix sums of the energies: O(D F log F) instead
-    of one pass over the data per lag, so a 100,000-frame take is measured in seconds;
+    Cross-correlation by FFT (padded to ``F + max_lag``) plus prefix sums of the
+    energies: O(D F log F) instead of one pass over the data per lag, so a 100,000-frame take is measured in seconds;
     the reference's spectrum is computed once for all results.
     """
     y = flat(reference)
     frames = min([len(y)] + [len(r) for r in results])
     y = y[:frames]
-    size = scipy.fft.next_fast_len(2 * frames, real=True)
+    # Zero padding to F + max_lag is enough: no circular wrap reaches a lag within +-max_lag.
+    size = scipy.fft.next_fast_len(frames + max_lag, real=True)
     lags = np.arange(-max_lag, max_lag + 1)
     pos = np.abs(lags)
     errs = [np.empty((y.shape[1], len(lags))) for _ in results]

@@ -140,6 +140,8 @@ class VIEW3D_PT_mpcm_physics(_MPCMPanel, Panel):
             about = meta.get("capture", {}).get("physics", {}) if isinstance(meta.get("capture"), dict) else {}
             note = about.get("note") if isinstance(about, dict) else ""
             layout.label(text=note or "No physics check: bake first", icon='INFO')
+            if not context.scene.mpcm.physics:  # the switch where its absence is noticed
+                layout.prop(context.scene.mpcm, "physics", text="Physics Check on the Next Bake")
             return
         grid = layout.grid_flow(row_major=True, columns=len(columns) + 1, even_columns=False, align=True)
         grid.label(text="")

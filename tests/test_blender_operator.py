@@ -321,7 +321,7 @@ def test_bake_cmu_walk_euler(ext):
     obj = import_mocap(CMU_WALK)
     source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
     before = snapshot(source)
-    summary = bake_with_operator(obj, weight=4.0, mode='mpcm')
+    summary = bake_with_operator(obj, weight=4.0, mode='mpcm', physics=True)
     new = check_bake(obj, source, before, summary)
 
     meta = new["mpcm"].to_dict()

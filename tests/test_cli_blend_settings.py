@@ -86,5 +86,16 @@ def test_flags_given_on_the_command_line_override_the_scene(ext, tmp_path):
     assert settings["constraints"]["ground"] == "off"
     assert [p["bone"] for p in settings["constraints"]["pushes"]] == ["Chest"]  # replaces the scene's list
     assert settings["bone_weights"]["Spine"] == 7.0  # bone overrides stay the file's
+    assert not settings["physics"]  # the scene's Physics Check: off, as the sidebar leaves it
     text = " ".join(run_cli("bake", "--help").stdout.split())
     assert "exactly as the sidebar's Bake MPCM would" in text and "replaces the scene's value" in text
+
+
+def test_physics_turns_the_check_on_for_a_blend_whose_scene_has_it_off(ext, tmp_path):
+    source = _walk_scene(tmp_path)
+    out, report = tmp_path / "out.blend", tmp_path / "r.json"
+    done = run_cli("bake", source, "-o", out, "--report", report, "--physics")
+    assert done.returncode == 0, done.stderr
+    baked = json.loads(report.read_text())["bakes"][0]
+    assert baked["settings"]["physics"]
+    assert all("physics" in baked["metrics"][track] for track in ("reference", "baseline", "result"))

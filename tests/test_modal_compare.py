@@ -214,7 +214,9 @@ def modal_bake_for(obj):
 
 def test_modal_ticks_finish_with_the_bake_report(rig):
     modal = modal_bake_for(rig)
-    assert modal.tick() == ('RUNNING', "")  # the operator's first slice, before the modal begins
+    # The operator's first slice, before the modal begins (one engine step: however fast
+    # the machine, the bake is not done after it).
+    assert modal.tick(0.0) == ('RUNNING', "")
     assert not modal.showing
     modal.begin()
     assert modal.showing

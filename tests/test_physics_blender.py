@@ -18,6 +18,12 @@ PATH = '["mpcm_residual"]'
 pytestmark = pytest.mark.usefixtures("empty_scene")
 
 
+def _checked(obj):
+    """Bake Physics Check on: the sidebar leaves it off by default (it about triples a click)."""
+    bpy.context.scene.mpcm.physics = True
+    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+
+
 def _curves(action, obj):
     from bpy_extras import anim_utils
 
@@ -42,7 +48,7 @@ def test_the_bake_keys_the_residual_on_the_new_action_only(ext):
     obj = import_mocap(BANDAI_RUN, update_scene_duration=True)
     source = obj.animation_data.action
     source_paths = sorted((fc.data_path, fc.array_index) for fc in _curves(source, obj))
-    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    _checked(obj)
     baked = obj.animation_data.action
     assert baked != source
     assert sorted((fc.data_path, fc.array_index) for fc in _curves(source, obj)) == source_paths  # untouched
@@ -76,7 +82,7 @@ def test_the_physics_panel_lists_figures_and_flagged_ranges_with_jump_buttons(ex
     obj = import_mocap(BANDAI_RUN, update_scene_duration=True)
     before = _draw(VIEW3D_PT_mpcm_physics, obj)
     assert any("bake first" in str(call) for call in before.log)
-    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    _checked(obj)
     meta = obj.animation_data.action["mpcm"].to_dict()
     settings = bpy.context.scene.mpcm
     for track in ("reference", "result"):
@@ -97,7 +103,7 @@ def test_a_hand_bakes_without_a_residual_curve_and_the_panel_says_why(ext):
     from mpcm.panels.metrics import VIEW3D_PT_mpcm_physics
 
     obj = import_mocap(LEAP_HAND, update_scene_duration=True)
-    assert bpy.ops.mpcm.bake() == {'FINISHED'}
+    _checked(obj)
     baked = obj.animation_data.action
     assert not [fc for fc in _curves(baked, obj) if fc.data_path == PATH]
     layout = _draw(VIEW3D_PT_mpcm_physics, obj)
@@ -108,11 +114,16 @@ def test_the_physics_check_checkbox_turns_the_check_and_its_curve_off(ext):
     from mpcm.panels.metrics import VIEW3D_PT_mpcm_physics
 
     obj = import_mocap(BANDAI_RUN, update_scene_duration=True)
-    bpy.context.scene.mpcm.physics = False
+    assert bpy.context.scene.mpcm.physics is False  # the sidebar's default: a click stays cheap
     assert bpy.ops.mpcm.bake() == {'FINISHED'}
     baked = obj.animation_data.action
     meta = baked["mpcm"].to_dict()
+    assert meta["settings"]["physics"] in (False, 0)
     assert not [fc for fc in _curves(baked, obj) if fc.data_path == PATH]
     assert all("physics" not in values for values in meta["metrics"].values())
     layout = _draw(VIEW3D_PT_mpcm_physics, obj)
     assert any("physics check off" in str(call) for call in layout.log)
+    # The panel offers the switch itself; turned on, the next bake is checked.
+    assert any(call[0] == "prop" and call[1]["property"] == "physics" for call in layout.log), layout.log
+    _checked(obj)
+    assert "physics" in obj.animation_data.action["mpcm"].to_dict()["metrics"]["result"]

@@ -266,6 +266,9 @@ def test_modal_bake_advances_on_timers_but_lets_them_through(ext):
     op = types.SimpleNamespace(report=lambda kind, message: reports.append((kind, message)))
     op._outcome = types.MethodType(MPCM_OT_bake._outcome, op)
     op._bake = ModalBake(bpy.context, BakeJob.from_context(bpy.context))
+    # One engine slice per tick, however fast the machine: the bake needs several ticks.
+    op._bake.tick = types.MethodType(lambda self, seconds=0.0, progress=None: ModalBake.tick(self, 0.0, progress),
+                                     op._bake)
     op._bake.begin()
 
     def event(kind: str, value: str = 'NOTHING'):
