@@ -109,14 +109,19 @@ def delay_per_dimension(result: np.ndarray, reference: np.ndarray, max_lag: int 
     return _per_dimension([result], reference, max_lag)[0]
 
 
-def _per_dimension(results: list[np.ndarray], reference: np.ndarray, max_lag: int | None) -> list[np.ndarray]:
+def _per_dimension(results: list[np.ndarray], reference: np.ndarray, max_lag: int | None,
+                   groups: list[int] | None = None) -> list[np.ndarray]:
+    """Per-dimension lags; ``groups``: the widths of the reference's column groups, each
+    judging which of its own dimensions stand still (default: one group)."""
     frames = min([len(reference)] + [len(r) for r in results])
     if max_lag is None:
         max_lag = max(1, min(frames // 3, 240))
     lags, errs = lag_errors(results, reference, max_lag)
     ref = flat(reference)[:frames]
     spread = ref.max(axis=0) - ref.min(axis=0)
-    still = spread <= 1e-9 * max(float(spread.max(initial=0.0)), 1e-300)
+    edges = np.cumsum([0] + list(groups or [ref.shape[1]]))
+    still = np.concatenate([spread[a:b] <= 1e-9 * max(float(spread[a:b].max(initial=0.0)), 1e-300)
+                            for a, b in zip(edges[:-1], edges[1:])])
     out = []
     for err in errs:
         per_dim = _best_lags(lags, err)
@@ -130,6 +135,23 @@ def delays(results: list[np.ndarray], reference: np.ndarray, max_lag: int | None
     of each DOF's own lag, so neither units nor a few large DOFs dominate."""
     return [float(np.nanmedian(d)) if np.any(np.isfinite(d)) else 0.0
             for d in _per_dimension(results, reference, max_lag)]
+
+
+def delays_together(results: list[list[np.ndarray]], references: list[np.ndarray]) -> list[list[float]]:
+    """:func:`delays` of several signal groups at once: ``results[g]`` are group ``g``'s
+    results, measured against ``references[g]`` (e.g. DOF tracks and joint positions).
+
+    One FFT batch for every group (the groups share a frame count): a short take's
+    delays in one pass. Each group keeps its own median and its own test of which of
+    its dimensions move, so units never mix.
+    """
+    frames = min(len(r) for group in [references] + results for r in group)
+    widths = [flat(ref).shape[1] for ref in references]
+    stacked = [np.hstack([flat(r)[:frames] for r in found]) for found in zip(*results)]
+    per_dim = _per_dimension(stacked, np.hstack([flat(ref)[:frames] for ref in references]), None, widths)
+    edges = np.concatenate(([0], np.cumsum(widths)))
+    return [[float(np.nanmedian(d[a:b])) if np.any(np.isfinite(d[a:b])) else 0.0 for d in per_dim]
+            for a, b in zip(edges[:-1], edges[1:])]
 
 
 def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None) -> float:

@@ -278,6 +278,24 @@ def test_delay_is_the_median_of_per_dof_lags():
     assert metrics.delay(shifted, ref) == pytest.approx(3.0, abs=0.05)
 
 
+def test_delays_of_several_groups_at_once_equal_each_group_alone():
+    """The bake measures its DOF and joint delays in one pass: each group's figures are
+    those of measuring it alone, and a group in tiny units keeps its own still test
+    (a 1e-12 wiggle among 50-unit signals would count as still if the groups were mixed)."""
+    t = np.arange(300.0)
+    dofs_ref = np.stack([np.sin(t / 9.0), 50.0 * np.cos(t / 13.0), np.zeros_like(t)], 1)
+    pts_ref = 1e-12 * np.stack([np.sin(t / 5.0), np.cos(t / 17.0)], 1)
+
+    def shifted(ref, lag):  # every column ``lag`` frames late
+        return np.stack([np.interp(t - lag, t, col) for col in ref.T], 1)
+
+    dofs = [shifted(dofs_ref, 2.0), shifted(dofs_ref, 6.0)]
+    pts = [shifted(pts_ref, 1.0), shifted(pts_ref, 4.0)]
+    together = metrics.delays_together([dofs, pts], [dofs_ref, pts_ref])
+    assert together == [metrics.delays(dofs, dofs_ref), metrics.delays(pts, pts_ref)]
+    assert together[1] == pytest.approx([1.0, 4.0], abs=0.1)  # not NaN-filtered away as still
+
+
 def test_fused_exact_step_equals_explicit_matcher_step():
     """The precomputed linear frame must equal predict -> solve -> predict."""
     rng = np.random.default_rng(11)
