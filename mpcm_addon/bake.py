@@ -756,20 +756,19 @@ def evaluate(
     kept: dict[str, np.ndarray] = {}
     measured: dict[int, np.ndarray] = {}  # the points of a pose two tracks share (baseline mode)
     moving = [name for name in tracks if name != "reference"]
+    # The DOF tracks are all in memory: one call shares the reference's spectrum.
+    lag_dofs = dict(zip(moving, metrics.delays([tracks[name] for name in moving], reference)))
     lag_points = {}
     # A short take (or one whose points are kept anyway) holds every track's points at
-    # once: one delay pass measures the DOFs and the joints of every track. A long one
-    # measures a track's joints at a time and holds two tracks' points at most.
+    # once, so one delay call measures all their joints; a long one measures a track at
+    # a time and holds two tracks' points at most.
     together = keep_points or frames <= FK_CHUNK
     if together:
         for name in moving:
             if id(poses[name]) not in measured:
                 measured[id(poses[name])] = joints_of(poses[name])
-        lags = metrics.delays_together(
-            [[tracks[name] for name in moving], [measured[id(poses[name])] for name in moving]], [reference, ref_flat])
-        lag_dofs, lag_points = (dict(zip(moving, found)) for found in lags)
-    else:  # the DOF tracks are all in memory: one call shares the reference's spectrum
-        lag_dofs = dict(zip(moving, metrics.delays([tracks[name] for name in moving], reference)))
+        lag_points = dict(zip(moving, metrics.delays(
+            [measured[id(poses[name])].reshape(frames, -1) for name in moving], ref_flat)))
     for name, track in tracks.items():
         pose = poses[name]
         if name == "reference":

@@ -18,7 +18,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft
 
-FFT_BUDGET = 1 << 20  # samples per FFT batch (dimensions x padded frames): bounds a long take's spectra
+# Samples per FFT batch (dimensions x padded frames): small batches keep every temporary
+# of the lag errors in cache (faster than one big batch even for a short take) and bound
+# a long take's spectra.
+FFT_BUDGET = 1 << 14
 ERROR_CHUNK = 8192  # frames per batch of the per-frame figures: bounds their temporaries
 
 
@@ -80,7 +83,10 @@ def lag_errors(results: list[np.ndarray], reference: np.ndarray, max_lag: int) -
 
 def _energy_prefix(rows: np.ndarray) -> np.ndarray:
     """``(D, F + 1)`` running sums of squares along time, from 0: any window's energy in two lookups."""
-    return np.concatenate((np.zeros((len(rows), 1)), np.cumsum(rows * rows, axis=1)), axis=1)
+    out = np.empty((len(rows), rows.shape[1] + 1))
+    out[:, 0] = 0.0
+    np.cumsum(rows * rows, axis=1, out=out[:, 1:])
+    return out
 
 
 def _best_lags(lags: np.ndarray, err: np.ndarray) -> np.ndarray:
@@ -109,19 +115,14 @@ def delay_per_dimension(result: np.ndarray, reference: np.ndarray, max_lag: int 
     return _per_dimension([result], reference, max_lag)[0]
 
 
-def _per_dimension(results: list[np.ndarray], reference: np.ndarray, max_lag: int | None,
-                   groups: list[int] | None = None) -> list[np.ndarray]:
-    """Per-dimension lags; ``groups``: the widths of the reference's column groups, each
-    judging which of its own dimensions stand still (default: one group)."""
+def _per_dimension(results: list[np.ndarray], reference: np.ndarray, max_lag: int | None) -> list[np.ndarray]:
     frames = min([len(reference)] + [len(r) for r in results])
     if max_lag is None:
         max_lag = max(1, min(frames // 3, 240))
     lags, errs = lag_errors(results, reference, max_lag)
     ref = flat(reference)[:frames]
     spread = ref.max(axis=0) - ref.min(axis=0)
-    edges = np.cumsum([0] + list(groups or [ref.shape[1]]))
-    still = np.concatenate([spread[a:b] <= 1e-9 * max(float(spread[a:b].max(initial=0.0)), 1e-300)
-                            for a, b in zip(edges[:-1], edges[1:])])
+    still = spread <= 1e-9 * max(float(spread.max(initial=0.0)), 1e-300)
     out = []
     for err in errs:
         per_dim = _best_lags(lags, err)
@@ -135,23 +136,6 @@ def delays(results: list[np.ndarray], reference: np.ndarray, max_lag: int | None
     of each DOF's own lag, so neither units nor a few large DOFs dominate."""
     return [float(np.nanmedian(d)) if np.any(np.isfinite(d)) else 0.0
             for d in _per_dimension(results, reference, max_lag)]
-
-
-def delays_together(results: list[list[np.ndarray]], references: list[np.ndarray]) -> list[list[float]]:
-    """:func:`delays` of several signal groups at once: ``results[g]`` are group ``g``'s
-    results, measured against ``references[g]`` (e.g. DOF tracks and joint positions).
-
-    One FFT batch for every group (the groups share a frame count): a short take's
-    delays in one pass. Each group keeps its own median and its own test of which of
-    its dimensions move, so units never mix.
-    """
-    frames = min(len(r) for group in [references] + results for r in group)
-    widths = [flat(ref).shape[1] for ref in references]
-    stacked = [np.hstack([flat(r)[:frames] for r in found]) for found in zip(*results)]
-    per_dim = _per_dimension(stacked, np.hstack([flat(ref)[:frames] for ref in references]), None, widths)
-    edges = np.concatenate(([0], np.cumsum(widths)))
-    return [[float(np.nanmedian(d[a:b])) if np.any(np.isfinite(d[a:b])) else 0.0 for d in per_dim]
-            for a, b in zip(edges[:-1], edges[1:])]
 
 
 def delay(result: np.ndarray, reference: np.ndarray, max_lag: int | None = None) -> float:

@@ -278,22 +278,24 @@ def test_delay_is_the_median_of_per_dof_lags():
     assert metrics.delay(shifted, ref) == pytest.approx(3.0, abs=0.05)
 
 
-def test_delays_of_several_groups_at_once_equal_each_group_alone():
-    """The bake measures its DOF and joint delays in one pass: each group's figures are
-    those of measuring it alone, and a group in tiny units keeps its own still test
-    (a 1e-12 wiggle among 50-unit signals would count as still if the groups were mixed)."""
-    t = np.arange(300.0)
-    dofs_ref = np.stack([np.sin(t / 9.0), 50.0 * np.cos(t / 13.0), np.zeros_like(t)], 1)
-    pts_ref = 1e-12 * np.stack([np.sin(t / 5.0), np.cos(t / 17.0)], 1)
-
-    def shifted(ref, lag):  # every column ``lag`` frames late
-        return np.stack([np.interp(t - lag, t, col) for col in ref.T], 1)
-
-    dofs = [shifted(dofs_ref, 2.0), shifted(dofs_ref, 6.0)]
-    pts = [shifted(pts_ref, 1.0), shifted(pts_ref, 4.0)]
-    together = metrics.delays_together([dofs, pts], [dofs_ref, pts_ref])
-    assert together == [metrics.delays(dofs, dofs_ref), metrics.delays(pts, pts_ref)]
-    assert together[1] == pytest.approx([1.0, 4.0], abs=0.1)  # not NaN-filtered away as still
+def test_delays_do_not_depend_on_the_fft_batching():
+    """The lag errors are computed a few dimensions per FFT batch (``FFT_BUDGET``, small
+    for speed): any batching gives the same errors as one batch of every dimension."""
+    rng = np.random.default_rng(3)
+    y = np.cumsum(rng.normal(size=(300, 41)), axis=0)
+    x = np.roll(y, 4, axis=0) + rng.normal(scale=0.1, size=y.shape)
+    budget = metrics.FFT_BUDGET
+    try:
+        metrics.FFT_BUDGET = 1 << 30
+        lags, (whole,) = metrics.lag_errors([x], y, 60)
+        metrics.FFT_BUDGET = 1
+        _, (one_each,) = metrics.lag_errors([x], y, 60)
+    finally:
+        metrics.FFT_BUDGET = budget
+    _, (default,) = metrics.lag_errors([x], y, 60)
+    assert len(lags) == 121 and whole.shape == (41, 121)
+    np.testing.assert_allclose(one_each, whole, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(default, whole, rtol=1e-12, atol=1e-12)
 
 
 def test_fused_exact_step_equals_explicit_matcher_step():
