@@ -116,10 +116,16 @@ class DofLayout:
         flips: dict[int, np.ndarray] = {}
         steps: dict[int, np.ndarray] = {}
         popped: set[tuple[int, int]] = set()
+        if pops is not None:
+            keep = ~pops[f + 1]
+            f, r = f[keep], r[keep]
+        # The joints on both sides of every candidate jump, in one FK pass.
+        around = np.unique(np.concatenate((f, f + 1)))
+        pts = skeleton.points(motion.quats[around], motion.locs[around]) if len(around) else None
+        row = {int(frame): k for k, frame in enumerate(around)}
         for frame, bone in zip(f + 1, r):  # a handful per take, at setup
-            if pops is not None and pops[frame]:
-                continue
-            shows = self._shows(skeleton, motion, frame, int(bone), moved[frame - 1, bone])
+            pair = pts[[row[int(frame) - 1], row[int(frame)]]]
+            shows = self._shows(skeleton, pair, int(bone), moved[frame - 1, bone])
             if shows and self._returns(dofs, frame, int(bone), moved[frame - 1, bone], popped):
                 popped.add((frame, int(bone)))  # a visible pop of this bone: smoothed
                 continue
@@ -136,11 +142,11 @@ class DofLayout:
         return any(np.linalg.norm(dofs[frame + k, 3 * r:3 * r + 3] - before) < 0.5 * jump
                    for k in (1, 2) if frame + k < len(dofs))
 
-    def _shows(self, skeleton: Skeleton, motion: Motion, frame: int, r: int, turn: float) -> bool:
-        """Whether the joints below rotation bone ``r`` move at ``frame`` by at least a quarter
-        of the arc a turn of ``turn`` radians would sweep them (a visible jump, not a flip)."""
+    def _shows(self, skeleton: Skeleton, pts: np.ndarray, r: int, turn: float) -> bool:
+        """Whether the joints below rotation bone ``r`` move between the two poses of ``pts``
+        ``(2, P, 3)`` (the frames either side of a jump) by at least a quarter of the arc a
+        turn of ``turn`` radians would sweep them (a visible jump, not a flip)."""
         bone = int(self.rot_bones[r])
-        pts = skeleton.points(motion.quats[frame - 1:frame + 1], motion.locs[frame - 1:frame + 1])
         tipped = np.flatnonzero(~np.isnan(skeleton.tips[:, 0]))
         owners = np.concatenate((np.arange(skeleton.bone_count), tipped))
         below = skeleton.ancestor[bone, owners] & ((owners != bone) | (np.arange(len(owners)) >= skeleton.bone_count))
