@@ -104,7 +104,7 @@ def capture_points(skeleton: Skeleton, motion, bones: list[int], points: np.ndar
     """World positions ``(F, K, 3)`` of the contact points of ``bones`` over ``motion``
     (with ``heads``: of the bones' heads): read off ``points`` (the capture's
     :meth:`Skeleton.points` in body sizes, ``CaptureInfo.points``) where given, else from
-    forward kinematics ``FK_CHUNK`` frames at a time (a long take's world transforms never
+    forward kinematics ``FK_CHUNK`` frames at a time (a long take's world frames never
     exist at once)."""
     from .skeleton import FK_CHUNK
 
@@ -114,8 +114,8 @@ def capture_points(skeleton: Skeleton, motion, bones: list[int], points: np.ndar
     offsets = np.zeros((len(bones_arr), 3)) if heads else contact_points(skeleton, bones)
     out = np.empty((motion.frame_count, len(bones_arr), 3))
     for s in range(0, motion.frame_count, FK_CHUNK):
-        world = skeleton.world_transforms(motion.quats[s:s + FK_CHUNK], motion.locs[s:s + FK_CHUNK])
-        out[s:s + FK_CHUNK] = world_points(world, bones_arr, offsets)
+        out[s:s + FK_CHUNK] = skeleton.bone_points(motion.quats[s:s + FK_CHUNK], motion.locs[s:s + FK_CHUNK],
+                                                   bones_arr, offsets)
     return out
 
 
@@ -189,8 +189,7 @@ def dragged_chains(skeleton: Skeleton, layout, motion, smoothed: np.ndarray, con
     poses = TrackPoses(layout, smoothed, motion)
     mine = np.empty((len(smoothed), contacts.count, 3))
     for s in range(0, len(smoothed), FK_CHUNK):
-        world = skeleton.world_transforms(*poses.chunk(s, s + FK_CHUNK))
-        mine[s:s + FK_CHUNK] = world_points(world, contacts.bones, contacts.offsets)
+        mine[s:s + FK_CHUNK] = skeleton.bone_points(*poses.chunk(s, s + FK_CHUNK), contacts.bones, contacts.offsets)
     theirs = capture_points(skeleton, motion, list(contacts.bones), points)
 
     def slides(pts: np.ndarray) -> np.ndarray:  # (F, K): horizontal step into each frame

@@ -27,6 +27,7 @@ class Skeleton:
     up_axis: int = 2  # index of the vertical world axis (2: Blender Z, 1: BVH Y)
     depth: np.ndarray = field(init=False, repr=False)  # (B,) tree depth of each bone
     ancestor: np.ndarray = field(init=False, repr=False)  # (B, B) a is c or an ancestor of c
+    children: np.ndarray = field(init=False, repr=False)  # (B,) how many children each bone has
     _levels: list[np.ndarray] = field(default_factory=list, repr=False)
     _size: float | None = field(default=None, repr=False)
 
@@ -44,6 +45,7 @@ class Skeleton:
                 ancestor[:, i] |= ancestor[:, p]
         self.depth = depth
         self.ancestor = ancestor
+        self.children = np.bincount(self.parents[self.parents >= 0], minlength=count)
         self._levels = [np.flatnonzero(depth == d) for d in range(depth.max(initial=0) + 1)]
 
     @property
@@ -63,9 +65,9 @@ class Skeleton:
         """``bone`` and its ancestors, ``levels`` bones at most and never a root: the
         joints an IK step on ``bone`` may turn. With ``below_branch`` the chain also stops
         below a bone with several children (a leg's stops below the pelvis)."""
-        children = np.bincount(self.parents[self.parents >= 0], minlength=self.bone_count)
         out, b = [], int(bone)
-        while b >= 0 and len(out) < levels and self.parents[b] >= 0 and not (below_branch and out and children[b] > 1):
+        while b >= 0 and len(out) < levels and self.parents[b] >= 0 and not (below_branch and out and
+                                                                             self.children[b] > 1):
             out.append(b)
             b = int(self.parents[b])
         return out
@@ -120,6 +122,15 @@ class Skeleton:
             tips = pos[:, has_tip] + soa.matvec(rot[:, :, has_tip], self.tips[has_tip].T[..., None])
             part[:, heads:] = tips.transpose(2, 1, 0)
         return out
+
+    def bone_points(self, quats: np.ndarray, locs: np.ndarray, bones: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """World positions ``(F, K, 3)`` of points ``offsets`` ``(K, 3)`` fixed in the frames
+        of ``bones`` ``(K,)`` (a foot's sole point, a bone's head at zero), from
+        :meth:`world_frames` without assembling 4x4 matrices."""
+        bones = np.asarray(bones, dtype=np.int64)
+        rot, pos = self.world_frames(quats, locs)
+        found = pos[:, bones] + soa.matvec(rot[:, :, bones], np.asarray(offsets, dtype=np.float64).T[..., None])
+        return found.transpose(2, 1, 0)
 
     def points_of(self, poses, out: np.ndarray | None = None) -> np.ndarray:
         """:meth:`points` of ``poses`` (a :class:`Motion`, or anything with its

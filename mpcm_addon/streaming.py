@@ -36,7 +36,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import metrics
+from . import metrics, soa
 from .bake import (BakeSettings, DivergedError, SettingsError, _bundles, _check_graph_clips, _extend, _merged,
                    _speed, _walk_constraints, bone_jump_frames, check_diverged, crossed, dof_weights,
                    make_environment, transition_half_width)
@@ -148,12 +148,12 @@ def _points_and_root(skeleton: Skeleton, poses: TrackPoses, root: int) -> tuple[
     pts = np.empty((frames, heads + int(has_tip.sum()), 3))
     rot_root = np.empty((frames, 3, 3))
     for s in range(0, frames, FK_CHUNK):
-        world = skeleton.world_transforms(*poses.chunk(s, s + FK_CHUNK))
-        rot, pos = world[..., :3, :3], world[..., :3, 3]
-        part = pts[s:s + len(world)]
-        part[:, :heads] = pos
-        part[:, heads:] = pos[:, has_tip] + np.matmul(rot[:, has_tip], skeleton.tips[has_tip, :, None])[..., 0]
-        rot_root[s:s + len(world)] = rot[:, root]
+        rot, pos = skeleton.world_frames(*poses.chunk(s, s + FK_CHUNK))  # (3, 3, B, n), (3, B, n)
+        part = pts[s:s + pos.shape[-1]]
+        part[:, :heads] = pos.transpose(2, 1, 0)
+        tips = pos[:, has_tip] + soa.matvec(rot[:, :, has_tip], skeleton.tips[has_tip].T[..., None])
+        part[:, heads:] = tips.transpose(2, 1, 0)
+        rot_root[s:s + pos.shape[-1]] = rot[:, :, root].transpose(2, 0, 1)
     return pts, rot_root
 
 
