@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import soa
 from .rotations import (
     dominant_axis,
     mean_quat,
@@ -166,6 +167,19 @@ class DofLayout:
         rel = swing_twist_to_quat(x[..., :split].reshape(lead + (-1, 3)), self.basis)
         return quat_multiply(self.ref_quat, rel), x[..., split:].reshape(lead + (-1, 3)) + self.ref_loc
 
+    def decode_soa(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`decode_pose` of ``(F, n)`` DOF values, component-first for whole-take
+        kinematics (``soa``): rotations ``(4, R, F)`` and locations ``(3, L, F)``."""
+        split = 3 * len(self.rot_bones)
+        coords = np.ascontiguousarray(x[:, :split].reshape(len(x), -1, 3).transpose(2, 1, 0))  # (3, R, F)
+        u, w, axis = (self.basis[:, k].T[..., None] for k in range(3))  # (3, R, 1) each
+        swing = soa.quat_exp(coords[0] * u + coords[1] * w)
+        half = 0.5 * coords[2]
+        twist = np.concatenate((axis * np.sin(half), np.cos(half)[None]))
+        rel = soa.quat_multiply(twist, swing)
+        return (soa.quat_multiply(self.ref_quat.T[..., None], rel),
+                x[:, split:].reshape(len(x), -1, 3).transpose(2, 1, 0) + self.ref_loc.T[..., None])
+
     def decode(self, dofs: np.ndarray, template: Motion) -> Motion:
         """Motion whose animated channels come from ``dofs`` and the rest from ``template``.
 
@@ -203,6 +217,15 @@ class TrackPoses:
         quats = np.repeat(self.template.quats[:1], len(part), axis=0)
         locs = np.repeat(self.template.locs[:1], len(part), axis=0)
         quats[:, self.layout.rot_bones], locs[:, self.layout.loc_bones] = self.layout.decode_pose(part)
+        return quats, locs
+
+    def chunk_soa(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`chunk` component-first: rotations ``(4, B, k)`` and locations ``(3, B, k)``,
+        decoded straight into that layout (what ``Skeleton.points_of`` reads)."""
+        part = self.dofs[start:stop]
+        quats = np.repeat(self.template.quats[0].T[..., None], len(part), axis=2)
+        locs = np.repeat(self.template.locs[0].T[..., None], len(part), axis=2)
+        quats[:, self.layout.rot_bones], locs[:, self.layout.loc_bones] = self.layout.decode_soa(part)
         return quats, locs
 
     def motion(self) -> Motion:

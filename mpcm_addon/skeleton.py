@@ -82,6 +82,12 @@ class Skeleton:
         """
         q = np.ascontiguousarray(np.asarray(quats, dtype=np.float64).transpose(2, 1, 0))  # (4, B, F)
         loc = np.ascontiguousarray(np.asarray(locs, dtype=np.float64).transpose(2, 1, 0))  # (3, B, F)
+        return self.world_frames_soa(q, loc)
+
+    def world_frames_soa(self, q: np.ndarray, loc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`world_frames` of component-first poses: rotations ``(4, B, F)`` and
+        locations ``(3, B, F)`` (what ``TrackPoses.chunk_soa`` decodes DOFs into, with no
+        transposing copy either way)."""
         rest = self.rest_rotation.transpose(1, 2, 0)[..., None]  # (3, 3, B, 1)
         rot = soa.matmul(rest, soa.quat_to_matrix(q))  # local, then world in place (parents first)
         pos = self.rest_offset.T[..., None] + soa.matvec(rest, loc)
@@ -117,10 +123,18 @@ class Skeleton:
         out = np.empty((len(quats), heads + int(has_tip.sum()), 3))  # filled chunk by chunk: held once
         for start in range(0, len(quats), FK_CHUNK):
             rot, pos = self.world_frames(quats[start:start + FK_CHUNK], locs[start:start + FK_CHUNK])
-            part = out[start:start + pos.shape[-1]]
-            part[:, :heads] = pos.transpose(2, 1, 0)
-            tips = pos[:, has_tip] + soa.matvec(rot[:, :, has_tip], self.tips[has_tip].T[..., None])
-            part[:, heads:] = tips.transpose(2, 1, 0)
+            self._points_of_frames(rot, pos, out[start:start + pos.shape[-1]])
+        return out
+
+    def _points_of_frames(self, rot: np.ndarray, pos: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Heads and tips ``(F, P, 3)`` (as :meth:`points`) of world frames ``rot``, ``pos``."""
+        has_tip = ~np.isnan(self.tips[:, 0])
+        heads = self.bone_count
+        if out is None:
+            out = np.empty((pos.shape[-1], heads + int(has_tip.sum()), 3))
+        out[:, :heads] = pos.transpose(2, 1, 0)
+        tips = pos[:, has_tip] + soa.matvec(rot[:, :, has_tip], self.tips[has_tip].T[..., None])
+        out[:, heads:] = tips.transpose(2, 1, 0)
         return out
 
     def bone_points(self, quats: np.ndarray, locs: np.ndarray, bones: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -139,8 +153,12 @@ class Skeleton:
         frames = poses.frame_count
         if out is None:
             out = np.empty((frames, self.bone_count + int((~np.isnan(self.tips[:, 0])).sum()), 3))
+        soa_chunk = getattr(poses, "chunk_soa", None)  # decoded component-first: no transposes
         for start in range(0, frames, FK_CHUNK):
-            part = self.points(*poses.chunk(start, start + FK_CHUNK))
+            if soa_chunk is None:
+                part = self.points(*poses.chunk(start, start + FK_CHUNK))
+            else:
+                part = self._points_of_frames(*self.world_frames_soa(*soa_chunk(start, start + FK_CHUNK)))
             out[start:start + len(part)] = part
         return out
 

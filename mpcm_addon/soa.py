@@ -71,6 +71,16 @@ def quat_log(q: np.ndarray) -> np.ndarray:
     return vec * scale
 
 
+def quat_exp(v: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(4, ...)`` of rotation vectors ``(3, ...)``."""
+    angle = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    half = 0.5 * angle
+    # sin(half) / angle -> 1/2 as the rotation vanishes.
+    small = angle <= 1e-8
+    scale = np.where(small, 0.5 - angle * angle / 48.0, np.sin(half) / np.where(small, 1.0, angle))
+    return np.concatenate((v * scale, np.cos(half)[None]))
+
+
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrices ``(3, 3, ...)`` of unit quaternions ``(4, ...)``."""
     x, y, z, w = q

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from mpcm_addon import read_bvh, soa
-from mpcm_addon.rotations import quat_conjugate, quat_log, quat_multiply, quat_to_matrix
+from mpcm_addon.rotations import quat_conjugate, quat_exp, quat_log, quat_multiply, quat_to_matrix
 
 
 def _walk(mocap):
@@ -32,6 +32,9 @@ def test_component_first_products_match_the_component_last_ones(mocap):
     np.testing.assert_allclose(soa.quat_multiply(first(q[:-1]), first(q[1:])), first(quat_multiply(q[:-1], q[1:])),
                                atol=1e-12)
     np.testing.assert_allclose(soa.quat_log(first(turn)), first(quat_log(turn)), atol=1e-12)
+    vec = quat_log(turn)
+    vec[0, :4] = [0.0, 1e-10, 3e-9, 1e-3]  # the series branch near no turn, and beside it
+    np.testing.assert_allclose(soa.quat_exp(first(vec)), first(quat_exp(vec)), atol=1e-15)
     np.testing.assert_allclose(soa.rotate(first(q), first(v)), first(np.einsum("...ij,...j->...i", m, v)), atol=1e-12)
 
 
@@ -50,3 +53,22 @@ def test_world_frames_compose_rest_and_pose_down_the_tree(mocap):
     for bone, parent in enumerate(sk.parents):
         expected = local[:, bone] if parent < 0 else world[:, parent] @ local[:, bone]
         np.testing.assert_allclose(world[:, bone], expected, atol=1e-9 * sk.size())
+
+
+def test_tracks_decoded_component_first_give_the_same_poses_and_joints(mocap):
+    """The metrics decode a track's DOFs straight into the component-first layout
+    (``TrackPoses.chunk_soa``) and run FK on it without transposing: the same poses and
+    joints as decoding component-last, bit for bit, on a real capture's DOFs."""
+    from mpcm_addon.dofs import DofLayout, TrackPoses
+
+    bvh = read_bvh(str(mocap("cmu/12_01_walk.bvh")))
+    sk, motion = bvh.skeleton(), bvh.motion()
+    layout = DofLayout.fit(motion, *bvh.animated_bones())
+    dofs = layout.encode(motion) + 0.02 * np.sin(np.arange(motion.frame_count))[:, None]  # not the capture's
+    poses = TrackPoses(layout, dofs, motion)
+    quats, locs = poses.chunk(10, 300)
+    q, loc = poses.chunk_soa(10, 300)
+    assert q.shape == (4, sk.bone_count, 290) and loc.shape == (3, sk.bone_count, 290)
+    np.testing.assert_array_equal(q.transpose(2, 1, 0), quats)
+    np.testing.assert_array_equal(loc.transpose(2, 1, 0), locs)
+    np.testing.assert_array_equal(sk.points_of(poses), sk.points(*poses.chunk(0, motion.frame_count)))
