@@ -33,7 +33,7 @@ def test_component_first_products_match_the_component_last_ones(mocap):
                                atol=1e-12)
     np.testing.assert_allclose(soa.quat_log(first(turn)), first(quat_log(turn)), atol=1e-12)
     vec = quat_log(turn)
-    vec[0, :4] = [0.0, 1e-10, 3e-9, 1e-3]  # the series branch near no turn, and beside it
+    vec[0, :4] = np.diag([0.0, 1e-10, 3e-9, 1e-3])[:, :3]  # the series branch near no turn, and beside it
     np.testing.assert_allclose(soa.quat_exp(first(vec)), first(quat_exp(vec)), atol=1e-15)
     np.testing.assert_allclose(soa.rotate(first(q), first(v)), first(np.einsum("...ij,...j->...i", m, v)), atol=1e-12)
 
