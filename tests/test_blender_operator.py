@@ -605,9 +605,31 @@ def test_nan_result_writes_nothing(bridge, monkeypatch):
     assert_same_snapshot(before, snapshot(obj.animation_data.action))
 
 
-@pytest.mark.parametrize("step", ["_write_keys", "_idprop", "_copy_fcurve"])
-def test_failure_while_writing_removes_the_new_action(bridge, monkeypatch, step):
+def routes_taken(bridge, monkeypatch) -> list[bool]:
+    """Records, per written action, whether it was written as a copy of the source."""
+    taken: list[bool] = []
+    real = bridge.actions._copy_fits
+
+    def recording(*args):
+        taken.append(real(*args))
+        return taken[-1]
+
+    monkeypatch.setattr(bridge.actions, "_copy_fits", recording)
+    return taken
+
+
+def drop_channel(obj, path: str, index: int) -> None:
+    """Remove one channel of a property the bake writes: that source is written curve by curve."""
+    bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
+    bag.fcurves.remove(bag.fcurves.find(path, index=index))
+
+
+@pytest.mark.parametrize("step,copy", [("_write_keys", True), ("_reset_fcurve", True), ("_clean_copy", True),
+                                       ("_idprop", True), ("_write_keys", False), ("_copy_fcurve", False)])
+def test_failure_while_writing_removes_the_new_action(bridge, monkeypatch, step, copy):
     obj = import_mocap(BANDAI_KICK)  # has both baked and copied curves
+    if not copy:
+        drop_channel(obj, 'pose.bones["Hips"].location', 1)
     state = _state(obj)
     before = snapshot(obj.animation_data.action)
     real = getattr(bridge.actions, step)  # the action writer's own helpers
@@ -615,18 +637,168 @@ def test_failure_while_writing_removes_the_new_action(bridge, monkeypatch, step)
 
     def failing(*args, **kwargs):
         calls.append(1)
-        if len(calls) == 5 or step == "_idprop":
+        if len(calls) == (1 if step in ("_idprop", "_clean_copy") else 5):
             raise RuntimeError("simulated failure")
         return real(*args, **kwargs)
 
     monkeypatch.setattr(bridge.actions, step, failing)
+    taken = routes_taken(bridge, monkeypatch)
     from mpcm.mpcm_addon import BakeSettings
 
     with pytest.raises(RuntimeError, match="simulated failure"):
         bridge.bake_object(obj, BakeSettings())
+    assert taken == [copy]
     assert _state(obj) == state
     assert not any(name.endswith(".mpcm") for name in bpy.data.actions.keys())
     assert_same_snapshot(before, snapshot(obj.animation_data.action))
+
+
+# -----------------------------------------------------------------------------
+# The written action: a copy of the source rewritten, the same as one built curve by curve
+
+
+def rna_values(struct) -> dict:
+    """The plain (non-pointer, non-collection) RNA properties of ``struct``."""
+    out = {}
+    for prop in struct.bl_rna.properties:
+        if prop.type in {'POINTER', 'COLLECTION'} or prop.identifier == "rna_type":
+            continue
+        value = getattr(struct, prop.identifier)
+        out[prop.identifier] = value if isinstance(value, (str, int, float, bool)) else tuple(value)
+    return out
+
+
+def everything(action) -> dict:
+    """All a user can see of ``action`` beside its keys (:func:`snapshot`): slots, groups,
+    every F-curve's settings and modifiers, ID properties."""
+    out = {"props": {k: v for k, v in action.items() if k != "mpcm"}, "markers": len(action.pose_markers),
+           "range": (action.use_frame_range, action.use_cyclic, tuple(action.frame_range)),
+           "fake_user": action.use_fake_user, "layers": [layer.name for layer in action.layers],
+           "slots": [rna_values(slot) for slot in action.slots]}
+    for slot in action.slots:
+        bag = channelbag_of(action, slot)
+        out[slot.identifier] = [
+            (fc.data_path, fc.array_index, fc.group.name if fc.group else None, rna_values(fc),
+             [rna_values(m) for m in fc.modifiers]) for fc in bag.fcurves]
+        out[slot.identifier, "groups"] = [(rna_values(g), len(g.channels)) for g in bag.groups]
+    return out
+
+
+def test_fresh_settings_are_blenders(bridge):
+    """The settings a copied curve, group and slot are reset to are what Blender creates."""
+    action = bpy.data.actions.new("Fresh")
+    slot = action.slots.new(id_type='OBJECT', name="Rig")
+    bag = bridge.actions._ensure_channelbag(action, slot)
+    fcurve, group = bag.fcurves.new('pose.bones["Hips"].location', index=0), bag.groups.new("Hips")
+    for struct, fresh in ((fcurve, bridge.actions.FRESH_FCURVE), (group, bridge.actions.FRESH_GROUP),
+                          (slot, bridge.actions.FRESH_SLOT)):
+        values = rna_values(struct)
+        assert {name: values[name] for name in fresh} == fresh
+
+
+def dirty_walk():
+    """The CMU walk with everything a copy could carry over: a Noise modifier, Bezier keys
+    with free handles and breakdowns and odd settings on baked curves, a second slot for
+    another object, custom properties, a marker, an empty and a coloured group, a cyclic
+    flag, and an unbaked Bezier curve."""
+    from mpcm.bridge import actions
+
+    obj = import_mocap(CMU_WALK)
+    source = obj.animation_data.action
+    bag = channelbag_of(source, obj.animation_data.action_slot)
+    hips = bag.fcurves.find('pose.bones["Hips"].rotation_euler', index=0)
+    hips.modifiers.new(type='NOISE').strength = 0.5
+    count = len(hips.keyframe_points)
+    hips.keyframe_points.foreach_set("interpolation", np.zeros(count, np.int32))  # CONSTANT
+    hips.keyframe_points[3].interpolation = 'BEZIER'
+    hips.keyframe_points[3].handle_left_type = 'FREE'
+    hips.keyframe_points[4].type = 'BREAKDOWN'
+    hips.keyframe_points[5].easing = 'EASE_IN'
+    hips.extrapolation, hips.color_mode, hips.lock, hips.hide = 'LINEAR', 'AUTO_RGB', True, True
+    bag.fcurves.find('pose.bones["Hips"].rotation_euler', index=1).mute = True  # baked all the same
+    spine = bag.fcurves.find('pose.bones["Spine"].rotation_euler', index=2)
+    spine.auto_smoothing = 'NONE'
+    spine.keyframe_points[0].select_control_point = False
+    bag.groups[0].show_expanded, bag.groups[1].color_set = True, 'THEME03'
+    bag.groups.new("Unused")
+    extra = bag.fcurves.new('pose.bones["LeftFoot"].scale', index=1)  # unbaked: copied and retimed
+    extra.keyframe_points.add(3)
+    extra.keyframe_points.foreach_set("co", np.array([1, 1, 200, 1.4, 524, 1], np.float32))
+    extra.update()
+
+    other = bare_rig("Other")
+    other.animation_data_create()
+    slot = source.slots.new(id_type='OBJECT', name=other.name)
+    other_bag = actions._ensure_channelbag(source, slot)
+    other_bag.fcurves.new("location", index=0).keyframe_points.add(2)
+    assign(other, source, slot)  # the copy's dropped slot is still the other object's own
+    source["pipeline"], source.use_cyclic = "take 12", True
+    source.pose_markers.new("contact").frame = 40
+    return obj, other
+
+
+def test_a_copied_source_leaves_nothing_stale(bridge, monkeypatch):
+    """Written as a copy of a source full of things a bake must not keep, the action is the
+    one the curve-by-curve route builds: baked curves fresh and linear, one slot, no stale
+    properties; the source (both slots) is unchanged."""
+    from mpcm.mpcm_addon import BakeSettings
+
+    obj, other = dirty_walk()
+    source, source_slot = obj.animation_data.action, obj.animation_data.action_slot
+    other_slot = other.animation_data.action_slot
+    before = (snapshot(source), everything(source))
+    captured = {}
+
+    def capture(*args):
+        captured["args"] = args
+        return bridge.actions.write_action(*args)
+
+    monkeypatch.setattr(bridge, "write_action", capture)
+    taken = routes_taken(bridge, monkeypatch)
+    new, _ = bridge.bake_object(obj, BakeSettings(speed=0.8))  # retimes the unbaked curve too
+    assert taken == [True]
+    assert len(new.slots) == 1 and new.slots[0].identifier == f"OB{obj.name}" and list(new.keys()) == ["mpcm"]
+    assert not new.pose_markers and not new.use_cyclic and not new.use_fake_user
+    bag = channelbag_of(new, new.slots[0])
+    assert "Unused" not in [g.name for g in bag.groups]
+    for path in ('pose.bones["Hips"].rotation_euler', 'pose.bones["Spine"].rotation_euler'):
+        for index in range(3):
+            fc = bag.fcurves.find(path, index=index)
+            assert not fc.modifiers and not fc.mute and not fc.lock and fc.extrapolation == 'CONSTANT'
+            assert {(k.interpolation, k.handle_left_type, k.type, k.easing, k.select_control_point)
+                    for k in fc.keyframe_points} == {('LINEAR', 'AUTO_CLAMPED', 'KEYFRAME', 'AUTO', True)}
+    assert_same_snapshot(before[0], snapshot(source))
+    assert everything(source) == before[1] | {"fake_user": True}  # the source's one change
+    assert other.animation_data.action == source and other.animation_data.action_slot == other_slot
+
+    # The same bake written curve by curve into a new action: identical in every respect.
+    copied = (snapshot(new), everything(new))
+    bpy.data.actions.remove(new)
+    assign(obj, source, source_slot)
+    monkeypatch.setattr(bridge.actions, "_copy_fits", lambda *args: False)
+    built = bridge.actions.write_action(*captured["args"])
+    assert built.name == f"{source.name}.mpcm"
+    assert_same_snapshot(copied[0], snapshot(built))
+    assert everything(built) == copied[1]
+
+
+def test_a_baked_property_missing_a_channel_is_written_whole(bridge, monkeypatch):
+    """A source lacking one channel of a baked property is written curve by curve: the
+    property gets all its channels, in order, where it first appears."""
+    from mpcm.mpcm_addon import BakeSettings
+
+    obj = import_mocap(BANDAI_KICK)
+    path = 'pose.bones["Hips"].location'
+    drop_channel(obj, path, 1)
+    src_bag = channelbag_of(obj.animation_data.action, obj.animation_data.action_slot)
+    expected = [(fc.data_path, fc.array_index, fc.group.name) for fc in src_bag.fcurves]
+    expected.insert(expected.index((path, 0, "Hips")) + 1, (path, 1, "Hips"))
+    taken = routes_taken(bridge, monkeypatch)
+    new, _ = bridge.bake_object(obj, BakeSettings())
+    assert taken == [False]
+    bag = channelbag_of(new, new.slots[0])
+    assert [(fc.data_path, fc.array_index, fc.group.name) for fc in bag.fcurves][:-1] == expected
+    assert len(new.slots) == 1 and new.slots[0].identifier == f"OB{obj.name}"
 
 
 # -----------------------------------------------------------------------------
