@@ -1,7 +1,7 @@
 """Blender <-> engine bridge: the one place Blender data becomes engine arrays and back.
 
-One module a subject: ``actions`` (an action in, a new action out), ``obstacles`` (mesh
-objects and files), ``graph_inputs`` (the keyframed speed and the path curve) and
+One module a subject: ``action_reader`` (an action in), ``action_writer`` (a new action
+out), ``residual_curve`` (the physics check's curve on it), ``obstacles`` (mesh objects and files), ``graph_inputs`` (the keyframed speed and the path curve) and
 ``pose_writer`` (the live preview). This module chains action I/O around the engine's
 ``bake_iter`` (``bake_object_iter``; ``bake_object`` runs it in one go).
 """
@@ -18,9 +18,9 @@ from bpy.types import Action, Object
 from ..mpcm_addon import BakeResult, BakeSettings, DivergedError, SettingsError
 from ..mpcm_addon.bake import bake_iter
 from ..mpcm_addon.report import BLENDER_UNITS, bake_report
-from .actions import (EULER_MODES, ROTATION_PATHS, SUFFIX, BridgeError, SourceClip, _copy_fcurve,
-                      _ensure_channelbag, _graph_action, _linear_enum, _to_quats, _write_keys, action_frames,
-                      bone_path, read_armature, read_other_action, write_action)
+from .action_reader import (EULER_MODES, ROTATION_PATHS, SUFFIX, BridgeError, SourceClip, _graph_action,
+                            action_frames, bone_path, read_armature, read_other_action)
+from .action_writer import write_action
 from .graph_inputs import curve_path, sample_speed
 from .obstacles import obstacles_from_files, obstacles_from_objects
 from .pose_writer import PoseWriter, armature_vector, pose_rotation_values

@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 from bpy.types import Object
 
-from .actions import BridgeError, _sample
+from .action_reader import BridgeError, _sample
 from .obstacles import _transform
 
 # -----------------------------------------------------------------------------

@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 from bpy.types import Object
 
-from .actions import BridgeError
+from .action_reader import BridgeError
 
 # -----------------------------------------------------------------------------
 # Obstacles: Blender mesh objects and mesh files -> engine MeshObstacle

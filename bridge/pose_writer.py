@@ -7,7 +7,8 @@ from bpy.types import Object
 from mathutils import Vector
 
 from ..mpcm_addon.rotations import euler_nearest
-from .actions import ROTATION_PATHS, BridgeError, SourceClip, _axis_angle, _euler_order
+from .action_reader import ROTATION_PATHS, BridgeError, SourceClip, _euler_order
+from .action_writer import _axis_angle
 
 # -----------------------------------------------------------------------------
 # Live preview: one pose per frame into the pose bones (see live.py)

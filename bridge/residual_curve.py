@@ -20,7 +20,8 @@ GROUP = "MPCM"
 def write(channelbag: ActionChannelbag, obj: Object, frames: np.ndarray, residual: np.ndarray | None) -> None:
     """Key ``residual`` ``(T,)`` (body weights) at ``frames`` on ``obj["mpcm_residual"]`` in
     ``channelbag`` (the new action's); nothing without a residual (no physics check)."""
-    from .actions import _linear_enum, _write_keys  # actions imports this module: import its helpers late
+    from .action_reader import _linear_enum
+    from .action_writer import _write_keys  # the writer imports this module: import it late
 
     if residual is None or len(residual) != len(frames):
         return

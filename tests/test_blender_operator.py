@@ -195,7 +195,7 @@ def test_manifest_passes_blender_validation():
     match = blender_ext.PathPatternMatch(patterns)
     for path in ("tests/", "benchmarks/", ".venv/", "mpcm", "pytest.ini", "a/b.blend1", "x/__pycache__/"):
         assert match.test_path(path), path
-    for path in ("bridge/__init__.py", "bridge/actions.py", "mpcm_cli.py", "mpcm_addon/", "mpcm_addon/bake.py",
+    for path in ("bridge/__init__.py", "bridge/action_reader.py", "bridge/action_writer.py", "mpcm_cli.py", "mpcm_addon/", "mpcm_addon/bake.py",
                  "operators/bake.py"):
         assert not match.test_path(path), path
 
@@ -608,13 +608,13 @@ def test_nan_result_writes_nothing(bridge, monkeypatch):
 def routes_taken(bridge, monkeypatch) -> list[bool]:
     """Records, per written action, whether it was written as a copy of the source."""
     taken: list[bool] = []
-    real = bridge.actions._copy_fits
+    real = bridge.action_writer._copy_fits
 
     def recording(*args):
         taken.append(real(*args))
         return taken[-1]
 
-    monkeypatch.setattr(bridge.actions, "_copy_fits", recording)
+    monkeypatch.setattr(bridge.action_writer, "_copy_fits", recording)
     return taken
 
 
@@ -632,7 +632,7 @@ def test_failure_while_writing_removes_the_new_action(bridge, monkeypatch, step,
         drop_channel(obj, 'pose.bones["Hips"].location', 1)
     state = _state(obj)
     before = snapshot(obj.animation_data.action)
-    real = getattr(bridge.actions, step)  # the action writer's own helpers
+    real = getattr(bridge.action_writer, step)  # the action writer's own helpers
     calls = []
 
     def failing(*args, **kwargs):
@@ -641,7 +641,7 @@ def test_failure_while_writing_removes_the_new_action(bridge, monkeypatch, step,
             raise RuntimeError("simulated failure")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(bridge.actions, step, failing)
+    monkeypatch.setattr(bridge.action_writer, step, failing)
     taken = routes_taken(bridge, monkeypatch)
     from mpcm.mpcm_addon import BakeSettings
 
@@ -688,10 +688,10 @@ def test_fresh_settings_are_blenders(bridge):
     """The settings a copied curve, group and slot are reset to are what Blender creates."""
     action = bpy.data.actions.new("Fresh")
     slot = action.slots.new(id_type='OBJECT', name="Rig")
-    bag = bridge.actions._ensure_channelbag(action, slot)
+    bag = bridge.action_reader._ensure_channelbag(action, slot)
     fcurve, group = bag.fcurves.new('pose.bones["Hips"].location', index=0), bag.groups.new("Hips")
-    for struct, fresh in ((fcurve, bridge.actions.FRESH_FCURVE), (group, bridge.actions.FRESH_GROUP),
-                          (slot, bridge.actions.FRESH_SLOT)):
+    for struct, fresh in ((fcurve, bridge.action_writer.FRESH_FCURVE), (group, bridge.action_writer.FRESH_GROUP),
+                          (slot, bridge.action_writer.FRESH_SLOT)):
         values = rna_values(struct)
         assert {name: values[name] for name in fresh} == fresh
 
@@ -701,7 +701,7 @@ def dirty_walk():
     with free handles and breakdowns and odd settings on baked curves, a second slot for
     another object, custom properties, a marker, an empty and a coloured group, a cyclic
     flag, and an unbaked Bezier curve."""
-    from mpcm.bridge import actions
+    from mpcm.bridge import action_reader
 
     obj = import_mocap(CMU_WALK)
     source = obj.animation_data.action
@@ -729,7 +729,7 @@ def dirty_walk():
     other = bare_rig("Other")
     other.animation_data_create()
     slot = source.slots.new(id_type='OBJECT', name=other.name)
-    other_bag = actions._ensure_channelbag(source, slot)
+    other_bag = action_reader._ensure_channelbag(source, slot)
     other_bag.fcurves.new("location", index=0).keyframe_points.add(2)
     assign(other, source, slot)  # the copy's dropped slot is still the other object's own
     source["pipeline"], source.use_cyclic = "take 12", True
@@ -751,7 +751,7 @@ def test_a_copied_source_leaves_nothing_stale(bridge, monkeypatch):
 
     def capture(*args):
         captured["args"] = args
-        return bridge.actions.write_action(*args)
+        return bridge.action_writer.write_action(*args)
 
     monkeypatch.setattr(bridge, "write_action", capture)
     taken = routes_taken(bridge, monkeypatch)
@@ -775,8 +775,8 @@ def test_a_copied_source_leaves_nothing_stale(bridge, monkeypatch):
     copied = (snapshot(new), everything(new))
     bpy.data.actions.remove(new)
     assign(obj, source, source_slot)
-    monkeypatch.setattr(bridge.actions, "_copy_fits", lambda *args: False)
-    built = bridge.actions.write_action(*captured["args"])
+    monkeypatch.setattr(bridge.action_writer, "_copy_fits", lambda *args: False)
+    built = bridge.action_writer.write_action(*captured["args"])
     assert built.name == f"{source.name}.mpcm"
     assert_same_snapshot(copied[0], snapshot(built))
     assert everything(built) == copied[1]

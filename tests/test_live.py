@@ -43,9 +43,9 @@ def axis_angle_rig() -> bpy.types.Object:
     clip = bridge.read_armature(rig)
     action = bpy.data.actions.new("AxisAngleWalk")
     slot = action.slots.new(id_type='OBJECT', name=rig.name)
-    bag = bridge._ensure_channelbag(action, slot)  # Blender 4.5 has no anim_utils helper for this
+    bag = bridge.action_reader._ensure_channelbag(action, slot)  # Blender 4.5 has no anim_utils helper for this
     frames = clip.frame_start + np.arange(clip.frame_count)
-    linear = bridge._linear_enum()
+    linear = bridge.action_reader._linear_enum()
     rest = np.tile([0.0, 0.0, 1.0, 0.0], (clip.frame_count, 1))
     channels = [(b, "rotation_axis_angle", bridge.pose_rotation_values("AXIS_ANGLE", clip.motion.quats[:, b], rest))
                 for b in clip.rot_bones]
@@ -53,7 +53,7 @@ def axis_angle_rig() -> bpy.types.Object:
     for bone, prop, values in channels:
         name = clip.bone_names[bone]
         for index in range(values.shape[1]):
-            bridge._write_keys(bag.fcurves.new(bridge.bone_path(name, prop), index=index), frames, values[:, index],
+            bridge.action_writer._write_keys(bag.fcurves.new(bridge.bone_path(name, prop), index=index), frames, values[:, index],
                                linear)
     for b in clip.rot_bones:
         rig.pose.bones[clip.bone_names[b]].rotation_mode = 'AXIS_ANGLE'
@@ -412,7 +412,7 @@ def test_rotation_values_round_trip_in_every_mode(ext):
     for mode in ("QUATERNION", "AXIS_ANGLE") + bridge.EULER_MODES:
         rest = np.tile(rests.get(mode, [0.0, 0.0, 0.0]), (len(quats), 1))
         values = bridge.pose_rotation_values(mode, quats, rest)
-        back = bridge._to_quats(mode, values)
+        back = bridge.action_reader._to_quats(mode, values)
         np.testing.assert_allclose(np.abs(np.einsum("ki,ki->k", back, quats)), 1.0, atol=1e-9, err_msg=mode)
         if mode == "QUATERNION":
             source = -values  # the same rotations, the other sign

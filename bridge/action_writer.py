@@ -1,39 +1,25 @@
-"""Action I/O: an armature's action becomes engine arrays, a bake result a new action.
+"""Writing a bake: a bake result becomes a *new* action, the source left untouched.
 
-``read_armature`` turns an armature's assigned action (slotted actions, Blender 4.4+)
-into a :class:`~mpcm_addon.skeleton.Skeleton` and :class:`~mpcm_addon.skeleton.Motion`;
-``write_action`` turns a bake result into a *new* action, leaving the source untouched.
-Keys are read and written in bulk (``foreach_get`` / ``foreach_set``, baked keys as
-sample points), never one ``keyframe_insert`` at a time, so a long take costs a few
-array copies per F-curve; the new action starts as Blender's copy of the source, so
-the curves the bake does not touch cost nothing.
+``write_action`` starts from Blender's copy of the source (the curves the bake does
+not touch cost nothing) and rewrites the baked curves in place; keys go in in bulk
+(baked keys as sample points), never one ``keyframe_insert`` at a time. A source whose
+curve layout a copy cannot keep is written curve by curve.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import bpy
 import numpy as np
-from bpy.types import Action, ActionChannelbag, ActionSlot, FCurve, Object
+from bpy.types import Action, ActionChannelbag, ActionSlot, FCurve
 from bpy_extras import anim_utils
 
 from ..mpcm_addon import BakeResult
-from ..mpcm_addon.rotations import euler_nearest, quat_continuous, quat_exp, quat_from_euler
-from ..mpcm_addon.skeleton import Motion, Skeleton
-from ..operators.polls import not_bakeable_message
+from ..mpcm_addon.rotations import euler_nearest, quat_continuous
 from . import residual_curve
-
-
-EULER_MODES = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
-# The F-curve property animated by each rotation mode, and its channel count.
-ROTATION_PATHS = {mode: ("rotation_euler", 3) for mode in EULER_MODES}
-ROTATION_PATHS["QUATERNION"] = ("rotation_quaternion", 4)
-ROTATION_PATHS["AXIS_ANGLE"] = ("rotation_axis_angle", 4)
-
-LOCATION_VARIES = 1e-9  # peak-to-peak below this counts as a constant location
-SUFFIX = ".mpcm"
+from .action_reader import (ROTATION_PATHS, SUFFIX, BridgeError, SourceClip, _ensure_channelbag, _euler_order,
+                            _linear_enum, _unit, bone_path)
 
 # Keyframe attributes copied verbatim, grouped by the buffer type foreach_* needs.
 KEY_PAIRS = ("co", "handle_left", "handle_right")
@@ -41,266 +27,6 @@ KEY_ENUMS = ("interpolation", "handle_left_type", "handle_right_type", "easing",
 KEY_FLOATS = ("back", "amplitude", "period")
 KEY_BOOLS = ("select_control_point", "select_left_handle", "select_right_handle")
 FCURVE_ATTRS = ("extrapolation", "color_mode", "color", "select", "lock", "mute", "hide", "auto_smoothing")
-
-
-class BridgeError(ValueError):
-    """A problem the user can fix; the message is one line, fit for ``Operator.report``."""
-
-
-@dataclass
-class SourceClip:
-    """An armature's action sampled on integer frames, plus what writing back needs."""
-
-    obj: Object
-    action: Action
-    slot: ActionSlot
-    skeleton: Skeleton
-    motion: Motion
-    rot_bones: np.ndarray  # (R,) bone indices whose rotation is animated
-    loc_bones: np.ndarray  # (L,) bone indices whose location is animated
-    frame_start: int
-    rotation_modes: list[str]  # per bone, the pose bone's rotation_mode
-    # Per rotation DOF bone: raw source channels (F, 3|4) in Blender's index order
-    # (Euler x, y, z; quaternion w, x, y, z; axis-angle angle, x, y, z).
-    source_rotations: dict[int, np.ndarray] = field(default_factory=dict)
-
-    @property
-    def frame_count(self) -> int:
-        return self.motion.frame_count
-
-    @property
-    def bone_names(self) -> list[str]:
-        return self.skeleton.names
-
-
-def _graph_action(name: str) -> Action:
-    action = bpy.data.actions.get(name)
-    if action is None:
-        raise BridgeError(f"the motion graph's action '{name}' no longer exists")
-    return action
-
-
-def read_other_action(obj: Object, action: Action, clip: SourceClip) -> Motion:
-    """The motion of ``action`` on armature ``obj`` (``clip``'s bones), read without changing
-    what is assigned: the action and slot are assigned for the read, then put back."""
-    anim_data = obj.animation_data
-    old_action, old_slot = anim_data.action, anim_data.action_slot
-    try:
-        anim_data.action = action
-        if anim_data.action_slot is None:  # an action made for another object: take its first slot
-            slots = [s for s in action.slots if s.target_id_type == 'OBJECT']
-            if slots:
-                anim_data.action_slot = slots[0]
-        other = read_armature(obj)
-    except BridgeError as ex:
-        raise BridgeError(f"motion graph action '{action.name}': {ex}") from None
-    finally:
-        anim_data.action = old_action
-        if old_slot is not None:
-            anim_data.action_slot = old_slot
-    if other.skeleton.names != clip.skeleton.names:
-        raise BridgeError(f"motion graph action '{action.name}' animates other bones than '{obj.name}'")
-    return other.motion
-
-
-# -----------------------------------------------------------------------------
-# Small helpers
-
-
-def bone_path(name: str, prop: str) -> str:
-    """F-curve data path of pose bone ``name``'s property ``prop``."""
-    return f'pose.bones["{bpy.utils.escape_identifier(name)}"].{prop}'
-
-
-def _euler_order(mode: str) -> list[int]:
-    """Indices (into x, y, z) of the angles in the order SciPy's lower-case ``seq`` wants."""
-    return ["XYZ".index(axis) for axis in mode]
-
-
-def _linear_enum() -> int:
-    return bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
-
-
-def _scene_fps(obj: Object) -> float:
-    scene = obj.users_scene[0] if obj.users_scene else bpy.context.scene
-    return scene.render.fps / scene.render.fps_base
-
-
-def _ordered_bones(obj: Object) -> list[bpy.types.Bone]:
-    """Armature bones, parents before children (depth first, Blender's order kept)."""
-    out: list[bpy.types.Bone] = []
-    stack = [bone for bone in reversed(obj.data.bones) if bone.parent is None]
-    while stack:
-        bone = stack.pop()
-        out.append(bone)
-        stack.extend(reversed(bone.children))
-    return out
-
-
-def _skeleton(bones: list[bpy.types.Bone]) -> Skeleton:
-    index = {bone.name: i for i, bone in enumerate(bones)}
-    count = len(bones)
-    parents = np.full(count, -1, dtype=np.int64)
-    rest_rotation = np.empty((count, 3, 3))
-    rest_offset = np.empty((count, 3))
-    tips = np.full((count, 3), np.nan)
-    for i, bone in enumerate(bones):
-        rest = bone.matrix_local
-        if bone.parent is not None:
-            parents[i] = index[bone.parent.name]
-            rest = bone.parent.matrix_local.inverted() @ rest
-        rest = np.array(rest)
-        rest_rotation[i] = rest[:3, :3]
-        rest_offset[i] = rest[:3, 3]
-        if not bone.children:
-            tips[i] = (0.0, bone.length, 0.0)
-    return Skeleton([b.name for b in bones], parents, rest_rotation, rest_offset, tips, up_axis=2)
-
-
-def _sample(fcurve: FCurve, frames: np.ndarray) -> np.ndarray:
-    """Values of ``fcurve`` on ``frames`` (integers), in bulk when keys sit on every frame."""
-    keys = fcurve.keyframe_points
-    if len(keys) == len(frames) and not len(fcurve.modifiers):
-        co = np.empty(2 * len(keys), dtype=np.float32)
-        keys.foreach_get("co", co)
-        # One key per frame: key values are exactly what evaluation would return.
-        if np.array_equal(co[0::2], frames.astype(np.float32)):
-            return co[1::2].astype(np.float64)
-    return np.array([fcurve.evaluate(float(f)) for f in frames], dtype=np.float64)
-
-
-def _channels(curves: dict[tuple[str, int], FCurve], path: str, static, frames: np.ndarray) -> np.ndarray:
-    """``(F, len(static))`` samples of ``path``; channels without a curve hold ``static``."""
-    out = np.empty((len(frames), len(static)))
-    for i, value in enumerate(static):
-        fcurve = curves.get((path, i))
-        out[:, i] = _sample(fcurve, frames) if fcurve is not None else value
-    return out
-
-
-def _unit(v: np.ndarray, fallback) -> np.ndarray:
-    """``v`` normalised along its last axis; ``fallback`` where ``v`` is (nearly) zero."""
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.where(norm > 1e-12, v / np.where(norm > 1e-12, norm, 1.0), fallback)
-
-
-def _to_quats(mode: str, values: np.ndarray) -> np.ndarray:
-    """Blender rotation channels ``(..., 3|4)`` of ``mode`` to scalar-last quaternions."""
-    if mode == "QUATERNION":
-        # Blender normalises before use; a zero quaternion acts as the identity.
-        return _unit(values, [1.0, 0.0, 0.0, 0.0])[..., [1, 2, 3, 0]]
-    if mode == "AXIS_ANGLE":
-        return quat_exp(_unit(values[..., 1:], 0.0) * values[..., :1])
-    return quat_from_euler(values[..., _euler_order(mode)], mode.lower())
-
-
-def _ensure_channelbag(action: Action, slot: ActionSlot) -> ActionChannelbag:
-    """The channelbag of ``slot`` in the action's first keyframe strip, created if missing."""
-    ensure = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)  # Blender 5.0+
-    if ensure is not None:
-        return ensure(action, slot)
-    # Blender 4.5's anim_utils has no public helper: the same layer -> strip -> channelbag steps.
-    layer = action.layers[0] if action.layers else action.layers.new("Layer")
-    strip = layer.strips[0] if layer.strips else layer.strips.new(type='KEYFRAME')
-    return strip.channelbag(slot, ensure=True)
-
-
-def _fcurve_lookup(channelbag: ActionChannelbag) -> dict[tuple[str, int], FCurve]:
-    # Muted curves do not animate anything, so they are read as absent.
-    return {(fc.data_path, fc.array_index): fc for fc in channelbag.fcurves if not fc.mute}
-
-
-# -----------------------------------------------------------------------------
-# Reading
-
-
-def action_frames(action: Action) -> tuple[int, int]:
-    """First and last integer frame of ``action`` that a bake samples (and writes from)."""
-    first, last = (int(round(f)) for f in action.frame_range)
-    return first, last
-
-
-def read_armature(obj: Object) -> SourceClip:
-    """Sample the action assigned to armature ``obj`` on every integer frame of its range.
-
-    Raises :class:`BridgeError` when there is nothing bakeable: no action or slot, no
-    bone curves, fewer than two frames, or values that are not finite.
-    """
-    if obj is None or obj.type != 'ARMATURE':
-        raise BridgeError("the active object must be an armature")
-    if (message := not_bakeable_message(obj)) is not None:
-        raise BridgeError(message)  # checked first: the bake could not be kept
-    anim_data = obj.animation_data
-    action = anim_data.action if anim_data else None
-    if action is None:
-        raise BridgeError(f"armature '{obj.name}' has no action assigned")
-    if anim_data.use_tweak_mode:
-        raise BridgeError(f"armature '{obj.name}' is in NLA tweak mode; exit it before baking")
-    if obj.pose is None:
-        raise BridgeError(f"armature '{obj.name}' has no pose yet; update the scene first")
-    slot = anim_data.action_slot
-    if slot is None:
-        raise BridgeError(f"action '{action.name}' is assigned to '{obj.name}' without a slot")
-    channelbag = anim_utils.action_get_channelbag_for_slot(action, slot)
-    if channelbag is None or not any(fc.data_path.startswith("pose.bones[") for fc in channelbag.fcurves):
-        raise BridgeError(f"action '{action.name}' has no bone animation for armature '{obj.name}'")
-
-    first, last = action_frames(action)
-    frames = np.arange(first, last + 1)
-    if len(frames) < 2:
-        raise BridgeError(f"action '{action.name}' spans {len(frames)} frame; at least 2 are needed")
-
-    bones = _ordered_bones(obj)
-    skeleton = _skeleton(bones)
-    curves = _fcurve_lookup(channelbag)
-    count, frame_count = len(bones), len(frames)
-    quats = np.empty((frame_count, count, 4))
-    locs = np.empty((frame_count, count, 3))
-    modes: list[str] = []
-    rot_bones: list[int] = []
-    loc_bones: list[int] = []
-    source_rotations: dict[int, np.ndarray] = {}
-    raw: dict[str, tuple[list[int], list[np.ndarray]]] = {}  # mode -> bones and their channels
-
-    for i, bone in enumerate(bones):
-        pose_bone = obj.pose.bones[bone.name]
-        mode = pose_bone.rotation_mode
-        modes.append(mode)
-        prop, width = ROTATION_PATHS[mode]
-        rot_path = bone_path(bone.name, prop)
-        values = _channels(curves, rot_path, tuple(getattr(pose_bone, prop)), frames)
-        loc_path = bone_path(bone.name, "location")
-        location = _channels(curves, loc_path, tuple(pose_bone.location), frames)
-        if not (np.all(np.isfinite(values)) and np.all(np.isfinite(location))):
-            raise BridgeError(f"bone '{bone.name}' has non-finite animation values in '{action.name}'")
-        taken = raw.setdefault(mode, ([], []))
-        taken[0].append(i)
-        taken[1].append(values)
-        locs[:, i] = location
-        if any((rot_path, k) in curves for k in range(width)):
-            rot_bones.append(i)
-            source_rotations[i] = values
-        has_loc = any((loc_path, k) in curves for k in range(3))
-        # Roots carry the body's travel even when still; other bones only if they move.
-        if has_loc and (bone.parent is None or np.ptp(location, axis=0).max() > LOCATION_VARIES):
-            loc_bones.append(i)
-
-    if not rot_bones and not loc_bones:
-        raise BridgeError(f"action '{action.name}' animates no bone rotation or location")
-    for mode, (index, values) in raw.items():  # one conversion per rotation mode, all its bones at once
-        quats[:, index] = _to_quats(mode, np.stack(values, axis=1))
-    return SourceClip(
-        obj=obj,
-        action=action,
-        slot=slot,
-        skeleton=skeleton,
-        motion=Motion(quats, locs, _scene_fps(obj)),
-        rot_bones=np.array(rot_bones, dtype=np.int64),
-        loc_bones=np.array(loc_bones, dtype=np.int64),
-        frame_start=first,
-        rotation_modes=modes,
-        source_rotations=source_rotations,
-    )
 
 
 # -----------------------------------------------------------------------------
