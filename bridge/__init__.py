@@ -1,7 +1,8 @@
 """Blender <-> engine bridge: the one place Blender data becomes engine arrays and back.
 
 One module a subject: ``action_reader`` (an action in), ``action_writer`` (a new action
-out), ``residual_curve`` (the physics check's curve on it), ``obstacles`` (mesh objects and files), ``graph_inputs`` (the keyframed speed and the path curve) and
+out), ``residual_curve`` (the physics check's curve on it), ``obstacles`` (mesh objects
+and files), ``graph_inputs`` (the keyframed speed and the path curve) and
 ``pose_writer`` (the live preview). This module chains action I/O around the engine's
 ``bake_iter`` (``bake_object_iter``; ``bake_object`` runs it in one go).
 """

@@ -53,8 +53,8 @@ def lag_errors(results: list[np.ndarray], reference: np.ndarray, max_lag: int) -
 
     Returns ``(lags, errors)``, one ``(D, 2 max_lag + 1)`` array per result.
     Cross-correlation by FFT (padded to ``F + max_lag``) plus prefix sums of the
-    energies: O(D F log F) instead of one pass over the data per lag, so a 100,000-frame take is measured in seconds;
-    the reference's spectrum is computed once for all results.
+    energies: O(D F log F) instead of one pass over the data per lag, so a 100,000-frame
+    take is measured in seconds; the reference's spectrum is computed once for all results.
     """
     y = flat(reference)
     frames = min([len(y)] + [len(r) for r in results])
