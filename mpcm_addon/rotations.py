@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from . import soa
+
 TWO_PI = 2.0 * np.pi
 
 
@@ -56,26 +58,16 @@ def _matrix_to_euler(m: np.ndarray, seq: str) -> np.ndarray:
     return out if seq.isupper() else out[..., ::-1]
 
 
+# The elementwise forms live in ``soa`` (component-first, what whole-take kinematics
+# uses); these are the same arithmetic on component-last arrays, returned contiguous.
+
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
     """Unit quaternions ``(..., 4)`` to rotation matrices ``(..., 3, 3)``.
 
     Written out rather than via ``Rotation`` so FK on long takes needs no reshaping
-    or normalisation passes.
+    or normalisation passes (``soa.quat_to_matrix`` on the components).
     """
-    x, y, z, w = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    m = np.empty(quat.shape[:-1] + (3, 3))
-    m[..., 0, 0] = 1.0 - 2.0 * (yy + zz)
-    m[..., 0, 1] = 2.0 * (xy - wz)
-    m[..., 0, 2] = 2.0 * (xz + wy)
-    m[..., 1, 0] = 2.0 * (xy + wz)
-    m[..., 1, 1] = 1.0 - 2.0 * (xx + zz)
-    m[..., 1, 2] = 2.0 * (yz - wx)
-    m[..., 2, 0] = 2.0 * (xz - wy)
-    m[..., 2, 1] = 2.0 * (yz + wx)
-    m[..., 2, 2] = 1.0 - 2.0 * (xx + yy)
-    return m
+    return np.ascontiguousarray(np.moveaxis(soa.quat_to_matrix(np.moveaxis(quat, -1, 0)), (0, 1), (-2, -1)))
 
 
 def matrix_to_quat(matrix: np.ndarray) -> np.ndarray:
@@ -143,22 +135,13 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
 
 
 def quat_log(quat: np.ndarray) -> np.ndarray:
-    """Principal rotation vectors ``(..., 3)`` of unit quaternions ``(..., 4)``."""
-    q = quat * np.where(quat[..., 3:4] < 0.0, -1.0, 1.0)
-    norm = np.linalg.norm(q[..., :3], axis=-1)
-    angle = 2.0 * np.arctan2(norm, q[..., 3])
-    # angle / norm -> 2 as the rotation vanishes; the series keeps it exact near zero.
-    scale = np.where(norm > 1e-8, angle / np.where(norm > 1e-8, norm, 1.0), 2.0 + norm * norm / 3.0)
-    return q[..., :3] * scale[..., None]
+    """Principal rotation vectors ``(..., 3)`` of unit quaternions ``(..., 4)`` (``soa.quat_log``)."""
+    return np.ascontiguousarray(np.moveaxis(soa.quat_log(np.moveaxis(quat, -1, 0)), 0, -1))
 
 
 def quat_exp(rotvec: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(..., 4)`` of rotation vectors ``(..., 3)``."""
-    angle = np.linalg.norm(rotvec, axis=-1)
-    half = 0.5 * angle
-    # sin(half) / angle -> 1/2 as the rotation vanishes.
-    scale = np.where(angle > 1e-8, np.sin(half) / np.where(angle > 1e-8, angle, 1.0), 0.5 - angle * angle / 48.0)
-    return np.concatenate((rotvec * scale[..., None], np.cos(half)[..., None]), axis=-1)
+    """Unit quaternions ``(..., 4)`` of rotation vectors ``(..., 3)`` (``soa.quat_exp``)."""
+    return np.ascontiguousarray(np.moveaxis(soa.quat_exp(np.moveaxis(rotvec, -1, 0)), 0, -1))
 
 
 def dominant_axis(quat: np.ndarray) -> np.ndarray:

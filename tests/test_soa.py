@@ -6,7 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from mpcm_addon import read_bvh, soa
-from mpcm_addon.rotations import quat_conjugate, quat_exp, quat_log, quat_multiply, quat_to_matrix
+from scipy.spatial.transform import Rotation
+
+from mpcm_addon.rotations import quat_conjugate, quat_multiply
 
 
 def _walk(mocap):
@@ -18,7 +20,9 @@ def test_component_first_products_match_the_component_last_ones(mocap):
     _, motion = _walk(mocap)
     q = motion.quats[1:200]  # (F, B, 4) real rotations, turns between frames below
     first = lambda a: np.moveaxis(a, -1, 0)  # noqa: E731  (..., k) -> (k, ...)
-    m = quat_to_matrix(q)
+    # rotations' quat_to_matrix, quat_log and quat_exp are these on component-last arrays:
+    # SciPy is the independent reference for them.
+    m = Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(q.shape[:-1] + (3, 3))
     rng = np.random.default_rng(3)
     v, w = rng.normal(size=q.shape[:2] + (3,)), rng.normal(size=q.shape[:2] + (3,))
     np.testing.assert_allclose(soa.quat_to_matrix(first(q)), np.moveaxis(m, (-2, -1), (0, 1)), atol=1e-12)
@@ -31,10 +35,11 @@ def test_component_first_products_match_the_component_last_ones(mocap):
     np.testing.assert_allclose(soa.conjugate_multiply(first(q[:-1]), first(q[1:])), first(turn), atol=1e-12)
     np.testing.assert_allclose(soa.quat_multiply(first(q[:-1]), first(q[1:])), first(quat_multiply(q[:-1], q[1:])),
                                atol=1e-12)
-    np.testing.assert_allclose(soa.quat_log(first(turn)), first(quat_log(turn)), atol=1e-12)
-    vec = quat_log(turn)
+    vec = Rotation.from_quat(turn.reshape(-1, 4)).as_rotvec().reshape(turn.shape[:-1] + (3,))
+    np.testing.assert_allclose(soa.quat_log(first(turn)), first(vec), atol=1e-12)
     vec[0, :4] = np.diag([0.0, 1e-10, 3e-9, 1e-3])[:, :3]  # the series branch near no turn, and beside it
-    np.testing.assert_allclose(soa.quat_exp(first(vec)), first(quat_exp(vec)), atol=1e-15)
+    back = Rotation.from_rotvec(vec.reshape(-1, 3)).as_quat().reshape(vec.shape[:-1] + (4,))
+    np.testing.assert_allclose(soa.quat_exp(first(vec)), first(back), atol=1e-15)
     np.testing.assert_allclose(soa.rotate(first(q), first(v)), first(np.einsum("...ij,...j->...i", m, v)), atol=1e-12)
 
 
@@ -47,7 +52,8 @@ def test_world_frames_compose_rest_and_pose_down_the_tree(mocap):
     np.testing.assert_allclose(world[..., :3, :3], rot.transpose(3, 2, 0, 1), atol=1e-12)
     np.testing.assert_allclose(world[..., :3, 3], pos.transpose(2, 1, 0), atol=1e-12)
     local = np.zeros(quats.shape[:2] + (4, 4))
-    local[..., :3, :3] = sk.rest_rotation @ quat_to_matrix(quats)
+    turns = Rotation.from_quat(quats.reshape(-1, 4)).as_matrix().reshape(quats.shape[:2] + (3, 3))
+    local[..., :3, :3] = sk.rest_rotation @ turns
     local[..., :3, 3] = sk.rest_offset + (sk.rest_rotation @ locs[..., None])[..., 0]
     local[..., 3, 3] = 1.0
     for bone, parent in enumerate(sk.parents):
