@@ -51,14 +51,6 @@ def conjugate_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      aw * bz - ax * by + ay * bx - az * bw, aw * bw + ax * bx + ay * by + az * bz))
 
 
-def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectors ``v`` ``(3, ...)`` turned by unit quaternions ``q`` ``(4, ...)``:
-    ``v + 2w (u × v) + 2 u × (u × v)`` with ``u`` the vector part."""
-    u = q[:3]
-    c = cross(u, v)
-    return v + 2.0 * (q[3] * c + cross(u, c))
-
-
 def quat_log(q: np.ndarray) -> np.ndarray:
     """Principal rotation vectors ``(3, ...)`` of unit quaternions ``(4, ...)``."""
     sign = np.where(q[3] < 0.0, -1.0, 1.0)

@@ -40,7 +40,6 @@ def test_component_first_products_match_the_component_last_ones(mocap):
     vec[0, :4] = np.diag([0.0, 1e-10, 3e-9, 1e-3])[:, :3]  # the series branch near no turn, and beside it
     back = Rotation.from_rotvec(vec.reshape(-1, 3)).as_quat().reshape(vec.shape[:-1] + (4,))
     np.testing.assert_allclose(soa.quat_exp(first(vec)), first(back), atol=1e-15)
-    np.testing.assert_allclose(soa.rotate(first(q), first(v)), first(np.einsum("...ij,...j->...i", m, v)), atol=1e-12)
 
 
 def test_world_frames_compose_rest_and_pose_down_the_tree(mocap):
