@@ -24,6 +24,7 @@ from .rotations import (
     quat_conjugate,
     quat_multiply,
     quat_to_swing_twist,
+    swing_twist_components,
     swing_twist_to_quat,
 )
 from .skeleton import Motion, Skeleton
@@ -172,11 +173,7 @@ class DofLayout:
         kinematics (``soa``): rotations ``(4, R, F)`` and locations ``(3, L, F)``."""
         split = 3 * len(self.rot_bones)
         coords = np.ascontiguousarray(x[:, :split].reshape(len(x), -1, 3).transpose(2, 1, 0))  # (3, R, F)
-        u, w, axis = (self.basis[:, k].T[..., None] for k in range(3))  # (3, R, 1) each
-        swing = soa.quat_exp(coords[0] * u + coords[1] * w)
-        half = 0.5 * coords[2]
-        twist = np.concatenate((axis * np.sin(half), np.cos(half)[None]))
-        rel = soa.quat_multiply(twist, swing)
+        rel = swing_twist_components(coords, *(self.basis[:, k].T[..., None] for k in range(3)))  # rows (3, R, 1)
         return (soa.quat_multiply(self.ref_quat.T[..., None], rel),
                 x[:, split:].reshape(len(x), -1, 3).transpose(2, 1, 0) + self.ref_loc.T[..., None])
 

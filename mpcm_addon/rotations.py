@@ -203,7 +203,18 @@ def quat_to_swing_twist(
 
 
 def swing_twist_to_quat(coords: np.ndarray, basis: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`quat_to_swing_twist`."""
-    s = coords[..., 0:1] * basis[..., 0, :] + coords[..., 1:2] * basis[..., 1, :]
-    swing = quat_exp(s)
-    return quat_multiply(_twist_quat(basis[..., 2, :], coords[..., 2]), swing)
+    """Inverse of :func:`quat_to_swing_twist`: rotations ``(..., 4)`` of coordinates ``(..., 3)``."""
+    c = np.moveaxis(coords, -1, 0)  # (3, ...)
+    # Each basis row as (3, 1, ..., bones): it broadcasts against the coordinates' own axes.
+    shape = (3,) + (1,) * (c.ndim - 1 - (basis.ndim - 2)) + basis.shape[:-2]
+    u, w, axis = (np.moveaxis(basis[..., k, :], -1, 0).reshape(shape) for k in range(3))
+    return np.ascontiguousarray(np.moveaxis(swing_twist_components(c, u, w, axis), 0, -1))
+
+
+def swing_twist_components(coords: np.ndarray, u: np.ndarray, w: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """:func:`swing_twist_to_quat` component-first (``soa``): rotations ``(4, ...)`` of
+    coordinates ``(3, ...)``, with the basis rows ``u``, ``w`` and the twist ``axis`` each
+    ``(3, ...)``, broadcasting against one coordinate."""
+    swing = soa.quat_exp(coords[0] * u + coords[1] * w)
+    half = 0.5 * coords[2]
+    return soa.quat_multiply(np.concatenate((axis * np.sin(half), np.cos(half)[None])), swing)
