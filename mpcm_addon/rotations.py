@@ -163,12 +163,6 @@ def orthonormal_basis(axis: np.ndarray) -> np.ndarray:
     return np.stack((u, np.cross(axis, u), axis), axis=-2)
 
 
-def _twist_quat(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotations by ``angle`` ``(...)`` about unit ``axis`` ``(..., 3)``."""
-    half = 0.5 * angle
-    return np.concatenate((axis * np.sin(half)[..., None], np.cos(half)[..., None]), axis=-1)
-
-
 def quat_to_swing_twist(
     quat: np.ndarray, basis: np.ndarray, carry: tuple[np.ndarray, np.ndarray] | None = None
 ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
@@ -183,32 +177,39 @@ def quat_to_swing_twist(
     Long takes are converted in chunks: ``carry`` is the (quaternion, twist angle) of
     the frame before ``quat[0]``, and the second return value is that of the last frame.
     """
+    # Component-first inside (``soa``): each step reads whole contiguous rows.
+    q = np.ascontiguousarray(np.moveaxis(quat, -1, 0))  # (4, T, ...)
     if carry is not None:
-        quat = np.concatenate((carry[0][None], quat))
-    q = quat_continuous(quat)
-    axis = basis[..., 2, :]
-    proj = (q[..., :3] * axis).sum(axis=-1)
-    phi = 2.0 * np.arctan2(proj, q[..., 3])
+        q = np.concatenate((np.moveaxis(carry[0], -1, 0)[:, None], q), axis=1)
+    if q.shape[1] > 1:  # continuous in time: neighbours never point apart (quat_continuous)
+        dots = q[0, 1:] * q[0, :-1] + q[1, 1:] * q[1, :-1] + q[2, 1:] * q[2, :-1] + q[3, 1:] * q[3, :-1]
+        q[:, 1:] *= np.cumprod(np.where(dots < 0.0, -1.0, 1.0), axis=0)
+    u, w, axis = _basis_rows(basis, q.ndim - 1)
+    phi = 2.0 * np.arctan2(q[0] * axis[0] + q[1] * axis[1] + q[2] * axis[2], q[3])
     if carry is not None:
         phi[0] = carry[1]
     if len(phi) > 1:
         phi = np.unwrap(phi, axis=0, period=4.0 * np.pi)
     if carry is not None:
-        q, phi = q[1:], phi[1:]
-    swing = quat_multiply(quat_conjugate(_twist_quat(axis, phi)), q)
-    s = quat_log(swing)
-    su = (s * basis[..., 0, :]).sum(axis=-1)
-    sw = (s * basis[..., 1, :]).sum(axis=-1)
-    return np.stack((su, sw, phi), axis=-1), (q[-1].copy(), phi[-1].copy())
+        q, phi = q[:, 1:], phi[1:]
+    half = 0.5 * phi
+    s = soa.quat_log(soa.conjugate_multiply(np.concatenate((axis * np.sin(half), np.cos(half)[None])), q))
+    su = s[0] * u[0] + s[1] * u[1] + s[2] * u[2]
+    sw = s[0] * w[0] + s[1] * w[1] + s[2] * w[2]
+    return np.stack((su, sw, phi), axis=-1), (np.moveaxis(q[:, -1], 0, -1).copy(), phi[-1].copy())
+
+
+def _basis_rows(basis: np.ndarray, ndim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rows ``u``, ``w`` and twist axis of ``basis`` ``(..., 3, 3)``, each component-first
+    ``(3, 1, ..., bones)`` to broadcast against one coordinate of ``ndim`` axes."""
+    shape = (3,) + (1,) * (ndim - (basis.ndim - 2)) + basis.shape[:-2]
+    return tuple(np.moveaxis(basis[..., k, :], -1, 0).reshape(shape) for k in range(3))
 
 
 def swing_twist_to_quat(coords: np.ndarray, basis: np.ndarray) -> np.ndarray:
     """Inverse of :func:`quat_to_swing_twist`: rotations ``(..., 4)`` of coordinates ``(..., 3)``."""
     c = np.moveaxis(coords, -1, 0)  # (3, ...)
-    # Each basis row as (3, 1, ..., bones): it broadcasts against the coordinates' own axes.
-    shape = (3,) + (1,) * (c.ndim - 1 - (basis.ndim - 2)) + basis.shape[:-2]
-    u, w, axis = (np.moveaxis(basis[..., k, :], -1, 0).reshape(shape) for k in range(3))
-    return np.ascontiguousarray(np.moveaxis(swing_twist_components(c, u, w, axis), 0, -1))
+    return np.ascontiguousarray(np.moveaxis(swing_twist_components(c, *_basis_rows(basis, c.ndim - 1)), 0, -1))
 
 
 def swing_twist_components(coords: np.ndarray, u: np.ndarray, w: np.ndarray, axis: np.ndarray) -> np.ndarray:
