@@ -192,7 +192,8 @@ class DofLayout:
             locs = np.repeat(template.locs[:1], frames, axis=0)
         for start in range(0, frames, CHUNK):  # chunks of frames bound the temporaries
             chunk = slice(start, start + CHUNK)
-            quats[chunk, self.rot_bones], locs[chunk, self.loc_bones] = self.decode_pose(dofs[chunk])
+            rot, loc = self.decode_soa(dofs[chunk])  # component-first arithmetic, laid out on writing
+            quats[chunk, self.rot_bones], locs[chunk, self.loc_bones] = rot.transpose(2, 1, 0), loc.transpose(2, 1, 0)
         return Motion(quats, locs, template.fps)
 
 
