@@ -62,22 +62,33 @@ def lag_errors(results: list[np.ndarray], reference: np.ndarray, max_lag: int) -
     # Zero padding to F + max_lag is enough: no circular wrap reaches a lag within +-max_lag.
     size = scipy.fft.next_fast_len(frames + max_lag, real=True)
     lags = np.arange(-max_lag, max_lag + 1)
-    pos = np.abs(lags)
-    errs = [np.empty((y.shape[1], len(lags))) for _ in results]
+    last, width = max_lag, len(lags)  # columns [0, last) are the lags -max_lag..-1, [last, width) 0..max_lag
+    overlap = (frames - np.abs(lags)).astype(np.float64)  # frames compared at each lag
+    errs = [np.empty((y.shape[1], width)) for _ in results]
     dims = max(1, FFT_BUDGET // size)  # a short take in one batch, a long one a few dimensions at a time
     for start in range(0, y.shape[1], dims):  # dimension chunks bound the FFT memory
         # Transposed copies put time on the contiguous axis, where the FFT is fastest.
         yc = np.ascontiguousarray(y[:, start:start + dims].T)
         fy = np.conj(scipy.fft.rfft(yc, size, axis=-1))
         ey = _energy_prefix(yc)
-        # lag >= 0 compares x[lag:] with y[:F-lag]; lag < 0 compares x[:F+lag] with y[-lag:].
-        sy = np.where(lags >= 0, ey[:, frames - pos], ey[:, frames:frames + 1] - ey[:, pos])
+        # lag >= 0 compares x[lag:] with y[:F-lag]; lag < 0 compares x[:F+lag] with y[-lag:]:
+        # each half of the window energies is a slice of the prefix sums (no gathers).
+        sy = np.empty((len(yc), width))
+        np.subtract(ey[:, frames:frames + 1], ey[:, last:0:-1], out=sy[:, :last])
+        sy[:, last:] = ey[:, frames - last:frames + 1][:, ::-1]
+        sx = np.empty_like(sy)
         for result, err in zip(results, errs):
             xc = np.ascontiguousarray(flat(result)[:frames, start:start + dims].T)
-            corr = scipy.fft.irfft(scipy.fft.rfft(xc, size, axis=-1) * fy, size, axis=-1)[:, lags % size]
+            full = scipy.fft.irfft(scipy.fft.rfft(xc, size, axis=-1) * fy, size, axis=-1)
+            corr = np.concatenate((full[:, size - last:], full[:, :last + 1]), axis=1)  # circular lags in order
             ex = _energy_prefix(xc)
-            sx = np.where(lags >= 0, ex[:, frames:frames + 1] - ex[:, pos], ex[:, frames - pos])
-            err[start:start + dims] = np.maximum((sx + sy - 2.0 * corr) / (frames - pos), 0.0)
+            sx[:, :last] = ex[:, frames - last:frames]
+            np.subtract(ex[:, frames:frames + 1], ex[:, :last + 1], out=sx[:, last:])
+            out = err[start:start + dims]
+            np.add(sx, sy, out=out)
+            out -= 2.0 * corr
+            out /= overlap
+            np.maximum(out, 0.0, out=out)
     return lags, errs
 
 
