@@ -35,24 +35,30 @@ def quat_from_euler(angles: np.ndarray, seq: str) -> np.ndarray:
     return quat_multiply(quat_multiply(parts[0], parts[1]), parts[2])
 
 
-def _matrix_to_euler(m: np.ndarray, seq: str) -> np.ndarray:
-    """Principal Tait-Bryan angles of rotation matrices ``(..., 3, 3)``.
+def _quat_to_euler(quat: np.ndarray, seq: str) -> np.ndarray:
+    """Principal Tait-Bryan angles of the rotations of unit quaternions ``(..., 4)``.
 
     For ``R = R_i(a) R_j(b) R_k(c)`` (intrinsic order i, j, k) with parity ``s``:
     ``b = asin(s R[i,k])``, ``a = atan2(-s R[j,k], R[k,k])``, ``c = atan2(-s R[i,j], R[i,i])``;
     at gimbal lock ``c = 0`` and ``a = atan2(s R[k,j], R[j,j])``. An extrinsic sequence
-    is the reversed intrinsic one with the angles reversed.
+    is the reversed intrinsic one with the angles reversed. Only the matrix entries the
+    angles read are computed (``soa.quat_matrix_entry``), never the whole matrix.
     """
+    q = np.moveaxis(quat, -1, 0)
+
+    def entry(row: int, col: int) -> np.ndarray:
+        return soa.quat_matrix_entry(q, row, col)
+
     intrinsic = seq.upper() if seq.isupper() else seq.upper()[::-1]
     i, j, k = ("XYZ".index(c) for c in intrinsic)
     s = 1.0 if (j - i) % 3 == 1 else -1.0
-    sin_b = np.clip(s * m[..., i, k], -1.0, 1.0)
+    sin_b = np.clip(s * entry(i, k), -1.0, 1.0)
     b = np.arcsin(sin_b)
-    a = np.arctan2(-s * m[..., j, k], m[..., k, k])
-    c = np.arctan2(-s * m[..., i, j], m[..., i, i])
+    a = np.arctan2(-s * entry(j, k), entry(k, k))
+    c = np.arctan2(-s * entry(i, j), entry(i, i))
     locked = np.abs(sin_b) > 1.0 - 1e-12
     if np.any(locked):
-        a = np.where(locked, np.arctan2(s * m[..., k, j], m[..., j, j]), a)
+        a = np.where(locked, np.arctan2(s * entry(k, j), entry(j, j)), a)
         c = np.where(locked, 0.0, c)
     out = np.stack((a, b, c), axis=-1)
     return out if seq.isupper() else out[..., ::-1]
@@ -95,7 +101,7 @@ def euler_nearest(quat: np.ndarray, seq: str, near: np.ndarray | None = None) ->
     principal triple is returned and unwrapped along the first axis so that curves
     never jump by 360 degrees.
     """
-    principal = _matrix_to_euler(quat_to_matrix(quat), seq)
+    principal = _quat_to_euler(quat, seq)
     if near is None:
         return np.unwrap(principal, axis=0) if principal.ndim > 1 else principal
     other = principal + np.array([np.pi, 0.0, np.pi])

@@ -83,3 +83,17 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
         np.stack((2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx))),
         np.stack((2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy))),
     ))
+
+
+def quat_matrix_entry(q: np.ndarray, row: int, col: int) -> np.ndarray:
+    """Entry ``(row, col)`` of :func:`quat_to_matrix` (the same arithmetic), alone: for
+    readers of a few entries, such as Euler angles."""
+    if row == col:  # 1 - 2 (the other two components squared)
+        a, b = (q[n] for n in range(3) if n != row)
+        return 1.0 - 2.0 * (a * a + b * b)
+    # Off the diagonal: 2 (u v -/+ w t), u v the pair (in axis order), t the third axis.
+    low, high = min(row, col), max(row, col)
+    third = 3 - low - high
+    uv, wt = q[low] * q[high], q[3] * q[third]
+    minus = (row, col) in ((0, 1), (2, 0), (1, 2))
+    return 2.0 * (uv - wt) if minus else 2.0 * (uv + wt)

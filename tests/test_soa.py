@@ -26,6 +26,10 @@ def test_component_first_products_match_the_component_last_ones(mocap):
     rng = np.random.default_rng(3)
     v, w = rng.normal(size=q.shape[:2] + (3,)), rng.normal(size=q.shape[:2] + (3,))
     np.testing.assert_allclose(soa.quat_to_matrix(first(q)), np.moveaxis(m, (-2, -1), (0, 1)), atol=1e-12)
+    whole = soa.quat_to_matrix(first(q))
+    for row in range(3):  # one entry alone is that entry of the whole matrix, bit for bit
+        for col in range(3):
+            np.testing.assert_array_equal(soa.quat_matrix_entry(first(q), row, col), whole[row, col])
     rot = np.moveaxis(m, (-2, -1), (0, 1))
     np.testing.assert_allclose(soa.matvec(rot, first(v)), first(np.einsum("...ij,...j->...i", m, v)), atol=1e-12)
     np.testing.assert_allclose(soa.matvec_t(rot, first(v)), first(np.einsum("...ji,...j->...i", m, v)), atol=1e-12)
