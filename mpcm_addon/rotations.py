@@ -184,7 +184,7 @@ def quat_to_swing_twist(
     the frame before ``quat[0]``, and the second return value is that of the last frame.
     """
     # Component-first inside (``soa``): each step reads whole contiguous rows.
-    q = np.ascontiguousarray(np.moveaxis(quat, -1, 0))  # (4, T, ...)
+    q = np.moveaxis(quat, -1, 0).copy()  # (4, T, ...), a copy: the sign flips below are in place
     if carry is not None:
         q = np.concatenate((np.moveaxis(carry[0], -1, 0)[:, None], q), axis=1)
     if q.shape[1] > 1:  # continuous in time: neighbours never point apart (quat_continuous)
