@@ -123,11 +123,12 @@ class Skeleton:
         out = np.empty((len(quats), heads + int(has_tip.sum()), 3))  # filled chunk by chunk: held once
         for start in range(0, len(quats), FK_CHUNK):
             rot, pos = self.world_frames(quats[start:start + FK_CHUNK], locs[start:start + FK_CHUNK])
-            self._points_of_frames(rot, pos, out[start:start + pos.shape[-1]])
+            self.points_of_frames(rot, pos, out[start:start + pos.shape[-1]])
         return out
 
-    def _points_of_frames(self, rot: np.ndarray, pos: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Heads and tips ``(F, P, 3)`` (as :meth:`points`) of world frames ``rot``, ``pos``."""
+    def points_of_frames(self, rot: np.ndarray, pos: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Heads and tips ``(F, P, 3)`` (as :meth:`points`) of world frames ``rot``, ``pos``
+        (:meth:`world_frames`), into ``out`` if given."""
         has_tip = ~np.isnan(self.tips[:, 0])
         heads = self.bone_count
         if out is None:
@@ -158,7 +159,7 @@ class Skeleton:
             if soa_chunk is None:
                 part = self.points(*poses.chunk(start, start + FK_CHUNK))
             else:
-                part = self._points_of_frames(*self.world_frames_soa(*soa_chunk(start, start + FK_CHUNK)))
+                part = self.points_of_frames(*self.world_frames_soa(*soa_chunk(start, start + FK_CHUNK)))
             out[start:start + len(part)] = part
         return out
 

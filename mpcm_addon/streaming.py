@@ -36,7 +36,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import metrics, soa
+from . import metrics
 from .bake import (BakeSettings, DivergedError, SettingsError, _bundles, _check_graph_clips, _extend, _merged,
                    _speed, _walk_constraints, bone_jump_frames, check_diverged, crossed, dof_weights,
                    make_environment, transition_half_width)
@@ -143,16 +143,12 @@ def _window_capture(skeleton: Skeleton, motion: Motion, info: CaptureInfo, floor
 def _points_and_root(skeleton: Skeleton, poses: TrackPoses, root: int) -> tuple[np.ndarray, np.ndarray]:
     """Joint points ``(F, P, 3)`` (as ``Skeleton.points``) and the root's world rotation
     ``(F, 3, 3)`` of ``poses``, from one forward-kinematics pass per chunk."""
-    has_tip = ~np.isnan(skeleton.tips[:, 0])
-    heads, frames = skeleton.bone_count, poses.frame_count
-    pts = np.empty((frames, heads + int(has_tip.sum()), 3))
+    frames = poses.frame_count
+    pts = np.empty((frames, skeleton.bone_count + int((~np.isnan(skeleton.tips[:, 0])).sum()), 3))
     rot_root = np.empty((frames, 3, 3))
     for s in range(0, frames, FK_CHUNK):
-        rot, pos = skeleton.world_frames(*poses.chunk(s, s + FK_CHUNK))  # (3, 3, B, n), (3, B, n)
-        part = pts[s:s + pos.shape[-1]]
-        part[:, :heads] = pos.transpose(2, 1, 0)
-        tips = pos[:, has_tip] + soa.matvec(rot[:, :, has_tip], skeleton.tips[has_tip].T[..., None])
-        part[:, heads:] = tips.transpose(2, 1, 0)
+        rot, pos = skeleton.world_frames_soa(*poses.chunk_soa(s, s + FK_CHUNK))  # (3, 3, B, n), (3, B, n)
+        skeleton.points_of_frames(rot, pos, pts[s:s + pos.shape[-1]])
         rot_root[s:s + pos.shape[-1]] = rot[:, :, root].transpose(2, 0, 1)
     return pts, rot_root
 

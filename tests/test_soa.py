@@ -4,11 +4,12 @@ the component-last forms, on a real capture's rotations."""
 from __future__ import annotations
 
 import numpy as np
-
-from mpcm_addon import read_bvh, soa
 from scipy.spatial.transform import Rotation
 
+from conftest import mocap_path
+from mpcm_addon import read_bvh, soa
 from mpcm_addon.rotations import quat_conjugate, quat_multiply
+from test_capture_sources import ALL_CLIPS
 
 
 def _walk(mocap):
@@ -64,20 +65,22 @@ def test_world_frames_compose_rest_and_pose_down_the_tree(mocap):
         np.testing.assert_allclose(world[:, bone], expected, atol=1e-9 * sk.size())
 
 
-def test_tracks_decoded_component_first_give_the_same_poses_and_joints(mocap):
+@ALL_CLIPS
+def test_tracks_decoded_component_first_give_the_same_poses_and_joints(clip):
     """The metrics decode a track's DOFs straight into the component-first layout
     (``TrackPoses.chunk_soa``) and run FK on it without transposing: the same poses and
-    joints as decoding component-last, bit for bit, on a real capture's DOFs."""
+    joints as decoding component-last, bit for bit, on every shared capture's DOFs."""
     from mpcm_addon.dofs import DofLayout, TrackPoses
 
-    bvh = read_bvh(str(mocap("cmu/12_01_walk.bvh")))
+    bvh = read_bvh(str(mocap_path(clip)))
     sk, motion = bvh.skeleton(), bvh.motion()
     layout = DofLayout.fit(motion, *bvh.animated_bones())
     dofs = layout.encode(motion) + 0.02 * np.sin(np.arange(motion.frame_count))[:, None]  # not the capture's
     poses = TrackPoses(layout, dofs, motion)
-    quats, locs = poses.chunk(10, 300)
-    q, loc = poses.chunk_soa(10, 300)
-    assert q.shape == (4, sk.bone_count, 290) and loc.shape == (3, sk.bone_count, 290)
+    stop = min(300, motion.frame_count)
+    quats, locs = poses.chunk(10, stop)
+    q, loc = poses.chunk_soa(10, stop)
+    assert q.shape == (4, sk.bone_count, stop - 10) and loc.shape == (3, sk.bone_count, stop - 10)
     np.testing.assert_array_equal(q.transpose(2, 1, 0), quats)
     np.testing.assert_array_equal(loc.transpose(2, 1, 0), locs)
     np.testing.assert_array_equal(sk.points_of(poses), sk.points(*poses.chunk(0, motion.frame_count)))
