@@ -146,25 +146,22 @@ def _copy_fcurve(src: FCurve, dst: FCurve, retime: Retime | None) -> None:
         setattr(dst, name, getattr(src, name))
     count = len(src.keyframe_points)
     dst.keyframe_points.add(count)
-    for name in KEY_PAIRS:
-        buf = np.empty(2 * count, dtype=np.float32)
-        src.keyframe_points.foreach_get(name, buf)
-        if retime is not None:
-            buf[0::2] = retime(buf[0::2])
-        dst.keyframe_points.foreach_set(name, buf)
-    for names, dtype in ((KEY_ENUMS, np.int32), (KEY_FLOATS, np.float32), (KEY_BOOLS, bool)):
+    for names, dtype, width in ((KEY_PAIRS, np.float32, 2), (KEY_ENUMS, np.int32, 1), (KEY_FLOATS, np.float32, 1),
+                                (KEY_BOOLS, bool, 1)):
         for name in names:
-            buf = np.empty(count, dtype=dtype)
+            buf = np.empty(width * count, dtype=dtype)
             src.keyframe_points.foreach_get(name, buf)
             dst.keyframe_points.foreach_set(name, buf)
     for modifier in src.modifiers:
         _copy_modifier(modifier, dst.modifiers.new(type=modifier.type))
+    if retime is not None:  # then moved as the copied curves of Blender's copy are
+        _retime_fcurve(dst, retime)
     # No update(): it would recompute automatic handles and the copy must stay exact.
 
 
 def _retime_fcurve(fcurve: FCurve, retime: Retime) -> None:
-    """Move a copied curve's keys and handles to the output's timing in place, in bulk,
-    as ``_copy_fcurve`` moves them (no ``update()``: the handles stay the source's)."""
+    """Move a copied curve's keys and handles to the output's timing in place, in bulk
+    (no ``update()``: the handles stay the source's)."""
     keys = fcurve.keyframe_points
     buf = np.empty(2 * len(keys), dtype=np.float32)
     for name in KEY_PAIRS:

@@ -43,7 +43,7 @@ def helper_bones(skeleton: Skeleton, heads: np.ndarray) -> list[int]:
     parents, size = skeleton.parents, skeleton.size()
     pos = heads
     children = [np.flatnonzero(parents == b) for b in range(skeleton.bone_count)]
-    has_tip = ~np.isnan(skeleton.tips[:, 0]) & (np.linalg.norm(np.nan_to_num(skeleton.tips), axis=1) > 1e-9)
+    has_tip = skeleton.has_tip & (np.linalg.norm(np.nan_to_num(skeleton.tips), axis=1) > 1e-9)
     helpers = []
     for b, kids in enumerate(children):  # setup only: once per bone, not per frame
         if len(kids) and not has_tip[b]:

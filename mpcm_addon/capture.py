@@ -43,9 +43,7 @@ class CaptureInfo:
 
 def body_point_mask(skeleton: Skeleton, helpers: list[int]) -> np.ndarray:
     """``(P,)`` bool over :meth:`Skeleton.points` (heads, then tips of tipped bones): not a helper's."""
-    tipped = np.flatnonzero(~np.isnan(skeleton.tips[:, 0]))
-    owners = np.concatenate((np.arange(skeleton.bone_count), tipped))
-    return ~np.isin(owners, helpers)
+    return ~np.isin(skeleton.point_owners, helpers)
 
 
 def analyse(skeleton: Skeleton, motion: Motion) -> CaptureInfo:

@@ -59,12 +59,6 @@ def contact_points(skeleton: Skeleton, bones: list[int]) -> np.ndarray:
     return np.where(np.isnan(tips), 0.0, tips)
 
 
-def world_points(world: np.ndarray, bones: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Points ``offsets`` (K, 3) on ``bones`` (K,) through world transforms ``(..., B, 4, 4)``."""
-    w = world[..., bones, :, :]
-    return w[..., :3, 3] + np.einsum("...kij,kj->...ki", w[..., :3, :3], offsets)
-
-
 def _hysteresis(low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """Contact state per frame: on when ``low`` holds, held until ``high`` stops holding."""
     state = np.zeros(low.shape, dtype=bool)
@@ -94,7 +88,7 @@ def point_index(skeleton: Skeleton, bones) -> np.ndarray:
     """Where the contact point of each of ``bones`` (:func:`contact_points`: its tip, else
     its head) sits among :meth:`Skeleton.points` (heads of every bone, then tips)."""
     bones = np.asarray(bones, dtype=np.int64)
-    tipped = ~np.isnan(skeleton.tips[:, 0])
+    tipped = skeleton.has_tip
     tip_slot = skeleton.bone_count + np.cumsum(tipped) - 1  # the point of bone b's tip, where it has one
     return np.where(tipped[bones], tip_slot[bones], bones)
 
@@ -121,24 +115,22 @@ def capture_points(skeleton: Skeleton, motion, bones: list[int], points: np.ndar
 
 def detect(
     skeleton: Skeleton,
-    world: np.ndarray,
+    points: np.ndarray,
     bones: list[int],
     fps: float,
     ranges: dict[str, list[tuple[int, int]]] | None = None,
-    points: np.ndarray | None = None,
 ) -> Contacts:
-    """Planted frames of each contact bone over the capture ``world`` ``(F, B, 4, 4)``, or,
-    with ``points`` (``capture_points``: the contact points ``(F, K, 3)``), without it."""
+    """Planted frames of each contact bone over the capture, from its contact points
+    ``points`` ``(F, K, 3)`` (:func:`capture_points` of ``bones``)."""
     bones_arr = np.asarray(bones, dtype=np.int64)
     offsets = contact_points(skeleton, bones)
     size = skeleton.size()
-    frames = len(world) if points is None else len(points)
+    frames = len(points)
     if len(bones_arr) == 0:
         return Contacts(bones_arr, offsets.reshape(0, 3), np.zeros((frames, 0), bool), [])
-    pts = world_points(world, bones_arr, offsets) if points is None else points  # (F, K, 3)
-    height = pts[..., skeleton.up_axis]
+    height = points[..., skeleton.up_axis]
     height = height - np.percentile(height, 5.0, axis=0)
-    speed = np.linalg.norm(np.gradient(pts, axis=0), axis=-1) * fps
+    speed = np.linalg.norm(np.gradient(points, axis=0), axis=-1) * fps
     low = (height < ENTER_HEIGHT * size) & (speed < ENTER_SPEED * size)
     high = (height < EXIT_HEIGHT * size) & (speed < EXIT_SPEED * size)
     planted = _drop_short(_hysteresis(low, high), max(1, int(round(MIN_SECONDS * fps))))
@@ -169,7 +161,7 @@ def capture_contacts(skeleton: Skeleton, motion, names: list[str] | None, exclud
     bones = contact_bones(skeleton, names, excluded)
     if not bones:
         return Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
-    return detect(skeleton, None, bones, motion.fps, ranges, capture_points(skeleton, motion, bones, points))
+    return detect(skeleton, capture_points(skeleton, motion, bones, points), bones, motion.fps, ranges)
 
 
 def dragged_chains(skeleton: Skeleton, layout, motion, smoothed: np.ndarray, contacts: Contacts,

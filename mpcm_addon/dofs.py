@@ -149,8 +149,7 @@ class DofLayout:
         ``(2, P, 3)`` (the frames either side of a jump) by at least a quarter of the arc a
         turn of ``turn`` radians would sweep them (a visible jump, not a flip)."""
         bone = int(self.rot_bones[r])
-        tipped = np.flatnonzero(~np.isnan(skeleton.tips[:, 0]))
-        owners = np.concatenate((np.arange(skeleton.bone_count), tipped))
+        owners = skeleton.point_owners
         below = skeleton.ancestor[bone, owners] & ((owners != bone) | (np.arange(len(owners)) >= skeleton.bone_count))
         if not below.any():
             return False
@@ -210,16 +209,16 @@ class TrackPoses:
         return len(self.dofs)
 
     def chunk(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
-        """Rotations ``(k, B, 4)`` and locations ``(k, B, 3)`` of frames ``start:stop``."""
-        part = self.dofs[start:stop]
-        quats = np.repeat(self.template.quats[:1], len(part), axis=0)
-        locs = np.repeat(self.template.locs[:1], len(part), axis=0)
-        quats[:, self.layout.rot_bones], locs[:, self.layout.loc_bones] = self.layout.decode_pose(part)
-        return quats, locs
+        """Rotations ``(k, B, 4)`` and locations ``(k, B, 3)`` of frames ``start:stop``:
+        :meth:`chunk_soa` seen component-last (views, no copy; ``Skeleton.world_frames``
+        transposes them back for free)."""
+        quats, locs = self.chunk_soa(start, stop)
+        return quats.transpose(2, 1, 0), locs.transpose(2, 1, 0)
 
     def chunk_soa(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`chunk` component-first: rotations ``(4, B, k)`` and locations ``(3, B, k)``,
-        decoded straight into that layout (what ``Skeleton.points_of`` reads)."""
+        """The poses of frames ``start:stop`` component-first: rotations ``(4, B, k)`` and
+        locations ``(3, B, k)``, decoded straight into that layout (what
+        ``Skeleton.points_of`` reads)."""
         part = self.dofs[start:stop]
         quats = np.repeat(self.template.quats[0].T[..., None], len(part), axis=2)
         locs = np.repeat(self.template.locs[0].T[..., None], len(part), axis=2)

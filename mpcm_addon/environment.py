@@ -116,7 +116,7 @@ def _capsules(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Capsule proxies, each from its owner bone's head: ``(owner, end bone, end is a tip)``,
     one for each parent->child link (ending at the child's head) and one for each tip."""
     links = np.flatnonzero((skeleton.parents >= 0) & (np.linalg.norm(skeleton.rest_offset, axis=1) > 1e-9))
-    tipped = np.flatnonzero(~np.isnan(skeleton.tips[:, 0]))
+    tipped = np.flatnonzero(skeleton.has_tip)
     owner = np.concatenate((skeleton.parents[links], tipped)).astype(np.int64)
     end = np.concatenate((links, tipped)).astype(np.int64)
     return owner, end, np.arange(len(owner)) >= len(links)
@@ -182,7 +182,7 @@ class Environment:
         # ... and of the contact bones' heads (a foot's ankle): a planted foot's heel stays as low.
         self._head_heights = capture_points(skeleton, motion, bones, capture.points, heads=True)[..., skeleton.up_axis] \
             if bones and settings.footskate else None
-        self.contacts = detect(skeleton, None, bones, motion.fps, settings.contact_ranges, points) if bones else \
+        self.contacts = detect(skeleton, points, bones, motion.fps, settings.contact_ranges) if bones else \
             Contacts(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((motion.frame_count, 0), bool), [])
         self.ground_note = ""
         if settings.ground == "auto":

@@ -40,7 +40,7 @@ class PoseKinematics:
         self.depth = skeleton.depth
         self.dof_bone = layout.bone_of_dof
         self.split = 3 * len(layout.rot_bones)
-        self.has_tip = ~np.isnan(skeleton.tips[:, 0])
+        self.has_tip = skeleton.has_tip
         self._prepare_frame()
 
     # --- the fast single-pose path used every frame -----------------------------------

@@ -73,7 +73,7 @@ def build(skeleton: Skeleton, helpers: list[int], template_locs: np.ndarray) -> 
     for b, p in enumerate(skeleton.parents):  # setup only: once per bone
         if p >= 0 and not helper[b] and not helper[p]:
             segments.append((int(p), child_heads[b]))
-        if not helper[b] and not np.isnan(skeleton.tips[b, 0]):
+        if not helper[b] and skeleton.has_tip[b]:
             segments.append((b, skeleton.tips[b].copy()))
     segments = [(b, end) for b, end in segments if np.linalg.norm(end) >= MIN_SEGMENT * size]
     radius_m = RADIUS * BODY_HEIGHT_M

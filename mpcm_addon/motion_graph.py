@@ -256,7 +256,7 @@ def build(
     # Features: subtree points and velocities in the ground frame, in body sizes.
     # Heads, then tips, of the bones at and below the root (Skeleton.points' order), from the FK above.
     inside = skeleton.ancestor[root]  # root and every bone below it
-    tipped = inside & ~np.isnan(skeleton.tips[:, 0])
+    tipped = inside & skeleton.has_tip
     ends = world[:, tipped]
     tips = ends[..., :3, 3] + np.matmul(ends[..., :3, :3], skeleton.tips[tipped, :, None])[..., 0]
     pts = np.concatenate((world[:, inside][..., :3, 3], tips), axis=1)  # (F, Q, 3)

@@ -173,7 +173,7 @@ def bone_lengths(skeleton: Skeleton) -> np.ndarray:
     lengths = np.linalg.norm(np.nan_to_num(skeleton.tips), axis=1)
     for b in range(skeleton.bone_count):  # setup only
         kids = np.flatnonzero(skeleton.parents == b)
-        if np.isnan(skeleton.tips[b, 0]) and len(kids):
+        if not skeleton.has_tip[b] and len(kids):
             lengths[b] = float(np.linalg.norm(skeleton.rest_offset[kids[0]]))
     return lengths
 

@@ -28,6 +28,9 @@ class Skeleton:
     depth: np.ndarray = field(init=False, repr=False)  # (B,) tree depth of each bone
     ancestor: np.ndarray = field(init=False, repr=False)  # (B, B) a is c or an ancestor of c
     children: np.ndarray = field(init=False, repr=False)  # (B,) how many children each bone has
+    has_tip: np.ndarray = field(init=False, repr=False)  # (B,) bool: the bone has an end point
+    # (P,) the bone of each of :meth:`points`: every bone's head, then the tips of the bones with one
+    point_owners: np.ndarray = field(init=False, repr=False)
     _levels: list[np.ndarray] = field(default_factory=list, repr=False)
     _size: float | None = field(default=None, repr=False)
 
@@ -46,11 +49,18 @@ class Skeleton:
         self.depth = depth
         self.ancestor = ancestor
         self.children = np.bincount(self.parents[self.parents >= 0], minlength=count)
+        self.has_tip = ~np.isnan(np.asarray(self.tips, dtype=np.float64)[:, 0])
+        self.point_owners = np.concatenate((np.arange(count), np.flatnonzero(self.has_tip)))
         self._levels = [np.flatnonzero(depth == d) for d in range(depth.max(initial=0) + 1)]
 
     @property
     def bone_count(self) -> int:
         return len(self.names)
+
+    @property
+    def point_count(self) -> int:
+        """How many points :meth:`points` gives per frame: bone heads, then tips."""
+        return len(self.point_owners)
 
     @property
     def levels(self) -> list[np.ndarray]:
@@ -87,15 +97,27 @@ class Skeleton:
     def world_frames_soa(self, q: np.ndarray, loc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`world_frames` of component-first poses: rotations ``(4, B, F)`` and
         locations ``(3, B, F)`` (what ``TrackPoses.chunk_soa`` decodes DOFs into, with no
-        transposing copy either way)."""
+        transposing copy either way).
+
+        A level's local frames are computed with its world frames, not all bones' first:
+        the temporaries are one level wide (a few bones), so they stay in cache and a
+        take's FK allocates little beyond its two outputs.
+        """
         rest = self.rest_rotation.transpose(1, 2, 0)[..., None]  # (3, 3, B, 1)
-        rot = soa.matmul(rest, soa.quat_to_matrix(q))  # local, then world in place (parents first)
-        pos = self.rest_offset.T[..., None] + soa.matvec(rest, loc)
-        for level in self._levels[1:]:
+        offset = self.rest_offset.T[..., None]  # (3, B, 1)
+        rot = np.empty((3, 3) + q.shape[1:])
+        pos = np.empty((3,) + q.shape[1:])
+        for depth, level in enumerate(self._levels):
+            level_rest = rest[:, :, level]
+            local_rot = soa.matmul(level_rest, soa.quat_to_matrix(q[:, level]))
+            local_pos = offset[:, level] + soa.matvec(level_rest, loc[:, level])
+            if depth == 0:
+                rot[:, :, level], pos[:, level] = local_rot, local_pos
+                continue
             par = self.parents[level]
             parent_rot = rot[:, :, par]
-            pos[:, level] = pos[:, par] + soa.matvec(parent_rot, pos[:, level])
-            rot[:, :, level] = soa.matmul(parent_rot, rot[:, :, level])
+            pos[:, level] = pos[:, par] + soa.matvec(parent_rot, local_pos)
+            rot[:, :, level] = soa.matmul(parent_rot, local_rot)
         return rot, pos
 
     def world_transforms(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
@@ -118,9 +140,7 @@ class Skeleton:
 
     def points(self, quats: np.ndarray, locs: np.ndarray) -> np.ndarray:
         """World positions ``(F, P, 3)`` of every bone head and every bone tip."""
-        has_tip = ~np.isnan(self.tips[:, 0])
-        heads = self.bone_count
-        out = np.empty((len(quats), heads + int(has_tip.sum()), 3))  # filled chunk by chunk: held once
+        out = np.empty((len(quats), self.point_count, 3))  # filled chunk by chunk: held once
         for start in range(0, len(quats), FK_CHUNK):
             rot, pos = self.world_frames(quats[start:start + FK_CHUNK], locs[start:start + FK_CHUNK])
             self.points_of_frames(rot, pos, out[start:start + pos.shape[-1]])
@@ -129,10 +149,9 @@ class Skeleton:
     def points_of_frames(self, rot: np.ndarray, pos: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Heads and tips ``(F, P, 3)`` (as :meth:`points`) of world frames ``rot``, ``pos``
         (:meth:`world_frames`), into ``out`` if given."""
-        has_tip = ~np.isnan(self.tips[:, 0])
-        heads = self.bone_count
+        has_tip, heads = self.has_tip, self.bone_count
         if out is None:
-            out = np.empty((pos.shape[-1], heads + int(has_tip.sum()), 3))
+            out = np.empty((pos.shape[-1], self.point_count, 3))
         out[:, :heads] = pos.transpose(2, 1, 0)
         tips = pos[:, has_tip] + soa.matvec(rot[:, :, has_tip], self.tips[has_tip].T[..., None])
         out[:, heads:] = tips.transpose(2, 1, 0)
@@ -153,7 +172,7 @@ class Skeleton:
         ``out`` ``(F, P, 3)`` if given: a long take's points are never held twice."""
         frames = poses.frame_count
         if out is None:
-            out = np.empty((frames, self.bone_count + int((~np.isnan(self.tips[:, 0])).sum()), 3))
+            out = np.empty((frames, self.point_count, 3))
         soa_chunk = getattr(poses, "chunk_soa", None)  # decoded component-first: no transposes
         for start in range(0, frames, FK_CHUNK):
             if soa_chunk is None:

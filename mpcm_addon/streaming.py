@@ -144,7 +144,7 @@ def _points_and_root(skeleton: Skeleton, poses: TrackPoses, root: int) -> tuple[
     """Joint points ``(F, P, 3)`` (as ``Skeleton.points``) and the root's world rotation
     ``(F, 3, 3)`` of ``poses``, from one forward-kinematics pass per chunk."""
     frames = poses.frame_count
-    pts = np.empty((frames, skeleton.bone_count + int((~np.isnan(skeleton.tips[:, 0])).sum()), 3))
+    pts = np.empty((frames, skeleton.point_count, 3))
     rot_root = np.empty((frames, 3, 3))
     for s in range(0, frames, FK_CHUNK):
         rot, pos = skeleton.world_frames_soa(*poses.chunk_soa(s, s + FK_CHUNK))  # (3, 3, B, n), (3, B, n)

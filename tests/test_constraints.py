@@ -10,7 +10,7 @@ from conftest import punch_box, read_mocap
 from mpcm_addon import BakeSettings, DofLayout, SettingsError, bake
 from mpcm_addon import metrics
 from mpcm_addon.constraints import ConstraintSettings, Push
-from mpcm_addon.contacts import contact_bones, detect
+from mpcm_addon.contacts import capture_points, contact_bones, detect
 from mpcm_addon.environment import Environment
 from mpcm_addon.kinematics import PoseKinematics
 from mpcm_addon.obstacles import MeshObstacle, ObstacleSet
@@ -46,10 +46,9 @@ def test_single_pose_kinematics_match_fk_and_finite_differences():
 def test_contacts_detected_on_a_walk():
     bvh = read_mocap("cmu/12_01_walk.bvh", drop_tpose=True)
     sk, motion = bvh.skeleton(), bvh.motion()
-    world = sk.world_transforms(motion.quats, motion.locs)
     bones = contact_bones(sk, None)
     assert {sk.names[b] for b in bones} == {"LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase"}
-    contacts = detect(sk, world, bones, motion.fps, {"LeftFoot": [(0, 5)]})
+    contacts = detect(sk, capture_points(sk, motion, bones), bones, motion.fps, {"LeftFoot": [(0, 5)]})
     share = contacts.planted.mean(axis=0)
     assert np.all((share > 0.25) & (share < 0.75))  # a walk plants each foot about half the time
     assert contacts.planted[:6, contacts.names.index("LeftFoot")].all()  # forced range

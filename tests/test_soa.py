@@ -69,7 +69,8 @@ def test_world_frames_compose_rest_and_pose_down_the_tree(mocap):
 def test_tracks_decoded_component_first_give_the_same_poses_and_joints(clip):
     """The metrics decode a track's DOFs straight into the component-first layout
     (``TrackPoses.chunk_soa``) and run FK on it without transposing: the same poses and
-    joints as decoding component-last, bit for bit, on every shared capture's DOFs."""
+    joints as decoding component-last (``DofLayout.decode_pose``, what the live preview
+    runs), bit for bit, on every shared capture's DOFs."""
     from mpcm_addon.dofs import DofLayout, TrackPoses
 
     bvh = read_bvh(str(mocap_path(clip)))
@@ -78,9 +79,16 @@ def test_tracks_decoded_component_first_give_the_same_poses_and_joints(clip):
     dofs = layout.encode(motion) + 0.02 * np.sin(np.arange(motion.frame_count))[:, None]  # not the capture's
     poses = TrackPoses(layout, dofs, motion)
     stop = min(300, motion.frame_count)
-    quats, locs = poses.chunk(10, stop)
+    # Component-last, as the live preview decodes a pose: DofLayout.decode_pose into the template's frame.
+    quats = np.repeat(motion.quats[:1], stop - 10, axis=0)
+    locs = np.repeat(motion.locs[:1], stop - 10, axis=0)
+    quats[:, layout.rot_bones], locs[:, layout.loc_bones] = layout.decode_pose(dofs[10:stop])
     q, loc = poses.chunk_soa(10, stop)
     assert q.shape == (4, sk.bone_count, stop - 10) and loc.shape == (3, sk.bone_count, stop - 10)
     np.testing.assert_array_equal(q.transpose(2, 1, 0), quats)
     np.testing.assert_array_equal(loc.transpose(2, 1, 0), locs)
-    np.testing.assert_array_equal(sk.points_of(poses), sk.points(*poses.chunk(0, motion.frame_count)))
+    chunk = poses.chunk(10, stop)  # the component-last view of the same decode
+    np.testing.assert_array_equal(chunk[0], quats)
+    np.testing.assert_array_equal(chunk[1], locs)
+    # FK of the component-first poses against FK of the component-last ones
+    np.testing.assert_array_equal(sk.points_of(poses)[10:stop], sk.points(quats, locs))
