@@ -190,15 +190,14 @@ def _set_changed(owner: Any, values: dict[str, Any]) -> None:
 
 
 def _idprop(value: Any) -> Any:
-    """``value`` as something ``ID[...] = value`` stores: dicts, lists, str, int, float."""
+    """``value`` as something ``ID[...] = value`` stores: dicts, lists, str, int, float, bool
+    (None as -1: ID properties hold no None)."""
     if isinstance(value, dict):
         return {str(k): _idprop(v) for k, v in value.items()}
     if isinstance(value, (list, tuple, np.ndarray)):
         return [_idprop(v) for v in value]
     if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, bool):
-        return int(value)
+        return value.item()  # a NumPy bool becomes a bool: Blender 4.5+ keeps bool properties
     if value is None:
         return -1  # ID properties have no None (e.g. a push that never recovered)
     return value

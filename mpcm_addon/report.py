@@ -6,6 +6,10 @@ action stores the same dict as its ``mpcm`` property (plus the source action it 
 baked from), and the sidebar's panels read that property. Frames are numbered from
 ``frame_start``: 0 for a BVH (0-based output frames), the baked action's first frame
 in Blender.
+
+Blender's ID properties hold no None, so the report never holds one, and both inputs'
+reports read alike: a setting that is not set (no speed curve, automatic contacts) has
+no key, and a push that never recovered has -1 recovery frames.
 """
 
 from __future__ import annotations
@@ -59,12 +63,27 @@ def shifted_capture(capture: dict | None, first: int) -> dict:
     return out
 
 
+NEVER = -1  # recovery frames of a push the body never recovered from
+
+
+def without_none(value):
+    """``value`` with the dict keys that hold None left out (a setting that is not set),
+    in the dicts and lists within too."""
+    if isinstance(value, dict):
+        return {k: without_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [without_none(v) for v in value]
+    return value
+
+
 def shifted_metrics(metrics: dict | None, first: int) -> dict:
     """The metrics (``BakeResult.metrics``) with each track's physics ``flagged`` frame
-    ranges numbered from ``first``."""
+    ranges numbered from ``first``, and ``NEVER`` for a push never recovered from."""
     out = {}
     for track, values in (metrics or {}).items():
         values = dict(values)
+        if isinstance(values.get("recovery_frames"), (list, tuple)):
+            values["recovery_frames"] = [NEVER if v is None else v for v in values["recovery_frames"]]
         if isinstance(values.get("physics"), dict):
             physics = dict(values["physics"])
             physics["flagged"] = [_shift(span, first) for span in physics.get("flagged", [])]
@@ -92,7 +111,7 @@ def bake_report(result: "BakeResult", *, name: str, units: dict, frame_start: in
         "fps": float(fps),
         "dof_count": int(result.dof_count),
         "preset": preset or "",
-        "settings": result.settings,
+        "settings": without_none(result.settings),
         "metrics": shifted_metrics(result.metrics, frame_start),
         "timings": result.timings,
         "capture": shifted_capture(result.capture, frame_start),

@@ -13,7 +13,7 @@ import sys
 
 import bpy
 import numpy as np
-from conftest import ROOT, action_keys, run_cli
+from conftest import ROOT, action_keys, mocap_path, run_cli, save_mocap_blend
 
 SIDEBAR_BAKE = """
 import sys
@@ -86,7 +86,7 @@ def test_flags_given_on_the_command_line_override_the_scene(ext, tmp_path):
     assert settings["constraints"]["ground"] == "off"
     assert [p["bone"] for p in settings["constraints"]["pushes"]] == ["Chest"]  # replaces the scene's list
     assert settings["bone_weights"]["Spine"] == 7.0  # bone overrides stay the file's
-    assert not settings["physics"]  # the scene's Physics Check: off, as the sidebar leaves it
+    assert settings["physics"] is False  # the scene's Physics Check: off, as the sidebar leaves it (a bool, as for a .bvh)
     text = " ".join(run_cli("bake", "--help").stdout.split())
     assert "exactly as the sidebar's Bake MPCM would" in text and "replaces the scene's value" in text
 
@@ -97,5 +97,51 @@ def test_physics_turns_the_check_on_for_a_blend_whose_scene_has_it_off(ext, tmp_
     done = run_cli("bake", source, "-o", out, "--report", report, "--physics")
     assert done.returncode == 0, done.stderr
     baked = json.loads(report.read_text())["bakes"][0]
-    assert baked["settings"]["physics"]
+    assert baked["settings"]["physics"] is True  # the action's report keeps booleans, as a .bvh's report does
     assert all("physics" in baked["metrics"][track] for track in ("reference", "baseline", "result"))
+
+
+def _shape(value):
+    """The layout of a report: its keys, and each leaf's JSON type (numbers alike)."""
+    if isinstance(value, dict):
+        return {k: _shape(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_shape(v) for v in value]
+    return "number" if isinstance(value, (int, float)) and not isinstance(value, bool) else type(value).__name__
+
+
+def test_a_blend_and_a_bvh_bake_of_one_take_report_alike(ext, tmp_path):
+    """One report for both inputs: the same take baked from its .bvh and from a .blend of
+    it (the same settings, a push the body never recovers from) gives reports of one
+    layout and types. Booleans stay booleans, a setting not set has no key and the push
+    has -1 recovery frames, though the .blend's goes through the action's ID property."""
+    walk = mocap_path("cmu/12_01_walk.bvh")
+    blend = tmp_path / "walk.blend"
+    save_mocap_blend(blend, "cmu/12_01_walk.bvh", "Walk", update_scene_duration=True)
+    flags = ["--physics", "--ground", "auto", "--weight", "4", "--recovery-threshold", "1e-7"]
+    reports = {}
+    for name, source, out, push in (("bvh", walk, tmp_path / "out.bvh", "LeftHand:100:0,3000,0:30"),
+                                    ("blend", blend, tmp_path / "out.blend", "LeftHand:101:0,0,3000:30")):
+        report = tmp_path / f"{name}.json"
+        done = run_cli("bake", source, "-o", out, "--report", report, "-q", "--push", push, *flags,
+                       *(["--preset", "none"] if name == "bvh" else []))
+        assert done.returncode == 0, done.stderr
+        reports[name] = json.loads(report.read_text())["bakes"][0]
+    bvh, blend_entry = reports["bvh"], reports["blend"]
+    for entry in (bvh, blend_entry):
+        assert entry["settings"]["physics"] is True and "speed_curve" not in entry["settings"]
+        assert "contacts" not in entry["settings"]["constraints"]  # automatic: not set
+        assert entry["metrics"]["result"]["recovery_frames"] == [-1]  # never recovered
+    # The layouts agree but for what only one input has (the .blend's action and the
+    # ground's world height, the .bvh's read and write times) and the scene's settings.
+    for entry, extra in ((blend_entry, ("action", "source_action", "source_slot")), (bvh, ())):
+        for key in extra:
+            entry.pop(key)
+    blend_entry["capture"]["ground"].pop("height_world")
+    for key in ("read", "write", "bake"):
+        bvh["timings"].pop(key, None)
+    for entry in (bvh, blend_entry):
+        entry.pop("units"), entry.pop("name"), entry.pop("notes")
+        entry["settings"].pop("graph_threshold", None)  # a .blend scene's own value
+        entry.pop("worst_frames")  # which metrics have a worst frame depends on the motion
+    assert _shape(bvh) == _shape(blend_entry)

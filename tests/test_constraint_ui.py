@@ -354,7 +354,8 @@ def test_cli_constraint_flags_reach_the_report(mocap, tmp_path):
                "--preset", "none")  # the detected human preset would name the contacts
     assert proc.returncode == 0, proc.stderr
     c = json.loads(report.read_text())["bakes"][0]["settings"]["constraints"]
-    assert (c["ground"], c["footskate"], c["contacts"], c["pushes"]) == ("off", False, None, [])
+    assert (c["ground"], c["footskate"], c["pushes"]) == ("off", False, [])
+    assert "contacts" not in c  # not set: detected (a report holds no null, as the action's property cannot)
 
 
 def test_cli_push_bone_names_may_contain_colons(ext):

@@ -118,7 +118,7 @@ def test_the_physics_check_checkbox_turns_the_check_and_its_curve_off(ext):
     assert bpy.ops.mpcm.bake() == {'FINISHED'}
     baked = obj.animation_data.action
     meta = baked["mpcm"].to_dict()
-    assert meta["settings"]["physics"] in (False, 0)
+    assert meta["settings"]["physics"] is False
     assert not [fc for fc in _curves(baked, obj) if fc.data_path == PATH]
     assert all("physics" not in values for values in meta["metrics"].values())
     layout = _draw(VIEW3D_PT_mpcm_physics, obj)
