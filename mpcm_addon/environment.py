@@ -825,20 +825,6 @@ class Environment:
         return [None if end is None else end - p.start for end, p in zip(ends, self.pushes)]
 
 
-def constraint_metrics(env: Environment, poses: dict, stamps: np.ndarray,
-                       per_frame: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, dict]:
-    """Foot slide, ground and obstacle penetration of each track, in body sizes
-    (:func:`track_constraint_figures` of every track of ``poses``: each track's
-    :class:`Motion` or :class:`dofs.TrackPoses`)."""
-    out = {}
-    for name, pose in poses.items():
-        pts = env.sk.points_of(pose)
-        pts /= env.size
-        series = per_frame.setdefault(name, {}) if per_frame is not None else None
-        out[name] = track_constraint_figures(env, pose, pts, stamps, series)
-    return out
-
-
 def track_constraint_figures(env: Environment, pose, pts: np.ndarray, stamps: np.ndarray,
                              series: dict[str, np.ndarray] | None = None) -> dict:
     """Foot slide, ground and obstacle penetration of one track, in body sizes, from its

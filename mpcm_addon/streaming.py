@@ -44,7 +44,7 @@ from .bundles import BundleParams
 from .capture import CaptureInfo, analyse
 from .cuts import detect, per_stretch
 from .dofs import CHUNK, DofLayout, TrackPoses
-from .environment import constraint_metrics
+from .environment import track_constraint_figures
 from .matchers import Matcher
 from .motion_graph import _render, headings, heading_rate, render
 from .provider import _rates, frame_steps
@@ -435,7 +435,8 @@ def _measure(skeleton, layout, graph, motion_w, named, acc, a, near, cuts, env, 
             s["delay_w"] += len(ref)
     if env is not None:
         per_frame: dict[str, dict[str, np.ndarray]] = {}
-        for name, values in constraint_metrics(env, poses, stamps_w, per_frame).items():
+        for name, pts in points.items():  # the joints measured above: no second FK of the window
+            values = track_constraint_figures(env, poses[name], pts, stamps_w, per_frame.setdefault(name, {}))
             tr = acc[name]
             if tr.constraint is None:
                 tr.constraint = {"foot_slide": 0.0, "foot_slide_per_bone": {}, "ground_max": 0.0, "ground_sum": 0.0,
