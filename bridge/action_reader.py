@@ -18,6 +18,7 @@ from bpy_extras import anim_utils
 
 from ..mpcm_addon.rotations import quat_exp, quat_from_euler
 from ..mpcm_addon.skeleton import Motion, Skeleton
+from ..mpcm_addon.soa import norm_last
 from ..operators.polls import not_bakeable_message
 
 
@@ -169,7 +170,7 @@ def _channels(curves: dict[tuple[str, int], FCurve], path: str, static, frames: 
 
 def _unit(v: np.ndarray, fallback) -> np.ndarray:
     """``v`` normalised along its last axis; ``fallback`` where ``v`` is (nearly) zero."""
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    norm = norm_last(v)[..., None]
     return np.where(norm > 1e-12, v / np.where(norm > 1e-12, norm, 1.0), fallback)
 
 

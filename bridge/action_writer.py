@@ -17,6 +17,7 @@ from bpy_extras import anim_utils
 
 from ..mpcm_addon import BakeResult
 from ..mpcm_addon.rotations import euler_nearest, quat_continuous
+from ..mpcm_addon.soa import norm_last
 from . import residual_curve
 from .action_reader import (ROTATION_PATHS, SUFFIX, BridgeError, SourceClip, _ensure_channelbag, _euler_order,
                             _linear_enum, _unit, bone_path)
@@ -79,7 +80,7 @@ def _rotation_channels(
 def _axis_angle(wxyz: np.ndarray, near: np.ndarray) -> np.ndarray:
     """``(angle, x, y, z)`` of quaternions ``wxyz``, axis signs following ``near``."""
     vec = wxyz[..., 1:]
-    angle = 2.0 * np.arctan2(np.linalg.norm(vec, axis=-1), wxyz[..., 0])
+    angle = 2.0 * np.arctan2(norm_last(vec), wxyz[..., 0])
     ref = _unit(near[..., 1:], [0.0, 1.0, 0.0])
     # No rotation: any axis will do, keep the source's so curves stay flat.
     axis = _unit(vec, ref)

@@ -25,6 +25,7 @@ from .matchers import SOLVERS, Matcher
 from .provider import SPEED_RANGE, Provider, frame_steps
 from .smoothing import smooth
 from .skeleton import FK_CHUNK, Motion, Skeleton
+from .soa import norm_last
 from .stepper import MODES, OnlineStepper
 
 PROGRESS_STEPS = 100
@@ -547,7 +548,7 @@ def _graph_report(skeleton, layout, graph, walk, source, poses, points, per_fram
     near = near[1:-1]  # the per-frame discontinuity of frame t sits at index t - 1
 
     def figures(motion: Motion, pts: np.ndarray) -> dict:
-        steps = np.linalg.norm(np.diff(pts, axis=0), axis=-1)
+        steps = norm_last(np.diff(pts, axis=0))
         ground = np.delete(pts[:, root], skeleton.up_axis, axis=1)
         seconds = max(len(pts) - 1, 1) / fps
         return {

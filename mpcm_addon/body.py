@@ -26,6 +26,7 @@ import numpy as np
 
 from .presets import FINGERS, bare_name
 from .skeleton import Skeleton
+from .soa import norm_last
 
 RIGID_TOLERANCE = 0.01  # body sizes: a link whose length varies less than this is rigid
 FLOOR_MARKER_HEIGHT = 0.1  # body sizes above the lowest body point: still "at floor level"
@@ -39,27 +40,33 @@ _PELVIS = re.compile(r"hips?$|pelvis", re.IGNORECASE)
 
 
 def helper_bones(skeleton: Skeleton, heads: np.ndarray) -> list[int]:
-    """Bones that are not body parts, from the capture's bone heads ``(F, B, 3)``."""
-    parents, size = skeleton.parents, skeleton.size()
+    """Bones that are not body parts, from the capture's bone heads ``(F, B, 3)``.
+
+    Every parent-child link is measured at once (one gather of the heads), so a setup
+    pays a few array operations, not a Python loop over the bones.
+    """
+    parents, size, count = skeleton.parents, skeleton.size(), skeleton.bone_count
     pos = heads
-    children = [np.flatnonzero(parents == b) for b in range(skeleton.bone_count)]
     has_tip = skeleton.has_tip & (np.linalg.norm(np.nan_to_num(skeleton.tips), axis=1) > 1e-9)
-    helpers = []
-    for b, kids in enumerate(children):  # setup only: once per bone, not per frame
-        if len(kids) and not has_tip[b]:
-            lengths = np.linalg.norm(pos[:, kids] - pos[:, b:b + 1], axis=-1)
-            if np.all(np.ptp(lengths, axis=0) > RIGID_TOLERANCE * size):
-                helpers.append(b)
-    body = np.setdiff1d(np.arange(skeleton.bone_count), helpers)
+    linked = np.flatnonzero(parents >= 0)  # every bone that has a parent: one link each
+    # Detached: a bone with children and no end point whose every link to a child stretches.
+    candidate = (skeleton.children > 0) & ~has_tip
+    links = linked[candidate[parents[linked]]]
+    lengths = norm_last(pos[:, links] - pos[:, parents[links]])  # (F, K)
+    rigid = np.ptp(lengths, axis=0) <= RIGID_TOLERANCE * size
+    helper = candidate & (np.bincount(parents[links], weights=rigid, minlength=count) == 0)
+    body = np.flatnonzero(~helper)
     if len(body) and len(pos):
         lowest = pos[:, body, skeleton.up_axis].min(axis=1)
-        for b, kids in enumerate(children):
-            if parents[b] >= 0 and parents[parents[b]] < 0 and not len(kids) and b not in helpers:
-                siblings = [c for c in children[parents[b]] if c != b and len(children[c])]
-                height = np.median(pos[:, b, skeleton.up_axis] - lowest)
-                if siblings and height < FLOOR_MARKER_HEIGHT * size:
-                    helpers.append(b)
-    return sorted(helpers)
+        # A floor marker: a leaf off the root, beside a sibling that has children, at floor level.
+        parent = np.where(parents >= 0, parents, 0)
+        limbs = np.bincount(parents[linked], weights=skeleton.children[linked] > 0, minlength=count)
+        leaf = (parents >= 0) & (parents[parent] < 0) & (skeleton.children == 0) & ~helper & (limbs[parent] > 0)
+        markers = np.flatnonzero(leaf)
+        if len(markers):
+            height = np.median(pos[:, markers, skeleton.up_axis] - lowest[:, None], axis=0)
+            helper[markers[height < FLOOR_MARKER_HEIGHT * size]] = True
+    return [int(b) for b in np.flatnonzero(helper)]
 
 
 def skeleton_kind(skeleton: Skeleton, heads: np.ndarray, helpers: list[int] = ()) -> str:

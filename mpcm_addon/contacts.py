@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .skeleton import Skeleton
+from .soa import norm_last
 
 CONTACT_NAMES = re.compile(r"foot|toe|ankle|heel|paw|hoof", re.IGNORECASE)
 # Thresholds in body sizes (and body sizes per second).
@@ -130,7 +131,7 @@ def detect(
         return Contacts(bones_arr, offsets.reshape(0, 3), np.zeros((frames, 0), bool), [])
     height = points[..., skeleton.up_axis]
     height = height - np.percentile(height, 5.0, axis=0)
-    speed = np.linalg.norm(np.gradient(points, axis=0), axis=-1) * fps
+    speed = norm_last(np.gradient(points, axis=0)) * fps
     low = (height < ENTER_HEIGHT * size) & (speed < ENTER_SPEED * size)
     high = (height < EXIT_HEIGHT * size) & (speed < EXIT_SPEED * size)
     planted = _drop_short(_hysteresis(low, high), max(1, int(round(MIN_SECONDS * fps))))
@@ -187,7 +188,7 @@ def dragged_chains(skeleton: Skeleton, layout, motion, smoothed: np.ndarray, con
     def slides(pts: np.ndarray) -> np.ndarray:  # (F, K): horizontal step into each frame
         step = np.diff(pts, axis=0, prepend=pts[:1])
         step[..., up] = 0.0
-        return np.linalg.norm(step, axis=-1)
+        return norm_last(step)
 
     drag = slides(mine) - slides(theirs)
     out = []

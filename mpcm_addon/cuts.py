@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .soa import norm_last
+
 JUMP_RATIO = 4.0  # a jump moves this many times the motion's 90th-percentile step, unexplained
 RETURN_FRACTION = 0.5  # a pop comes back at least this close (fraction of its jump) to where it left
 RETURN_FRAMES = 2  # ... within this many frames
@@ -70,12 +72,12 @@ def detect(points: np.ndarray, fps: float) -> Breaks:
     breaks = Breaks(frames)
     if frames < 3:
         return breaks
-    step = np.linalg.norm(np.diff(points, axis=0), axis=-1).mean(axis=1)  # step[t - 1]: into frame t
+    step = norm_last(np.diff(points, axis=0)).mean(axis=1)  # step[t - 1]: into frame t
     speed = max(float(np.percentile(step, 90)), MIN_SPEED / fps)
     # Constant-velocity miss: how far frame t lands from where frames t-2, t-1 were heading.
     miss = np.empty(frames - 1)
     miss[0] = step[0]
-    miss[1:] = np.linalg.norm(points[2:] - 2.0 * points[1:-1] + points[:-2], axis=-1).mean(axis=1)
+    miss[1:] = norm_last(points[2:] - 2.0 * points[1:-1] + points[:-2]).mean(axis=1)
     limit = JUMP_RATIO * speed
     jumps = np.flatnonzero((step > limit) & (miss > limit)) + 1
     if not len(jumps):

@@ -109,7 +109,7 @@ class DofLayout:
         if not split or len(dofs) < 2:
             return {}, {}
         frames = len(dofs)
-        moved = np.linalg.norm(np.diff(dofs[:, :split].reshape(frames, -1, 3), axis=0), axis=-1)  # (F-1, R)
+        moved = soa.norm_last(np.diff(dofs[:, :split].reshape(frames, -1, 3), axis=0))  # (F-1, R)
         q = motion.quats[:, self.rot_bones]
         dot = np.abs(np.einsum("frk,frk->fr", q[:-1], q[1:]))
         turned = 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))

@@ -16,6 +16,7 @@ import numpy as np
 from .dofs import DofLayout
 from .rotations import quat_to_matrix
 from .skeleton import Motion, Skeleton
+from .soa import sum_last
 
 
 _LEVI = np.zeros((3, 3, 3))  # Levi-Civita symbol: skew(v)[i, j] = LEVI[i, j, k] v[k]
@@ -206,7 +207,7 @@ class PoseKinematics:
     def heights_many(self, world: np.ndarray, up: int) -> np.ndarray:
         """Heights along ``up`` ``(F, P)`` of the body points of :meth:`below` (heads of the
         body bones, then their tips) for world transforms ``(F, B, 4, 4)``."""
-        tips = (world[:, self._tip_bones, up, :] * self._tip_h).sum(axis=-1)
+        tips = sum_last(world[:, self._tip_bones, up, :] * self._tip_h)
         return np.concatenate((world[:, self._body_heads, up, 3], tips), axis=1)
 
     def points_many(self, world: np.ndarray) -> np.ndarray:

@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft
 
+from .soa import norm_last
+
 # Samples per FFT batch (dimensions x padded frames): small batches keep every temporary
 # of the lag errors in cache (faster than one big batch even for a short take) and bound
 # a long take's spectra.
@@ -243,7 +245,7 @@ def fidelity(reference_points: np.ndarray, result_points: np.ndarray, size: floa
     bool, frames left out of ``worst_frame_error`` (listed tracking pops and loss).
     Returns ``rms_error`` (over every frame and joint), ``worst_frame_error`` (the
     largest per-frame mean error) and ``worst_frame`` (0-based)."""
-    err = np.linalg.norm(result_points - reference_points, axis=-1) / size  # (F, P)
+    err = norm_last(result_points - reference_points) / size  # (F, P)
     per_frame = err.mean(axis=1)
     if excused is not None:
         per_frame = np.where(excused[:len(per_frame)], 0.0, per_frame)

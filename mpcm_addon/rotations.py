@@ -17,22 +17,24 @@ from . import soa
 TWO_PI = 2.0 * np.pi
 
 
-def _axis_quat(axis: str, angle: np.ndarray) -> np.ndarray:
-    q = np.zeros(angle.shape + (4,))
-    q[..., "xyz".index(axis.lower())] = np.sin(0.5 * angle)
-    q[..., 3] = np.cos(0.5 * angle)
-    return q
-
-
 def quat_from_euler(angles: np.ndarray, seq: str) -> np.ndarray:
     """Euler angles (radians, ``(..., 3)`` in the order of ``seq``) to quaternions.
 
     Intrinsic ``"ZXY"`` is ``qZ * qX * qY``; extrinsic ``"zxy"`` is ``qY * qX * qZ``.
+    The three axis rotations are composed component-first (``soa``), where each product
+    reads whole rows, and laid out component-last once at the end.
     """
-    parts = [_axis_quat(axis, angles[..., i]) for i, axis in enumerate(seq)]
+    half = 0.5 * np.moveaxis(np.asarray(angles, dtype=np.float64), -1, 0)  # (3, ...)
+    sin, cos = np.sin(half), np.cos(half)
+    parts = []
+    for i, axis in enumerate(seq):
+        part = np.zeros((4,) + half.shape[1:])
+        part["xyz".index(axis.lower())] = sin[i]
+        part[3] = cos[i]
+        parts.append(part)
     if seq.islower():
         parts.reverse()
-    return quat_multiply(quat_multiply(parts[0], parts[1]), parts[2])
+    return np.ascontiguousarray(np.moveaxis(soa.quat_multiply(soa.quat_multiply(parts[0], parts[1]), parts[2]), 0, -1))
 
 
 def _quat_to_euler(quat: np.ndarray, seq: str) -> np.ndarray:
@@ -86,7 +88,7 @@ def quat_continuous(quat: np.ndarray, axis: int = 0) -> np.ndarray:
     q = np.moveaxis(quat, axis, 0).copy()
     if len(q) < 2:
         return np.moveaxis(q, 0, axis)
-    dots = (q[1:] * q[:-1]).sum(axis=-1)
+    dots = soa.sum_last(q[1:] * q[:-1])
     flips = np.cumprod(np.where(dots < 0.0, -1.0, 1.0), axis=0)
     q[1:] *= flips[..., None]
     return np.moveaxis(q, 0, axis)
@@ -111,7 +113,7 @@ def euler_nearest(quat: np.ndarray, seq: str, near: np.ndarray | None = None) ->
         return candidate + TWO_PI * np.round((near - candidate) / TWO_PI)
 
     a, b = wrapped(principal), wrapped(other)
-    use_b = np.abs(b - near).sum(-1) < np.abs(a - near).sum(-1)
+    use_b = soa.sum_last(np.abs(b - near)) < soa.sum_last(np.abs(a - near))
     return np.where(use_b[..., None], b, a)
 
 

@@ -4,12 +4,37 @@ batch ``(3, 3, ...)``, a quaternion batch ``(4, ...)`` (scalar last: x, y, z, w)
 Whole-take kinematics works on thousands of small vectors. Stored component-last
 (``(..., 3)``), every product reads strided columns and ``einsum``/``matmul`` loop over
 tiny matrices; stored component-first, each product is a few elementwise operations
-on long contiguous rows, and gathers along the bone axis copy whole rows.
+on long contiguous rows, and gathers along the bone axis copy whole rows. Products
+accumulate in place, term by term in the written order: the same bits as the plain
+expression, with one output and one scratch array instead of a temporary per term.
+
+The same holds for the component-last code that reduces short vectors (a step's
+length, a sum of three absolute differences): ``sum_last``/``norm_last`` are NumPy's
+``sum``/``norm`` over the last axis, bit for bit, as whole-batch additions.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+
+def sum_last(x: np.ndarray) -> np.ndarray:
+    """``x.sum(axis=-1)`` of a batch of short vectors (``(..., k)``, k < 8), bit for bit:
+    left to right from +0, as NumPy's reduction sums so few, in whole-batch additions
+    (a reduction over a length-3 axis is an order of magnitude slower)."""
+    k = x.shape[-1]
+    if not 2 <= k < 8:  # NumPy sums 8 and more pairwise
+        return x.sum(axis=-1)
+    out = x[..., 0] + x[..., 1]
+    for i in range(2, k):
+        out += x[..., i]
+    out += 0.0  # NumPy's sum starts from +0: only an all -0 sum changes (to +0)
+    return out
+
+
+def norm_last(x: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(x, axis=-1)`` of a batch of short vectors, bit for bit (:func:`sum_last`)."""
+    return np.sqrt(sum_last(x * x))
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -22,12 +47,23 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``m @ v`` of a ``(3, 3, ...)`` rotation batch and a ``(3, ...)`` vector batch."""
-    return m[:, 0] * v[0] + m[:, 1] * v[1] + m[:, 2] * v[2]
+    return _sum_of_products((m[:, 0], v[0]), (m[:, 1], v[1]), (m[:, 2], v[2]))
 
 
 def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a @ b`` of ``(3, 3, ...)`` rotation batches (broadcasting)."""
-    return a[:, 0, None] * b[None, 0] + a[:, 1, None] * b[None, 1] + a[:, 2, None] * b[None, 2]
+    return _sum_of_products((a[:, 0, None], b[None, 0]), (a[:, 1, None], b[None, 1]), (a[:, 2, None], b[None, 2]))
+
+
+def _sum_of_products(*pairs: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """``p0 + p1 + p2`` of the products of ``pairs``, summed left to right as the written
+    expression would be, into one output and one scratch array (two allocations, not five)."""
+    (a, b), rest = pairs[0], pairs[1:]
+    out = np.multiply(a, b)
+    scratch = np.empty_like(out)
+    for a, b in rest:
+        out += np.multiply(a, b, out=scratch)
+    return out
 
 
 def matvec_t(m: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -39,16 +75,38 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a * b`` of ``(4, ...)`` quaternion batches (broadcasting)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return np.stack((aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz))
+    return _components(((aw, bx, 1), (ax, bw, 1), (ay, bz, 1), (az, by, -1)),
+                       ((aw, by, 1), (ax, bz, -1), (ay, bw, 1), (az, bx, 1)),
+                       ((aw, bz, 1), (ax, by, 1), (ay, bx, -1), (az, bw, 1)),
+                       ((aw, bw, 1), (ax, bx, -1), (ay, by, -1), (az, bz, -1)))
 
 
 def conjugate_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``conj(a) * b``: the turn from ``a`` to ``b`` in ``a``'s frame (unit quaternions)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return np.stack((aw * bx - ax * bw - ay * bz + az * by, aw * by + ax * bz - ay * bw - az * bx,
-                     aw * bz - ax * by + ay * bx - az * bw, aw * bw + ax * bx + ay * by + az * bz))
+    return _components(((aw, bx, 1), (ax, bw, -1), (ay, bz, -1), (az, by, 1)),
+                       ((aw, by, 1), (ax, bz, 1), (ay, bw, -1), (az, bx, -1)),
+                       ((aw, bz, 1), (ax, by, -1), (ay, bx, 1), (az, bw, -1)),
+                       ((aw, bw, 1), (ax, bx, 1), (ay, by, 1), (az, bz, 1)))
+
+
+def _components(*rows: tuple[tuple[np.ndarray, np.ndarray, int], ...]) -> np.ndarray:
+    """A ``(len(rows), ...)`` batch whose row ``k`` is the signed sum of the products in
+    ``rows[k]`` (``(u, v, +-1)``: ``+- u v``, the first always +), summed left to right as
+    the written expression would be, straight into the output (no stacking copy)."""
+    u, v, _ = rows[0][0]
+    shape = np.broadcast_shapes(u.shape, v.shape)
+    out = np.empty((len(rows),) + shape, dtype=np.result_type(u, v))
+    scratch = np.empty(shape, dtype=out.dtype)
+    for k, terms in enumerate(rows):
+        row = out[k, ...]  # a view, even of a single quaternion's component
+        (u, v, _), rest = terms[0], terms[1:]
+        np.multiply(u, v, out=row)
+        for u, v, sign in rest:
+            np.multiply(u, v, out=scratch)
+            (np.add if sign > 0 else np.subtract)(row, scratch, out=row)
+    return out
 
 
 def quat_log(q: np.ndarray) -> np.ndarray:
@@ -78,11 +136,19 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     x, y, z, w = q
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    return np.stack((
-        np.stack((1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy))),
-        np.stack((2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx))),
-        np.stack((2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy))),
-    ))
+    # Each entry is computed into its place in the output (no stacking copies); the
+    # arithmetic is that of ``1 - 2 (a + b)`` and ``2 (u -/+ v)``, operation for operation.
+    m = np.empty((3, 3) + xx.shape, dtype=xx.dtype)
+    for (row, col), (a, b) in (((0, 0), (yy, zz)), ((1, 1), (xx, zz)), ((2, 2), (xx, yy))):
+        entry = np.add(a, b, out=m[row, col])
+        entry *= -2.0
+        entry += 1.0
+    for (row, col), (u, v), minus in (((0, 1), (xy, wz), True), ((1, 0), (xy, wz), False),
+                                      ((0, 2), (xz, wy), False), ((2, 0), (xz, wy), True),
+                                      ((1, 2), (yz, wx), True), ((2, 1), (yz, wx), False)):
+        entry = (np.subtract if minus else np.add)(u, v, out=m[row, col])
+        entry *= 2.0
+    return m
 
 
 def quat_matrix_entry(q: np.ndarray, row: int, col: int) -> np.ndarray:

@@ -37,9 +37,13 @@ def test_component_first_products_match_the_component_last_ones(mocap):
     np.testing.assert_allclose(soa.matmul(rot, rot), np.moveaxis(m @ m, (-2, -1), (0, 1)), atol=1e-12)
     np.testing.assert_allclose(soa.cross(first(v), first(w)), first(np.cross(v, w)), atol=1e-12)
     turn = quat_multiply(quat_conjugate(q[:-1]), q[1:])
-    np.testing.assert_allclose(soa.conjugate_multiply(first(q[:-1]), first(q[1:])), first(turn), atol=1e-12)
-    np.testing.assert_allclose(soa.quat_multiply(first(q[:-1]), first(q[1:])), first(quat_multiply(q[:-1], q[1:])),
-                               atol=1e-12)
+    # The products accumulate in place term by term: the written expression's bits exactly.
+    np.testing.assert_array_equal(soa.conjugate_multiply(first(q[:-1]), first(q[1:])), first(turn))
+    np.testing.assert_array_equal(soa.quat_multiply(first(q[:-1]), first(q[1:])), first(quat_multiply(q[:-1], q[1:])))
+    x, y, z, w = first(q)
+    np.testing.assert_array_equal(soa.quat_to_matrix(first(q))[0, 1], 2.0 * (x * y - w * z))
+    np.testing.assert_array_equal(soa.quat_to_matrix(first(q))[2, 2], 1.0 - 2.0 * (x * x + y * y))
+    np.testing.assert_array_equal(soa.matmul(rot, rot)[1, 2], rot[1, 0] * rot[0, 2] + rot[1, 1] * rot[1, 2] + rot[1, 2] * rot[2, 2])
     vec = Rotation.from_quat(turn.reshape(-1, 4)).as_rotvec().reshape(turn.shape[:-1] + (3,))
     np.testing.assert_allclose(soa.quat_log(first(turn)), first(vec), atol=1e-12)
     vec[0, :4] = np.diag([0.0, 1e-10, 3e-9, 1e-3])[:, :3]  # the series branch near no turn, and beside it
@@ -92,3 +96,20 @@ def test_tracks_decoded_component_first_give_the_same_poses_and_joints(clip):
     np.testing.assert_array_equal(chunk[1], locs)
     # FK of the component-first poses against FK of the component-last ones
     np.testing.assert_array_equal(sk.points_of(poses)[10:stop], sk.points(quats, locs))
+
+
+def test_short_vector_sums_and_norms_are_numpys_bit_for_bit(mocap):
+    """``sum_last`` / ``norm_last`` replace ``x.sum(-1)`` and ``np.linalg.norm(x, axis=-1)``
+    on the bake's hot paths: the same bits, signed zeros included, for every length
+    (NumPy sums 8 and more pairwise, which they hand back to NumPy), any layout."""
+    sk, motion = _walk(mocap)
+    pts = sk.points(motion.quats[:120], motion.locs[:120])  # (F, P, 3) real joints
+    steps = np.diff(pts, axis=0)
+    steps[:3, :5] = -0.0  # still frames: an all -0 sum is +0 in NumPy
+    rng = np.random.default_rng(5)
+    cases = [steps, np.abs(steps), steps.transpose(1, 0, 2), motion.quats, -np.abs(motion.quats[:1]) * 0.0]
+    cases += [rng.normal(size=(50, 7, k)) * np.exp(rng.normal(size=(50, 7, k)) * 4) for k in range(1, 11)]
+    cases += [np.ascontiguousarray(c.T).T for c in cases[:4]]  # a strided last axis
+    for x in cases:
+        assert soa.sum_last(x).tobytes() == x.sum(axis=-1).tobytes(), x.shape
+        assert soa.norm_last(x).tobytes() == np.linalg.norm(x, axis=-1).tobytes(), x.shape
