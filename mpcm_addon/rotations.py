@@ -24,7 +24,7 @@ def quat_from_euler(angles: np.ndarray, seq: str) -> np.ndarray:
     The three axis rotations are composed component-first (``soa``), where each product
     reads whole rows, and laid out component-last once at the end.
     """
-    half = 0.5 * np.moveaxis(np.asarray(angles, dtype=np.float64), -1, 0)  # (3, ...)
+    half = 0.5 * np.moveaxis(np.asarray(angles), -1, 0)  # (3, ...)
     sin, cos = np.sin(half), np.cos(half)
     parts = []
     for i, axis in enumerate(seq):
