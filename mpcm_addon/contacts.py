@@ -202,5 +202,5 @@ def dragged_chains(skeleton: Skeleton, layout, motion, smoothed: np.ndarray, con
             if (drag[start:stop, k] * both[start:stop]).sum() > 0.0:
                 held[start:stop] = True
         if held.any():
-            out.append((np.isin(layout.bone_of_dof, skeleton.chain(int(bone), levels)), held))
+            out.append((skeleton.in_chain(int(bone), levels)[layout.bone_of_dof], held))
     return out

@@ -260,9 +260,7 @@ class Environment:
         not the root's (``Skeleton.chain``). A planted contact's (``leg``) stops below the
         pelvis (a bone with several children), so holding a foot never swings the hips,
         and with them the whole upper body: accelerations no ground can supply."""
-        in_chain = np.zeros(self.sk.bone_count, dtype=bool)  # a lookup table: no sort per bone, as isin does
-        in_chain[self.sk.chain(bone, CHAIN_LEVELS, below_branch=leg)] = True
-        return in_chain[self.kin.dof_bone]
+        return self.sk.in_chain(bone, CHAIN_LEVELS, below_branch=leg)[self.kin.dof_bone]
 
     def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""

@@ -82,6 +82,13 @@ class Skeleton:
             b = int(self.parents[b])
         return out
 
+    def in_chain(self, bone: int, levels: int, below_branch: bool = False) -> np.ndarray:
+        """``(B,)`` bool: the bones of :meth:`chain` (index it by a layout's ``bone_of_dof``
+        for the chain's DOFs: a lookup, where ``np.isin`` sorts)."""
+        out = np.zeros(self.bone_count, dtype=bool)
+        out[self.chain(bone, levels, below_branch)] = True
+        return out
+
     def world_frames(self, quats: np.ndarray, locs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World rotations ``(3, 3, B, F)`` and head positions ``(3, B, F)`` of every bone,
         component-first (``soa``) for whole-take kinematics.

@@ -4,9 +4,10 @@ batch ``(3, 3, ...)``, a quaternion batch ``(4, ...)`` (scalar last: x, y, z, w)
 Whole-take kinematics works on thousands of small vectors. Stored component-last
 (``(..., 3)``), every product reads strided columns and ``einsum``/``matmul`` loop over
 tiny matrices; stored component-first, each product is a few elementwise operations
-on long contiguous rows, and gathers along the bone axis copy whole rows. Products
-accumulate in place, term by term in the written order: the same bits as the plain
-expression, with one output and one scratch array instead of a temporary per term.
+on long contiguous rows, and gathers along the bone axis copy whole rows. Every
+product (``_signed_sum``) accumulates in place, term by term in the written order: the
+same bits as the plain expression, with one output and one scratch array instead of a
+temporary per term.
 
 The same holds for the component-last code that reduces short vectors (a step's
 length, a sum of three absolute differences): ``sum_last``/``norm_last`` are NumPy's
@@ -39,7 +40,8 @@ def norm_last(x: np.ndarray) -> np.ndarray:
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a × b`` of ``(3, ...)`` batches (broadcasting)."""
-    return np.stack((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
+    return _components(((a[1], b[2], 1), (a[2], b[1], -1)), ((a[2], b[0], 1), (a[0], b[2], -1)),
+                       ((a[0], b[1], 1), (a[1], b[0], -1)))
 
 
 # The products sum over the inner index as three whole-batch terms (a column times a
@@ -47,28 +49,18 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``m @ v`` of a ``(3, 3, ...)`` rotation batch and a ``(3, ...)`` vector batch."""
-    return _sum_of_products((m[:, 0], v[0]), (m[:, 1], v[1]), (m[:, 2], v[2]))
+    return _signed_sum(((m[:, 0], v[0], 1), (m[:, 1], v[1], 1), (m[:, 2], v[2], 1)))
 
 
 def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a @ b`` of ``(3, 3, ...)`` rotation batches (broadcasting)."""
-    return _sum_of_products((a[:, 0, None], b[None, 0]), (a[:, 1, None], b[None, 1]), (a[:, 2, None], b[None, 2]))
-
-
-def _sum_of_products(*pairs: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """``p0 + p1 + p2`` of the products of ``pairs``, summed left to right as the written
-    expression would be, into one output and one scratch array (two allocations, not five)."""
-    (a, b), rest = pairs[0], pairs[1:]
-    out = np.multiply(a, b)
-    scratch = np.empty_like(out)
-    for a, b in rest:
-        out += np.multiply(a, b, out=scratch)
-    return out
+    return _signed_sum(((a[:, 0, None], b[None, 0], 1), (a[:, 1, None], b[None, 1], 1),
+                        (a[:, 2, None], b[None, 2], 1)))
 
 
 def matvec_t(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``m.T @ v``: the vector in the rotation's own axes."""
-    return m[0] * v[0] + m[1] * v[1] + m[2] * v[2]
+    return _signed_sum(((m[0], v[0], 1), (m[1], v[1], 1), (m[2], v[2], 1)))
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -91,21 +83,33 @@ def conjugate_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                        ((aw, bw, 1), (ax, bx, 1), (ay, by, 1), (az, bz, 1)))
 
 
-def _components(*rows: tuple[tuple[np.ndarray, np.ndarray, int], ...]) -> np.ndarray:
-    """A ``(len(rows), ...)`` batch whose row ``k`` is the signed sum of the products in
-    ``rows[k]`` (``(u, v, +-1)``: ``+- u v``, the first always +), summed left to right as
-    the written expression would be, straight into the output (no stacking copy)."""
+Terms = tuple[tuple[np.ndarray, np.ndarray, int], ...]  # (u, v, +-1): +- u v, the first always +
+
+
+def _signed_sum(terms: Terms, out: np.ndarray | None = None, scratch: np.ndarray | None = None) -> np.ndarray:
+    """The signed sum of the products in ``terms``, summed left to right as the written
+    expression would be, accumulated in place in ``out`` (allocated if not given) with
+    one ``scratch`` array: not a temporary per term. Every product broadcasts to the
+    first one's shape."""
+    (u, v, _), rest = terms[0], terms[1:]
+    out = np.multiply(u, v, out=out)
+    if scratch is None:
+        scratch = np.empty_like(out)
+    for u, v, sign in rest:
+        np.multiply(u, v, out=scratch)
+        (np.add if sign > 0 else np.subtract)(out, scratch, out=out)
+    return out
+
+
+def _components(*rows: Terms) -> np.ndarray:
+    """A ``(len(rows), ...)`` batch whose row ``k`` is :func:`_signed_sum` of ``rows[k]``,
+    written straight into the output (no stacking copy), all rows sharing one scratch."""
     u, v, _ = rows[0][0]
-    shape = np.broadcast_shapes(u.shape, v.shape)
+    shape = np.broadcast_shapes(np.shape(u), np.shape(v))
     out = np.empty((len(rows),) + shape, dtype=np.result_type(u, v))
     scratch = np.empty(shape, dtype=out.dtype)
     for k, terms in enumerate(rows):
-        row = out[k, ...]  # a view, even of a single quaternion's component
-        (u, v, _), rest = terms[0], terms[1:]
-        np.multiply(u, v, out=row)
-        for u, v, sign in rest:
-            np.multiply(u, v, out=scratch)
-            (np.add if sign > 0 else np.subtract)(row, scratch, out=row)
+        _signed_sum(terms, out[k, ...], scratch)  # out[k, ...]: a view, even of one quaternion's component
     return out
 
 

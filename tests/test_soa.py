@@ -37,19 +37,39 @@ def test_component_first_products_match_the_component_last_ones(mocap):
     np.testing.assert_allclose(soa.matmul(rot, rot), np.moveaxis(m @ m, (-2, -1), (0, 1)), atol=1e-12)
     np.testing.assert_allclose(soa.cross(first(v), first(w)), first(np.cross(v, w)), atol=1e-12)
     turn = quat_multiply(quat_conjugate(q[:-1]), q[1:])
-    # The products accumulate in place term by term: the written expression's bits exactly.
-    np.testing.assert_array_equal(soa.conjugate_multiply(first(q[:-1]), first(q[1:])), first(turn))
-    np.testing.assert_array_equal(soa.quat_multiply(first(q[:-1]), first(q[1:])), first(quat_multiply(q[:-1], q[1:])))
-    x, y, z, w = first(q)
-    np.testing.assert_array_equal(soa.quat_to_matrix(first(q))[0, 1], 2.0 * (x * y - w * z))
-    np.testing.assert_array_equal(soa.quat_to_matrix(first(q))[2, 2], 1.0 - 2.0 * (x * x + y * y))
-    np.testing.assert_array_equal(soa.matmul(rot, rot)[1, 2], rot[1, 0] * rot[0, 2] + rot[1, 1] * rot[1, 2] + rot[1, 2] * rot[2, 2])
+    np.testing.assert_allclose(soa.conjugate_multiply(first(q[:-1]), first(q[1:])), first(turn), atol=1e-12)
+    np.testing.assert_allclose(soa.quat_multiply(first(q[:-1]), first(q[1:])), first(quat_multiply(q[:-1], q[1:])),
+                               atol=1e-12)
     vec = Rotation.from_quat(turn.reshape(-1, 4)).as_rotvec().reshape(turn.shape[:-1] + (3,))
     np.testing.assert_allclose(soa.quat_log(first(turn)), first(vec), atol=1e-12)
     vec[0, :4] = np.diag([0.0, 1e-10, 3e-9, 1e-3])[:, :3]  # the series branch near no turn, and beside it
     back = Rotation.from_rotvec(vec.reshape(-1, 3)).as_quat().reshape(vec.shape[:-1] + (4,))
     np.testing.assert_allclose(soa.quat_exp(first(vec)), first(back), atol=1e-15)
 
+
+@ALL_CLIPS
+def test_products_accumulated_in_place_are_the_written_expressions_bit_for_bit(clip):
+    """``soa``'s products accumulate term by term into one output (``_signed_sum``): the
+    written expression's bits exactly, on every shared capture's rotations."""
+    bvh = read_bvh(str(mocap_path(clip)))
+    q = bvh.motion().quats[1:200]  # (F, B, 4)
+    first = lambda a: np.moveaxis(a, -1, 0)  # noqa: E731  (..., k) -> (k, ...)
+    rng = np.random.default_rng(3)
+    v, w = rng.normal(size=q.shape[:2] + (3,)), rng.normal(size=q.shape[:2] + (3,))
+    rot = soa.quat_to_matrix(first(q))
+    turn = quat_multiply(quat_conjugate(q[:-1]), q[1:])
+    np.testing.assert_array_equal(soa.conjugate_multiply(first(q[:-1]), first(q[1:])), first(turn))
+    np.testing.assert_array_equal(soa.quat_multiply(first(q[:-1]), first(q[1:])), first(quat_multiply(q[:-1], q[1:])))
+    qx, qy, qz, qw = first(q)
+    np.testing.assert_array_equal(rot[0, 1], 2.0 * (qx * qy - qw * qz))
+    np.testing.assert_array_equal(rot[2, 2], 1.0 - 2.0 * (qx * qx + qy * qy))
+    np.testing.assert_array_equal(soa.matmul(rot, rot)[1, 2],
+                                  rot[1, 0] * rot[0, 2] + rot[1, 1] * rot[1, 2] + rot[1, 2] * rot[2, 2])
+    np.testing.assert_array_equal(soa.matvec(rot, first(v))[0],
+                                  rot[0, 0] * v[..., 0] + rot[0, 1] * v[..., 1] + rot[0, 2] * v[..., 2])
+    np.testing.assert_array_equal(soa.matvec_t(rot, first(v))[2],
+                                  rot[0, 2] * v[..., 0] + rot[1, 2] * v[..., 1] + rot[2, 2] * v[..., 2])
+    np.testing.assert_array_equal(soa.cross(first(v), first(w))[1], v[..., 2] * w[..., 0] - v[..., 0] * w[..., 2])
 
 def test_world_frames_compose_rest_and_pose_down_the_tree(mocap):
     """Each bone's world frame is its parent's times its own rest-then-pose transform."""
@@ -98,11 +118,14 @@ def test_tracks_decoded_component_first_give_the_same_poses_and_joints(clip):
     np.testing.assert_array_equal(sk.points_of(poses)[10:stop], sk.points(quats, locs))
 
 
-def test_short_vector_sums_and_norms_are_numpys_bit_for_bit(mocap):
+@ALL_CLIPS
+def test_short_vector_sums_and_norms_are_numpys_bit_for_bit(clip):
     """``sum_last`` / ``norm_last`` replace ``x.sum(-1)`` and ``np.linalg.norm(x, axis=-1)``
     on the bake's hot paths: the same bits, signed zeros included, for every length
-    (NumPy sums 8 and more pairwise, which they hand back to NumPy), any layout."""
-    sk, motion = _walk(mocap)
+    (NumPy sums 8 and more pairwise, which they hand back to NumPy), any layout, on every
+    shared capture's joints and rotations."""
+    bvh = read_bvh(str(mocap_path(clip)))
+    sk, motion = bvh.skeleton(), bvh.motion()
     pts = sk.points(motion.quats[:120], motion.locs[:120])  # (F, P, 3) real joints
     steps = np.diff(pts, axis=0)
     steps[:3, :5] = -0.0  # still frames: an all -0 sum is +0 in NumPy
