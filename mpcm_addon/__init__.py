@@ -16,8 +16,9 @@ functions too (``tests/test_layout.py`` checks it):
    stepper.
 4. ``body``, ``kinematics``, ``smoothing``: which bones are the body, Jacobians of a pose,
    the zero-phase smoothing of DOF tracks.
-5. ``capture``, ``contacts``, ``provider``: the capture analysis, contacts with the
-   ground, the provider (the observation at a time stamp).
+5. ``capture``, ``clearance``, ``contacts``, ``provider``: the capture analysis, the body
+   kept out of obstacles, contacts with the ground, the provider (the observation at a
+   time stamp).
 6. ``environment``, ``physics``: the constraints in the online loop, the physics check.
 7. ``bake``: a whole bake, settings to result.
 8. ``live``, ``report``, ``streaming``: the live preview's session, a bake's report, the

@@ -421,7 +421,13 @@ def bake_iter(
                     seen[0] = 0.4 + 0.1 * min(done, (len(stamps) - 1) / len(stamps))
                     yield seen[0]
         steps = _run(steppers, obs, cut_frames, jumps)
-        tracks = yield from (_scaled(steps, 0.0, 1.0, seen) if env is None else _scaled(steps, 0.5, 0.5, seen))
+        clearing = env is not None and env.clearance is not None
+        tracks = yield from (_scaled(steps, 0.0, 1.0, seen) if env is None else
+                             _scaled(steps, 0.5, 0.4 if clearing else 0.5, seen))
+        if clearing:  # the result, out of the obstacles: the least joint motion, only where it must
+            for done in env.clear(tracks[0], anew):
+                seen[0] = 0.9 + 0.09 * done
+                yield seen[0]
     else:
         stamps, obs, tracks = yield from _scaled(_run_constrained(steppers, provider, env, restarts,
                                                                   getattr(info, "joins", None)), 0.0, 1.0, seen)

@@ -40,6 +40,7 @@ import numpy as np
 from scipy.linalg import get_lapack_funcs
 
 from .capture import CaptureInfo, analyse
+from .clearance import Clearance, CollisionBalls
 from .constraints import ConstraintSettings
 from .contacts import Contacts, capture_points, contact_bones, contact_exclusions, detect, point_index, posed_size
 from .dofs import DofLayout
@@ -52,7 +53,6 @@ RELEASE_SECONDS = 0.15  # corrections fade with this time constant once not need
 ROOT_RETURN_SECONDS = 0.25  # the root's horizontal offset returns to the capture's path this fast
 COLLISION_PASSES = 3  # IK steps per frame at most while a capsule penetrates an obstacle
 PLANT_TOLERANCE = 0.002  # body sizes: a planted point this near its anchor needs no second IK step
-CAPSULE_RADIUS = 0.03  # body sizes, when not overridden
 DAMPING = 0.01  # IK damping, body sizes
 COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
 # The footskate reaction is computed from the bundles' perturbation at one frame and held
@@ -63,6 +63,7 @@ STABLE_STEP = 0.25  # the largest w * dt of the footskate spring
 MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time stamp
 LIFT_SECONDS = 0.2  # a planned ground lift rises (and falls) over this long: no pop
 ROOT_PATH_SMOOTHING = 1.0  # strength (smoothing.smooth) of the zero-phase smoothing of footskate's root path
+CLEAR_PASSES = 3  # rounds of Environment.clear at most: the first clears, the others finish what it left
 SETTLE_PASSES = 3  # rounds of Environment.settle: each removes most of what the bundles still slide
 # A planted foot's heel is held no higher than the capture's by a soft IK row (this
 # weight against the held points' 1: the reach for the planted point comes first), and
@@ -166,16 +167,6 @@ class _Rows:
 
     def masks(self) -> np.ndarray:
         return np.concatenate(self._mask)
-
-
-def _capsules(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Capsule proxies, each from its owner bone's head: ``(owner, end bone, end is a tip)``,
-    one for each parent->child link (ending at the child's head) and one for each tip."""
-    links = np.flatnonzero((skeleton.parents >= 0) & (np.linalg.norm(skeleton.rest_offset, axis=1) > 1e-9))
-    tipped = np.flatnonzero(skeleton.has_tip)
-    owner = np.concatenate((skeleton.parents[links], tipped)).astype(np.int64)
-    end = np.concatenate((links, tipped)).astype(np.int64)
-    return owner, end, np.arange(len(owner)) >= len(links)
 
 
 def travel_root(skeleton: Skeleton, layout: DofLayout, motion: Motion,
@@ -304,19 +295,20 @@ class Environment:
         if self.contacts.count:
             self.chain_masks = self.chain_masks * self._range_weights(motion)
 
-        # Capsule proxies.
-        self.cap_owner, self.cap_end_bone, end_is_tip = _capsules(skeleton)
-        # End points as homogeneous points in the end bone's frame: (tip, 1), or the head (0, 1).
-        self._cap_end_h = np.concatenate((np.where(end_is_tip[:, None], skeleton.tips[self.cap_end_bone], 0.0),
-                                          np.ones((len(end_is_tip), 1))), axis=1)[:, :, None]
-        radii = np.full(len(self.cap_owner), CAPSULE_RADIUS * self.size)
-        for name, value in settings.capsule_radii.items():
-            radii[self.cap_owner == bone(name, "a capsule radius")] = value
-        self.cap_radius = radii
-        self.cap_masks = self._bone_masks[self.cap_owner]
-        if self.obstacles is not None:  # broad phase: capsule boxes against the obstacles' box grown by each radius
-            lo, hi = self.obstacles.bounds
-            self._near_lo, self._near_hi = lo - radii[:, None], hi + radii[:, None]
+        # The body's capsules against the obstacles, and the whole take's clearance of them.
+        for name in settings.capsule_radii:
+            bone(name, "a capsule radius")
+        self.balls = self.clearance = None
+        self._per_frame_collisions = self.obstacles is not None  # off while a whole take is corrected
+        if self.obstacles is not None:
+            self.balls = CollisionBalls(skeleton, self.obstacles, self.size, settings.capsule_radii, capture.helpers)
+            self.ball_masks = self._bone_masks[self.balls.bones]
+            travel, _ = travel_root(skeleton, layout, motion)
+            movable = layout.is_rotation.copy()
+            if travel is not None:
+                first = 3 * len(layout.rot_bones) + 3 * travel
+                movable[first:first + 3] = True
+            self.clearance = Clearance(self.kin, self.balls, motion.fps, movable)
 
         self.pushes = [PushState(bone(p.bone, "a push"), int(p.frame), max(1, int(p.frames)),
                                  np.asarray(p.force, dtype=np.float64)) for p in settings.pushes]
@@ -382,31 +374,15 @@ class Environment:
             return np.ones(self.layout.size)
         return np.clip((spread / scale) ** 2, STIFF_FLOOR, 1.0)
 
-    def capsule_axes(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Capsule axis end points ``(..., C, 3)`` for world transforms ``(..., B, 4, 4)``."""
-        end = (world[..., self.cap_end_bone, :3, :] @ self._cap_end_h)[..., 0]
-        return world[..., self.cap_owner, :, :][..., :3, 3], end  # (two steps: mixed indices would reorder axes)
-
-    def capsule_depths(self, world: np.ndarray) -> np.ndarray:
-        """Penetration depth ``(F, C)`` of every capsule in every frame of ``world``."""
-        a, b = self.capsule_axes(world)
-        frames, caps = a.shape[:2]
-        depth, _, _ = self.obstacles.capsule_contacts(a.reshape(-1, 3), b.reshape(-1, 3),
-                                                      np.tile(self.cap_radius, frames))
-        return depth.reshape(frames, caps)
+    def obstacle_depths(self, world: np.ndarray) -> np.ndarray:
+        """Penetration depth ``(F, K)`` of every collision ball in every frame of ``world`` (with obstacles)."""
+        return self.balls.depths(world)
 
     # --- the per-frame interface ---------------------------------------------------
     def _collisions(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Penetrating capsules of the pose ``world``: indices (h,), push-out normals,
         depths and deepest axis points."""
-        a, b = self.capsule_axes(world)
-        # Only capsules whose box meets the obstacles' box are queried.
-        near = np.flatnonzero(((np.minimum(a, b) <= self._near_hi) & (np.maximum(a, b) >= self._near_lo)).all(axis=1))
-        if not len(near):
-            return _NO_HITS
-        depth, normal, point = self.obstacles.capsule_contacts(a[near], b[near], self.cap_radius[near])
-        keep = depth > 1e-4 * self.size
-        return near[keep], normal[keep], depth[keep], point[keep]
+        return self.balls.contacts(world)
 
     def _ik_step(self, jac: np.ndarray, falloff: np.ndarray, err: np.ndarray, masks: np.ndarray,
                  d: np.ndarray | None = None, vertical: int = 0, weights: np.ndarray | None = None) -> np.ndarray:
@@ -618,11 +594,11 @@ class Environment:
         """Rows pushing penetrating capsules out along the contact normal, ``margin`` beyond
         the surface; the colliding capsules ``(h,)`` (their normals and depths go to
         ``geometry``, for the reaction force)."""
-        if self.obstacles is None:
+        if not self._per_frame_collisions:
             return _NONE
         hit, normal, depth, point = self._collisions(world)
         if len(hit):
-            rows.add(point, self.cap_owner[hit], normal * (depth + margin)[:, None], self.cap_masks[hit])
+            rows.add(point, self.balls.bones[hit], normal * (depth + margin)[:, None], self.ball_masks[hit])
             geometry.normals, geometry.depths = normal, depth
         return hit
 
@@ -700,7 +676,7 @@ class Environment:
         fade = ~active_dofs
         if self._root is not None:
             fade[self._root] = False
-        released = self.obstacles is not None and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
+        released = self._per_frame_collisions and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
         self.offset *= np.where(fade, self.release, 1.0)  # x * 1.0 is x: the same as scaling offset[fade]
         self.offset += delta
         self._snap(fade)
@@ -715,7 +691,7 @@ class Environment:
         kin, size = self.kin, self.size
         for _ in range(COLLISION_PASSES - 1):
             pose = kin.frame(obs[0] + self.offset, directions=False)[0]
-            extra, normal2, depth2, point2 = self._collisions(pose) if self.obstacles is not None else _NO_HITS
+            extra, normal2, depth2, point2 = self._collisions(pose) if self._per_frame_collisions else _NO_HITS
             p_floor = self.ground if self._root is not None else None
             p_pts, p_err = (self._planted_points(pose, plant_idx, p_floor,
                                                  None if heights is None else heights + (self.lift - lifted))
@@ -727,9 +703,9 @@ class Environment:
             if not len(extra) and not len(h_idx) and np.abs(p_err).max(initial=0.0) < PLANT_TOLERANCE * size:
                 break
             axes2, pivots2 = kin.directions(pose)
-            bones2 = np.concatenate((self.contacts.bones[plant_idx], self.cap_owner[extra], self.contacts.bones[h_idx]))
+            bones2 = np.concatenate((self.contacts.bones[plant_idx], self.balls.bones[extra], self.contacts.bones[h_idx]))
             jac2 = kin.jacobian(np.concatenate((p_pts, point2, h_pts)), bones2, axes2, pivots2)
-            masks2 = np.concatenate((self.chain_masks[plant_idx], self.cap_masks[extra], self.chain_masks[h_idx]))
+            masks2 = np.concatenate((self.chain_masks[plant_idx], self.ball_masks[extra], self.chain_masks[h_idx]))
             err2 = np.concatenate((p_err, normal2 * (depth2 + margin)[:, None], h_err))
             self.offset += self._ik_step(jac2, kin.falloff(bones2, self.jac_mult), err2, masks2, vertical=len(h_idx),
                                          weights=h_w)
@@ -751,12 +727,13 @@ class Environment:
     # --- the whole take at once ----------------------------------------------------
     @property
     def answers_bundles(self) -> bool:
-        """Whether the environment reacts to the bundles: pushes (they push, and hold the
-        time stamp while a pushed chain recovers) and obstacles (their reaction answers
-        the bundles' lag). Without either, the corrections depend on the capture alone
-        and no force ever acts (nothing moves the bundles off their targets), so
-        :meth:`corrections` computes them for the whole take before the bundles run."""
-        return bool(self.pushes) or self.obstacles is not None
+        """Whether the environment reacts to the bundles frame by frame: pushes (they push,
+        and hold the time stamp while a pushed chain recovers), and with them obstacles
+        (their reaction answers the pushed bundles). Without pushes nothing moves the
+        bundles off their targets, so :meth:`corrections` computes the corrections for
+        the whole take before the bundles run, and :meth:`clear` takes what the bundles
+        reach out of the obstacles after."""
+        return bool(self.pushes)
 
     def _clean(self) -> bool:
         """Nothing but the ground's lift is held: no anchor, no IK offset, no root drift."""
@@ -791,6 +768,14 @@ class Environment:
         (speed 1, no smoothing), so the capture's lowest points tell what is below the
         floor without the FK (when one lift moves the whole body: a single root).
         """
+        self._per_frame_collisions = False  # the obstacles are cleared after: :meth:`clear`
+        try:
+            yield from self._corrections(stamps, obs, restarts, own_frames, central)
+        finally:
+            self._per_frame_collisions = self.obstacles is not None
+
+    def _corrections(self, stamps: np.ndarray, obs: np.ndarray, restarts: np.ndarray | None,
+                     own_frames: bool, central: bool) -> Generator[float, None, None]:
         frames = len(stamps)
         footskate = self.settings.footskate and self.contacts.count
         raw = obs.copy() if footskate and (central or self._root is not None) else None
@@ -876,6 +861,30 @@ class Environment:
             change = self._eased(change, planted.any(axis=1), restarts)
             obs[:, 0] += change
             obs[:, 1] += self._rates(change, restarts)
+            yield (done + 1) / passes
+
+    def clear(self, track: np.ndarray, restarts: np.ndarray | None = None,
+              passes: int = CLEAR_PASSES) -> Generator[float, None, None]:
+        """Take the result's positions ``track`` ``(T, n)`` (what the bundles reached) out of
+        the obstacles, in place, starting again at the output frames ``restarts`` marks
+        (cuts). Yields the fraction done.
+
+        Each pass adds the least-joint-motion correction that takes every frame's pose
+        out (:meth:`Clearance.plan`, eased in before a contact and out after it); a
+        second finishes what the first's linearisation left. Nothing else changes: the
+        frames near no obstacle keep the bundles' motion exactly. This is the exact
+        correction that bounds eq. 15-17's reaction (stiffness from depth, along the
+        normal): the result no longer penetrates, so the reaction has nothing left to
+        answer, and no force throws the bundles (and with them the whole body, root
+        included) beyond what the contact calls for. The frame-by-frame loop (pushes,
+        the live preview) keeps the reaction force."""
+        if self.clearance is None:
+            return
+        for done in range(passes):
+            change = self.clearance.plan(track, restarts)
+            if not change.any():
+                break
+            track += change
             yield (done + 1) / passes
 
     def _eased(self, change: np.ndarray, held: np.ndarray, restarts: np.ndarray | None) -> np.ndarray:
@@ -1158,7 +1167,7 @@ def track_constraint_figures(env: Environment, pose, pts: np.ndarray, stamps: np
     depth_max = []
     if env.obstacles is not None:
         for s in range(0, pose.frame_count, FK_CHUNK):
-            depth_max.append(env.capsule_depths(env.sk.world_transforms(*pose.chunk(s, s + FK_CHUNK))).max(axis=1))
+            depth_max.append(env.obstacle_depths(env.sk.world_transforms(*pose.chunk(s, s + FK_CHUNK))).max(axis=1))
     per_bone: dict[str, float] = {}
     for k, bone_name in enumerate(env.contacts.names):
         per_bone[bone_name] = per_bone.get(bone_name, 0.0) + float(slide[k])

@@ -229,6 +229,10 @@ class PoseKinematics:
         cols = (skew @ points.T).reshape(n, 3, -1).transpose(2, 1, 0)  # (K, 3, n)
         return (cols - c) * moves[:, None, :]
 
+    def dofs_moving(self, bones: np.ndarray) -> np.ndarray:
+        """``(n,)`` bool: the DOFs that move any of ``bones`` (theirs and their ancestors')."""
+        return self._anc_dof[:, bones].any(axis=1)
+
     def falloff(self, bones: np.ndarray, overrides: np.ndarray | None = None) -> np.ndarray:
         """``(K, n)`` Jacobian-transpose weights: a joint nearer the root is less affected.
 

@@ -95,7 +95,7 @@ def test_box_stops_a_punch_and_leaves_other_frames_alone():
     # Away from every moment the capture touches the box, the bake is unchanged.
     layout = DofLayout.fit(motion, rot, loc)
     env = Environment(sk, layout, motion, ConstraintSettings(), ObstacleSet([box]))
-    touching = env.capsule_depths(world).max(axis=1) > 0.0
+    touching = env.obstacle_depths(world).max(axis=1) > 0.0
     near = binary_dilation(touching, iterations=int(0.5 * motion.fps))
     a = sk.points(free.motion.quats, free.motion.locs) / size
     b = sk.points(hit.motion.quats, hit.motion.locs) / size

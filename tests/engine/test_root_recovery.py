@@ -66,7 +66,7 @@ def test_a_box_that_stops_a_punch_does_not_shove_the_body():
     # not felt again by the whole body (before: the root was shoved by 4% of body size).
     assert offset.max() < 0.02, offset.max()
     env = Environment(sk, DofLayout.fit(motion, rot, loc), motion, ConstraintSettings(), ObstacleSet([box]))
-    last_touch = int(np.flatnonzero(env.capsule_depths(world).max(axis=1) > 0.0).max())
+    last_touch = int(np.flatnonzero(env.obstacle_depths(world).max(axis=1) > 0.0).max())
     assert offset[last_touch + int(0.5 * motion.fps):].max() < 0.002  # back on the capture soon after
 
 
