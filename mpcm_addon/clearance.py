@@ -48,23 +48,24 @@ STEP_LIMIT = 1.0  # radians (or body sizes): the largest DOF change of one round
 # Regularisation of the least-motion solve, relative to moving every joint point: a DOF
 # that moves no point (a twist about a bone's own axis, at its tip) costs this much.
 REGULARISATION = 1e-4
-MOTION_NORM, NORM_FLOOR = 2, 0.02  # the objective's norm of the joints' displacements, and its floor (body sizes)
+MOTION_NORM, NORM_FLOOR, NORM_SCALE = 4, 0.05, 0.01  # the objective's norm of the joints' displacements, its floor, least scale (body sizes)
 COLD_GAIN = 0.9  # a frame's start from nothing is taken over the frame before's when it moves the joints at most this share
+SHIFT_MOST, SHIFT_STEPS = 0.6, 60  # the shift start's longest move (body sizes), in as many steps
 REACH_WEIGHT, REACH_ROUNDS = 10.0, 4  # the reach start's weight of an inside joint, and its rounds
 EASE_SECONDS = 0.15  # a correction rises this long before a limb reaches an obstacle, and falls after
 
 
 class CollisionBalls:
     """The body's collision proxies against an obstacle set (``obstacles.ObstacleSet``):
-    the first :attr:`joint_count` balls are the body's joints (every body bone's head,
-    then the tips of those with one), then the balls along the bones given a radius."""
+    the first :attr:`joint_count` balls are the joints (every bone's head, then the tips
+    of those with one), then the balls along the bones given a radius."""
 
     def __init__(self, skeleton: Skeleton, obstacles, size: float, radii: dict[str, float] | None = None,
                  helpers=()) -> None:
         self.obstacles, self.size = obstacles, size
         body = ~np.isin(np.arange(skeleton.bone_count), np.asarray(helpers, dtype=np.int64))
-        heads = np.flatnonzero(body)
-        tipped = np.flatnonzero(body & skeleton.has_tip)
+        heads = np.arange(skeleton.bone_count)
+        tipped = np.flatnonzero(skeleton.has_tip)
         radius_of = np.full(skeleton.bone_count, BALL_RADIUS * size)
         given = np.zeros(skeleton.bone_count, dtype=bool)
         for name, value in (radii or {}).items():
@@ -86,6 +87,9 @@ class CollisionBalls:
         self.joint_count = len(heads) + len(tipped)
         self.bones = np.concatenate((heads, tipped, link_owner, self._link_tip)).astype(np.int64)
         self.radius = radius_of[self.bones]
+        # A helper's balls (a footsteps bone on the floor) are not body: never pushed out,
+        # only kept from being pushed in by a correction of the body.
+        self.helper = ~body[self.bones]
         lo, hi = obstacles.bounds
         self._lo, self._hi = lo, hi
         self._reach = float(self.radius.max(initial=0.0))
@@ -126,75 +130,98 @@ class CollisionBalls:
         return clear.reshape(centres.shape[:-1]), normal.reshape(centres.shape)
 
     def depths(self, world: np.ndarray) -> np.ndarray:
-        """Penetration depth ``(F, K)`` of every ball in every frame of ``world`` ``(F, B, 4, 4)``."""
-        return np.maximum(0.0, -self.signed(self.positions(world))[0])
+        """Penetration depth ``(F, K)`` of every ball in every frame of ``world`` ``(F, B, 4, 4)``
+        (zero for a helper's: not body)."""
+        return np.where(self.helper, 0.0, np.maximum(0.0, -self.signed(self.positions(world))[0]))
 
     def contacts(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Balls inside an obstacle in one pose ``world`` ``(B, 4, 4)``: indices ``(h,)``,
         push-out normals ``(h, 3)``, depths ``(h,)`` and centres ``(h, 3)``."""
         centres = self.positions(world)
         clear, normal = self.signed(centres)
-        hit = np.flatnonzero(clear < -CONTACT_TOLERANCE * self.size)
+        hit = np.flatnonzero((clear < -CONTACT_TOLERANCE * self.size) & ~self.helper)
         return hit, normal[hit], -clear[hit], centres[hit]
 
 
 class Clearance:
     """Least-joint-motion corrections that keep a body's balls out of obstacles."""
 
-    def __init__(self, kin: PoseKinematics, balls: CollisionBalls, fps: float, movable: np.ndarray) -> None:
+    def __init__(self, kin: PoseKinematics, balls: CollisionBalls, fps: float, movable: np.ndarray,
+                 travel: np.ndarray | None = None) -> None:
         """``movable`` ``(n,)``: the DOFs a correction may change (the joints' rotations and
-        the travelling root's location: never a bone's length, which a capture holds)."""
-        self.kin, self.balls, self.fps, self.movable = kin, balls, fps, movable
+        the travelling root's location: never a bone's length, which a capture holds);
+        ``travel``: the travelling root's three location DOFs, if it has them."""
+        self.kin, self.balls, self.fps, self.movable, self._travel = kin, balls, fps, movable, travel
         self.size = balls.size
         layout = kin.layout
         # A rotation DOF turns points a body size away by its own value; a location DOF moves them by it.
         self._reg = np.where(layout.is_rotation, self.size ** 2, 1.0) * REGULARISATION * balls.joint_count
         self._scale = np.where(layout.is_rotation, 1.0, 1.0 / self.size)
 
-    def inside(self, x: np.ndarray) -> np.ndarray:
-        """``(T,)`` which poses of DOF values ``x`` ``(T, n)`` have a ball inside an obstacle."""
+    def allowances(self, x: np.ndarray) -> np.ndarray:
+        """``(T, K)`` how far in each ball of the poses of DOF values ``x`` ``(T, n)`` may stay:
+        a helper's as far as it is there (it is not body: never pushed out, only kept
+        from being pushed in), a body ball not at all."""
+        out = np.zeros((len(x), len(self.balls)))
+        if not self.balls.helper.any():
+            return out
+        for s in range(0, len(x), FK_CHUNK):
+            clear = self.balls.signed(self.balls.positions(self.kin.world_many(x[s:s + FK_CHUNK])))[0]
+            out[s:s + FK_CHUNK] = np.where(self.balls.helper, np.maximum(0.0, -clear), 0.0)
+        return out
+
+    def inside(self, x: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+        """``(T,)`` which poses of DOF values ``x`` ``(T, n)`` have a ball further inside an
+        obstacle than ``allowed`` ``(T, K)``."""
         out = np.zeros(len(x), dtype=bool)
         tol = CONTACT_TOLERANCE * self.size
         for s in range(0, len(x), FK_CHUNK):
-            world = self.kin.world_many(x[s:s + FK_CHUNK])
-            out[s:s + FK_CHUNK] = (self.balls.depths(world) > tol).any(axis=1)
+            clear = self.balls.signed(self.balls.positions(self.kin.world_many(x[s:s + FK_CHUNK])))[0]
+            out[s:s + FK_CHUNK] = (clear + allowed[s:s + FK_CHUNK] < -tol).any(axis=1)
         return out
 
-    def _state(self, x: np.ndarray, delta: np.ndarray):
+    def _state(self, x: np.ndarray, delta: np.ndarray, allowance: np.ndarray):
         """The pose ``x + delta``: its transforms, DOF axes and pivots, ball centres, their
-        clearances (negative inside) and normals."""
+        clearances (negative inside; ``allowance`` added: how far in a ball may stay)
+        and normals."""
         world, axes, pivots = self.kin.frame(x + delta)
         centres = self.balls.positions(world)
         clear, normal = self.balls.signed(centres)
-        return world, axes, pivots, centres, clear - CLEAR_MARGIN * self.size, normal
+        return world, axes, pivots, centres, clear - CLEAR_MARGIN * self.size + allowance, normal
 
-    def _weights(self, joints: np.ndarray, origin: np.ndarray) -> np.ndarray:
-        """``(J,)`` each joint's weight in the least-motion objective: ``(|d|^2 + e^2)^((p-2)/2)``
-        of its displacement ``d`` (body sizes, ``e = NORM_FLOOR``), so the objective is the
-        ``p``-norm (``MOTION_NORM``) of the displacements, near their largest: what a viewer
-        sees is the joint that moves most, not the sum."""
-        d2 = np.sum((joints - origin) ** 2, axis=1) / self.size ** 2
-        return (d2 + NORM_FLOOR ** 2) ** (0.5 * (MOTION_NORM - 2)) / NORM_FLOOR ** (MOTION_NORM - 2)
+    def _weights(self, joints: np.ndarray, origin: np.ndarray, scale: float) -> np.ndarray:
+        """``(J,)`` each joint's weight in the least-motion objective: ``(|d / s|^2 + f)^((p-2)/2)``
+        of its displacement ``d``, ``s`` the ``scale`` the contacts ask (the deepest ball)
+        and ``f = NORM_FLOOR``, so the objective leans to the ``p``-norm (``MOTION_NORM``) of
+        the displacements, their largest: what a viewer sees is the joint that moves most,
+        and a whole limb moved a little is less than one joint thrown."""
+        d2 = np.sum((joints - origin) ** 2, axis=1) / scale ** 2
+        return (d2 + NORM_FLOOR) ** (0.5 * (MOTION_NORM - 2))
 
-    def _merit(self, centres: np.ndarray, clear: np.ndarray, origin: np.ndarray) -> float:
+    def _merit(self, centres: np.ndarray, clear: np.ndarray, origin: np.ndarray, scale: float) -> float:
         """What the line search lowers: the joints' squared displacement from ``origin`` and
         a penalty on what is still inside (body sizes)."""
         joints = centres[:self.balls.joint_count]
-        moved = float(np.sum(self._weights(joints, origin) * np.sum((joints - origin) ** 2, axis=1))) / self.size ** 2
+        moved = float(np.sum(self._weights(joints, origin, scale) * np.sum((joints - origin) ** 2, axis=1))) / self.size ** 2
         inside = float(np.maximum(0.0, -clear).sum()) / self.size
         return moved + PENALTY * self.balls.joint_count * inside
 
-    def solve(self, x: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    def solve(self, x: np.ndarray, allowance: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
         """The least-joint-motion DOF change ``(n,)`` that takes every ball of the pose ``x``
-        ``(n,)`` out of the obstacles (``CLEAR_MARGIN`` beyond its radius), from ``start``
-        (a neighbouring frame's answer) or from nothing."""
+        ``(n,)`` out of the obstacles (``CLEAR_MARGIN`` beyond its radius; ``allowance``
+        ``(K,)``: how far in a ball may stay, :meth:`allowances`), from ``start`` (a
+        neighbouring frame's answer) or from nothing."""
         kin, balls = self.kin, self.balls
         tol = CONTACT_TOLERANCE * self.size
         band = NEAR_BAND * self.size
-        origin = balls.positions(kin.frame(x, directions=False)[0])[:balls.joint_count]
+        origin = balls.positions(kin.frame(x, directions=False)[0])
+        raw = balls.signed(origin)[0] - CLEAR_MARGIN * self.size
+        # What the contacts ask: the deepest ball of x, the scale of the objective's norm.
+        scale = max(float(-(raw + allowance).min(initial=0.0)), NORM_SCALE * self.size)
+        origin = origin[:balls.joint_count]
         delta = np.zeros_like(x) if start is None else start.copy()
-        world, axes, pivots, centres, clear, normal = self._state(x, delta)
-        merit = self._merit(centres, clear, origin)
+        world, axes, pivots, centres, clear, normal = self._state(x, delta, allowance)
+        merit = self._merit(centres, clear, origin, scale)
         for _ in range(SOLVE_ROUNDS):
             rows = np.flatnonzero(clear < band)
             if not len(rows) and not delta.any():
@@ -202,7 +229,7 @@ class Clearance:
             bones = balls.bones[rows]
             sub = np.flatnonzero((kin.dofs_moving(bones) & self.movable) | (delta != 0.0))
             joints = centres[:balls.joint_count]
-            weight = np.sqrt(self._weights(joints, origin))
+            weight = np.sqrt(self._weights(joints, origin, scale))
             jp = kin.jacobian(joints, balls.bones[:balls.joint_count], axes, pivots)[:, :, sub] * weight[:, None, None]
             jp = jp.reshape(-1, len(sub))
             w = jp.T @ jp
@@ -220,8 +247,8 @@ class Clearance:
             for _ in range(LINE_STEPS):
                 trial = delta.copy()
                 trial[sub] += step
-                state = self._state(x, trial)
-                trial_merit = self._merit(state[3], state[4], origin)
+                state = self._state(x, trial, allowance)
+                trial_merit = self._merit(state[3], state[4], origin, scale)
                 if trial_merit < merit:
                     break
                 step = 0.5 * step
@@ -246,7 +273,7 @@ class Clearance:
         clear, normal = balls.signed(centres)
         centres, normal = centres[:jc], normal[:jc]  # the joints are the first balls
         clear = clear[:jc] - CLEAR_MARGIN * self.size
-        inside = clear < 0.0
+        inside = (clear < 0.0) & ~balls.helper[:jc]
         delta = np.zeros_like(x)
         if not inside.any():
             return delta
@@ -266,36 +293,75 @@ class Clearance:
             centres = balls.positions(world)[:jc]
         return delta
 
-    def _cost(self, x: np.ndarray, delta: np.ndarray) -> tuple[float, float]:
+    def shift_start(self, x: np.ndarray, allowance: np.ndarray) -> np.ndarray | None:
+        """A start for :meth:`solve`: the whole body moved by the travelling root, the least
+        way out along one of the inside balls' normals that takes every ball out (a body
+        that walks into an obstacle with its whole front steps aside, rather than each
+        limb leaving by its own face). None without a root that travels, or where no such
+        move out is found within ``SHIFT_MOST`` body sizes."""
+        loc = self._travel
+        if loc is None:
+            return None
+        balls = self.balls
+        world, axes, _ = self.kin.frame(x)
+        centres = balls.positions(world)
+        clear, normal = balls.signed(centres)
+        inside = (clear < 0.0) & ~balls.helper
+        if not inside.any():
+            return None
+        directions = np.unique(np.round(normal[inside], 1), axis=0)
+        directions = directions[np.linalg.norm(directions, axis=1) > 0.5]
+        steps = np.linspace(0.0, SHIFT_MOST * self.size, SHIFT_STEPS + 1)[1:]  # (S,)
+        best, best_step = None, np.inf
+        for n in directions / np.linalg.norm(directions, axis=1, keepdims=True):  # a handful of directions
+            moved = centres[None, :, :] + steps[:, None, None] * n  # (S, K, 3): every shift at once
+            free = (balls.signed(moved)[0] + allowance >= CLEAR_MARGIN * self.size).all(axis=1)
+            if free.any() and steps[np.argmax(free)] < best_step:
+                best, best_step = n, steps[np.argmax(free)]
+        if best is None:
+            return None
+        delta = np.zeros_like(x)
+        delta[loc] = np.linalg.solve(axes[loc].T, best * (best_step + CLEAR_MARGIN * self.size))
+        return delta
+
+    def _cost(self, x: np.ndarray, delta: np.ndarray, allowance: np.ndarray) -> tuple[float, float]:
         """The largest joint displacement of ``x + delta`` from ``x`` and the deepest ball left inside."""
         kin, balls = self.kin, self.balls
         before = balls.positions(kin.frame(x, directions=False)[0])
         world = kin.frame(x + delta, directions=False)[0]
         after = balls.positions(world)
         moved = float(np.linalg.norm(after[:balls.joint_count] - before[:balls.joint_count], axis=1).max())
-        return moved, float(np.maximum(0.0, -balls.signed(after)[0]).max(initial=0.0))
+        return moved, float(np.maximum(0.0, -(balls.signed(after)[0] + allowance)).max(initial=0.0))
 
-    def plan(self, x: np.ndarray, restarts: np.ndarray | None = None) -> np.ndarray:
+    def plan(self, x: np.ndarray, restarts: np.ndarray | None = None, allowed: np.ndarray | None = None) -> np.ndarray:
         """``(T, n)`` the correction of each pose of DOF values ``x`` ``(T, n)`` that takes it
         out of the obstacles (zero where nothing is inside), eased in before each stretch
         of corrections and out after it; ``restarts``: the frames where the take starts
-        anew (cuts), across which no correction carries."""
+        anew (cuts), across which no correction carries; ``allowed`` ``(T, K)``: how far in
+        each ball may stay (:meth:`allowances`, of the poses before any correction; by
+        default those of ``x``)."""
         out = np.zeros_like(x)
-        inside = self.inside(x)
+        allowed = self.allowances(x) if allowed is None else allowed
+        inside = self.inside(x, allowed)
         previous = None
         for t in range(len(x)):
             if not inside[t] or (restarts is not None and t < len(restarts) and restarts[t]):
                 previous = None
                 if not inside[t]:
                     continue
-            # From the frame before's answer, from nothing and from each joint's own way out:
-            # the one that moves the joints least and leaves nothing inside (the frame
-            # before's unless another is markedly better: a limb keeps to its side).
+            # From the frame before's answer, from nothing, from each joint's own way out and
+            # from the whole body stepped aside: the one that moves the joints least and
+            # leaves nothing inside (the frame before's unless another is markedly better:
+            # a limb keeps to its side).
             tol = CONTACT_TOLERANCE * self.size
             delta, best = None, (np.inf, np.inf)
-            for start in ([previous] if previous is not None else []) + [None, self.reach_start(x[t])]:
-                answer = self.solve(x[t], start)
-                moved, left = self._cost(x[t], answer)
+            starts = ([previous] if previous is not None else []) + [None, self.reach_start(x[t])]
+            shift = self.shift_start(x[t], allowed[t])
+            if shift is not None:
+                starts.append(shift)
+            for start in starts:
+                answer = self.solve(x[t], allowed[t], start)
+                moved, left = self._cost(x[t], answer, allowed[t])
                 gain = COLD_GAIN if previous is not None else 1.0
                 if delta is None or left < best[1] - tol or (left <= max(best[1], tol) and moved < gain * best[0]):
                     delta, best = answer, (moved, left)

@@ -301,14 +301,26 @@ class Environment:
         self.balls = self.clearance = None
         self._per_frame_collisions = self.obstacles is not None  # off while a whole take is corrected
         if self.obstacles is not None:
-            self.balls = CollisionBalls(skeleton, self.obstacles, self.size, settings.capsule_radii, capture.helpers)
+            # A helper with the body below it (a ground-projected root at the origin) is not
+            # body: it stays where it is. One at the end of a chain (a footsteps bone) is
+            # seen like a joint and kept out like one, by its own location where the
+            # capture moves it.
+            helper = np.isin(np.arange(skeleton.bone_count), capture.helpers)
+            body_below = (skeleton.ancestor & ~helper[None, :]).sum(axis=1) > 0
+            loose = helper & ~body_below & np.isin(np.arange(skeleton.bone_count), layout.loc_bones)
+            self.balls = CollisionBalls(skeleton, self.obstacles, self.size, settings.capsule_radii,
+                                        np.flatnonzero(helper & body_below))
             self.ball_masks = self._bone_masks[self.balls.bones]
+            # A correction turns joints and moves the travelling root: it never changes a
+            # bone's length (a location below the root, which a capture holds).
             travel, _ = travel_root(skeleton, layout, motion)
-            movable = layout.is_rotation.copy()
+            movable = layout.is_rotation | loose[layout.bone_of_dof] & ~layout.is_rotation
+            travel_dofs = None
             if travel is not None:
                 first = 3 * len(layout.rot_bones) + 3 * travel
-                movable[first:first + 3] = True
-            self.clearance = Clearance(self.kin, self.balls, motion.fps, movable)
+                travel_dofs = np.arange(first, first + 3)
+                movable[travel_dofs] = True
+            self.clearance = Clearance(self.kin, self.balls, motion.fps, movable, travel_dofs)
 
         self.pushes = [PushState(bone(p.bone, "a push"), int(p.frame), max(1, int(p.frames)),
                                  np.asarray(p.force, dtype=np.float64)) for p in settings.pushes]
@@ -880,8 +892,9 @@ class Environment:
         the live preview) keeps the reaction force."""
         if self.clearance is None:
             return
+        allowed = self.clearance.allowances(track)  # a helper inside stays as it was, and no further
         for done in range(passes):
-            change = self.clearance.plan(track, restarts)
+            change = self.clearance.plan(track, restarts, allowed)
             if not change.any():
                 break
             track += change
