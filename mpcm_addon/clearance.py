@@ -34,7 +34,7 @@ from scipy.optimize import nnls
 from .kinematics import PoseKinematics
 from .skeleton import FK_CHUNK, Skeleton
 
-BALL_RADIUS = 0.01  # body sizes: a joint's ball, where its bone is given no radius
+BALL_RADIUS = 0.005  # body sizes: a joint's ball, where its bone is given no radius
 CAPSULE_SAMPLES = 5  # balls along a bone given a radius, its ends included
 CLEAR_MARGIN = 1e-3  # body sizes: a ball is taken this far beyond its radius
 CONTACT_TOLERANCE = 1e-4  # body sizes: a shallower contact is none
@@ -50,7 +50,11 @@ STEP_LIMIT = 1.0  # radians (or body sizes): the largest DOF change of one round
 REGULARISATION = 1e-4
 MOTION_NORM, NORM_FLOOR, NORM_SCALE = 4, 0.05, 0.01  # the objective's norm of the joints' displacements, its floor, least scale (body sizes)
 COLD_GAIN = 0.9  # a frame's start from nothing is taken over the frame before's when it moves the joints at most this share
-SHIFT_MOST, SHIFT_STEPS = 0.6, 60  # the shift start's longest move (body sizes), in as many steps
+SHIFT_MOST, SHIFT_STEPS = 0.6, 60  # the shift starts' longest move (body sizes), in as many steps
+SHIFT_WAYS, SHIFT_SHARES = 6, (0.5, 1.0)  # the shift starts' ways out at most, and the shares of the move
+POLISH_NORM = 8  # ... and polishes its best with this norm
+LEFT_INSIDE = 0.003  # body sizes: an answer leaving a ball no deeper than this is out (the next pass finishes it)
+HARD_SHARE = 1.3  # a frame whose best answer moves a joint this many times the deepest ball's depth tries the shifts
 REACH_WEIGHT, REACH_ROUNDS = 10.0, 4  # the reach start's weight of an inside joint, and its rounds
 EASE_SECONDS = 0.15  # a correction rises this long before a limb reaches an obstacle, and falls after
 
@@ -189,24 +193,25 @@ class Clearance:
         clear, normal = self.balls.signed(centres)
         return world, axes, pivots, centres, clear - CLEAR_MARGIN * self.size + allowance, normal
 
-    def _weights(self, joints: np.ndarray, origin: np.ndarray, scale: float) -> np.ndarray:
+    def _weights(self, joints: np.ndarray, origin: np.ndarray, scale: float, norm: float) -> np.ndarray:
         """``(J,)`` each joint's weight in the least-motion objective: ``(|d / s|^2 + f)^((p-2)/2)``
         of its displacement ``d``, ``s`` the ``scale`` the contacts ask (the deepest ball)
         and ``f = NORM_FLOOR``, so the objective leans to the ``p``-norm (``MOTION_NORM``) of
         the displacements, their largest: what a viewer sees is the joint that moves most,
         and a whole limb moved a little is less than one joint thrown."""
         d2 = np.sum((joints - origin) ** 2, axis=1) / scale ** 2
-        return (d2 + NORM_FLOOR) ** (0.5 * (MOTION_NORM - 2))
+        return (d2 + NORM_FLOOR) ** (0.5 * (norm - 2))
 
-    def _merit(self, centres: np.ndarray, clear: np.ndarray, origin: np.ndarray, scale: float) -> float:
+    def _merit(self, centres: np.ndarray, clear: np.ndarray, origin: np.ndarray, scale: float, norm: float) -> float:
         """What the line search lowers: the joints' squared displacement from ``origin`` and
         a penalty on what is still inside (body sizes)."""
         joints = centres[:self.balls.joint_count]
-        moved = float(np.sum(self._weights(joints, origin, scale) * np.sum((joints - origin) ** 2, axis=1))) / self.size ** 2
+        moved = float(np.sum(self._weights(joints, origin, scale, norm) * np.sum((joints - origin) ** 2, axis=1))) / self.size ** 2
         inside = float(np.maximum(0.0, -clear).sum()) / self.size
         return moved + PENALTY * self.balls.joint_count * inside
 
-    def solve(self, x: np.ndarray, allowance: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    def solve(self, x: np.ndarray, allowance: np.ndarray, start: np.ndarray | None = None,
+              norm: float = MOTION_NORM) -> np.ndarray:
         """The least-joint-motion DOF change ``(n,)`` that takes every ball of the pose ``x``
         ``(n,)`` out of the obstacles (``CLEAR_MARGIN`` beyond its radius; ``allowance``
         ``(K,)``: how far in a ball may stay, :meth:`allowances`), from ``start`` (a
@@ -221,7 +226,7 @@ class Clearance:
         origin = origin[:balls.joint_count]
         delta = np.zeros_like(x) if start is None else start.copy()
         world, axes, pivots, centres, clear, normal = self._state(x, delta, allowance)
-        merit = self._merit(centres, clear, origin, scale)
+        merit = self._merit(centres, clear, origin, scale, norm)
         for _ in range(SOLVE_ROUNDS):
             rows = np.flatnonzero(clear < band)
             if not len(rows) and not delta.any():
@@ -229,7 +234,7 @@ class Clearance:
             bones = balls.bones[rows]
             sub = np.flatnonzero((kin.dofs_moving(bones) & self.movable) | (delta != 0.0))
             joints = centres[:balls.joint_count]
-            weight = np.sqrt(self._weights(joints, origin, scale))
+            weight = np.sqrt(self._weights(joints, origin, scale, norm))
             jp = kin.jacobian(joints, balls.bones[:balls.joint_count], axes, pivots)[:, :, sub] * weight[:, None, None]
             jp = jp.reshape(-1, len(sub))
             w = jp.T @ jp
@@ -248,7 +253,7 @@ class Clearance:
                 trial = delta.copy()
                 trial[sub] += step
                 state = self._state(x, trial, allowance)
-                trial_merit = self._merit(state[3], state[4], origin, scale)
+                trial_merit = self._merit(state[3], state[4], origin, scale, norm)
                 if trial_merit < merit:
                     break
                 step = 0.5 * step
@@ -293,36 +298,53 @@ class Clearance:
             centres = balls.positions(world)[:jc]
         return delta
 
-    def shift_start(self, x: np.ndarray, allowance: np.ndarray) -> np.ndarray | None:
-        """A start for :meth:`solve`: the whole body moved by the travelling root, the least
-        way out along one of the inside balls' normals that takes every ball out (a body
-        that walks into an obstacle with its whole front steps aside, rather than each
-        limb leaving by its own face). None without a root that travels, or where no such
-        move out is found within ``SHIFT_MOST`` body sizes."""
+    def shift_starts(self, x: np.ndarray, allowance: np.ndarray) -> list[np.ndarray]:
+        """Starts for :meth:`solve`: the whole body moved by the travelling root along each
+        way out the inside balls' normals give, by all and by half of the least move that
+        way that takes every ball out (``SHIFT_SHARES``; a body that walks into an
+        obstacle with its whole front steps aside, or part of the way, rather than each
+        limb leaving by its own face). None without a root that travels, nor along a way
+        with no such move within ``SHIFT_MOST`` body sizes."""
         loc = self._travel
         if loc is None:
-            return None
+            return []
         balls = self.balls
         world, axes, _ = self.kin.frame(x)
         centres = balls.positions(world)
         clear, normal = balls.signed(centres)
         inside = (clear < 0.0) & ~balls.helper
         if not inside.any():
-            return None
-        directions = np.unique(np.round(normal[inside], 1), axis=0)
-        directions = directions[np.linalg.norm(directions, axis=1) > 0.5]
+            return []
+        ways, count = np.unique(np.round(normal[inside], 1), axis=0, return_counts=True)
+        ways = ways[np.argsort(-count, kind="stable")[:SHIFT_WAYS]]  # the ways most balls give
+        ways = ways[np.linalg.norm(ways, axis=1) > 0.5]
         steps = np.linspace(0.0, SHIFT_MOST * self.size, SHIFT_STEPS + 1)[1:]  # (S,)
-        best, best_step = None, np.inf
-        for n in directions / np.linalg.norm(directions, axis=1, keepdims=True):  # a handful of directions
-            moved = centres[None, :, :] + steps[:, None, None] * n  # (S, K, 3): every shift at once
+        starts = []
+        for n in ways / np.linalg.norm(ways, axis=1, keepdims=True):  # a handful of ways
+            moved = centres[None, :, :] + steps[:, None, None] * n  # (S, K, 3): every move at once
             free = (balls.signed(moved)[0] + allowance >= CLEAR_MARGIN * self.size).all(axis=1)
-            if free.any() and steps[np.argmax(free)] < best_step:
-                best, best_step = n, steps[np.argmax(free)]
-        if best is None:
-            return None
-        delta = np.zeros_like(x)
-        delta[loc] = np.linalg.solve(axes[loc].T, best * (best_step + CLEAR_MARGIN * self.size))
-        return delta
+            if not free.any():
+                continue
+            for share in SHIFT_SHARES:
+                delta = np.zeros_like(x)
+                delta[loc] = np.linalg.solve(axes[loc].T, n * (steps[np.argmax(free)] * share))
+                starts.append(delta)
+        return starts
+
+    def _best(self, x: np.ndarray, allowance: np.ndarray, starts: list, warm: bool, delta: np.ndarray | None = None,
+              cost: tuple[float, float] = (np.inf, np.inf), norm: float = MOTION_NORM) -> tuple[np.ndarray, tuple]:
+        """Of ``delta`` (its ``cost``) and the answers of :meth:`solve` from each of ``starts``
+        (None: from nothing), the one that moves the joints least among those that leave
+        at most ``LEFT_INSIDE`` inside (else the one that leaves least); ``warm``: the
+        first start is the frame before's answer, which another must beat by ``COLD_GAIN``."""
+        ok = LEFT_INSIDE * self.size
+        for k, start in enumerate(starts):
+            answer = self.solve(x, allowance, start, norm)
+            moved, left = self._cost(x, answer, allowance)
+            gain = COLD_GAIN if warm and delta is not None else 1.0
+            if delta is None or (left <= max(cost[1], ok) and moved < gain * cost[0]) or (cost[1] > ok and left < cost[1]):
+                delta, cost = answer, (moved, left)
+        return delta, cost
 
     def _cost(self, x: np.ndarray, delta: np.ndarray, allowance: np.ndarray) -> tuple[float, float]:
         """The largest joint displacement of ``x + delta`` from ``x`` and the deepest ball left inside."""
@@ -333,40 +355,51 @@ class Clearance:
         moved = float(np.linalg.norm(after[:balls.joint_count] - before[:balls.joint_count], axis=1).max())
         return moved, float(np.maximum(0.0, -(balls.signed(after)[0] + allowance)).max(initial=0.0))
 
-    def plan(self, x: np.ndarray, restarts: np.ndarray | None = None, allowed: np.ndarray | None = None) -> np.ndarray:
+    def plan(self, x: np.ndarray, restarts: np.ndarray | None = None, allowed: np.ndarray | None = None,
+             ease: bool = True) -> np.ndarray:
         """``(T, n)`` the correction of each pose of DOF values ``x`` ``(T, n)`` that takes it
         out of the obstacles (zero where nothing is inside), eased in before each stretch
         of corrections and out after it; ``restarts``: the frames where the take starts
         anew (cuts), across which no correction carries; ``allowed`` ``(T, K)``: how far in
         each ball may stay (:meth:`allowances`, of the poses before any correction; by
-        default those of ``x``)."""
+        default those of ``x``); ``ease``: False for a pass that finishes what one before
+        left (a few frames a little inside, among frames already corrected and eased).
+
+        Each frame is solved from the frame before's answer, from nothing and from each
+        joint's own way out (:meth:`reach_start`); a hard frame, whose best answer moves
+        a joint ``HARD_SHARE`` times as far as its deepest ball is in, also from the whole
+        body stepped aside (:meth:`shift_starts`), that best polished toward the least
+        largest motion (``POLISH_NORM``), and then from the frame after's answer (a
+        second sweep, backwards). The answer kept moves the joints least and leaves
+        nothing inside (the frame before's unless another is markedly better: a limb
+        keeps to its side)."""
         out = np.zeros_like(x)
         allowed = self.allowances(x) if allowed is None else allowed
         inside = self.inside(x, allowed)
+        cut = np.zeros(len(x) + 1, dtype=bool)
+        if restarts is not None:
+            cut[:min(len(restarts), len(x))] = np.asarray(restarts[:len(x)], dtype=bool)
+        costs = np.full((len(x), 2), np.inf)  # (largest joint motion, deepest left) of each frame's answer
+        hard = np.zeros(len(x), dtype=bool)
         previous = None
-        for t in range(len(x)):
-            if not inside[t] or (restarts is not None and t < len(restarts) and restarts[t]):
+        for t in np.flatnonzero(inside):
+            if t == 0 or not inside[t - 1] or cut[t]:
                 previous = None
-                if not inside[t]:
-                    continue
-            # From the frame before's answer, from nothing, from each joint's own way out and
-            # from the whole body stepped aside: the one that moves the joints least and
-            # leaves nothing inside (the frame before's unless another is markedly better:
-            # a limb keeps to its side).
-            tol = CONTACT_TOLERANCE * self.size
-            delta, best = None, (np.inf, np.inf)
+            deepest = float(-(self.balls.signed(self.balls.positions(self.kin.frame(x[t], directions=False)[0]))[0]
+                              + allowed[t]).min())
             starts = ([previous] if previous is not None else []) + [None, self.reach_start(x[t])]
-            shift = self.shift_start(x[t], allowed[t])
-            if shift is not None:
-                starts.append(shift)
-            for start in starts:
-                answer = self.solve(x[t], allowed[t], start)
-                moved, left = self._cost(x[t], answer, allowed[t])
-                gain = COLD_GAIN if previous is not None else 1.0
-                if delta is None or left < best[1] - tol or (left <= max(best[1], tol) and moved < gain * best[0]):
-                    delta, best = answer, (moved, left)
-            out[t] = previous = delta
-        return _eased_in_and_out(out, max(1, int(round(EASE_SECONDS * self.fps))), restarts)
+            delta, cost = self._best(x[t], allowed[t], starts, previous is not None)
+            if cost[0] > deepest * HARD_SHARE:
+                hard[t] = True
+                delta, cost = self._best(x[t], allowed[t], self.shift_starts(x[t], allowed[t]), False, delta, cost)
+                delta, cost = self._best(x[t], allowed[t], [delta], False, delta, cost, POLISH_NORM)
+            out[t], costs[t] = delta, cost
+            previous = delta
+        for t in np.flatnonzero(hard)[::-1]:  # backwards: from the frame after's answer
+            if t + 1 < len(x) and inside[t + 1] and not cut[t + 1]:
+                for norm in (MOTION_NORM, POLISH_NORM):
+                    out[t], costs[t] = self._best(x[t], allowed[t], [out[t + 1]], False, out[t], tuple(costs[t]), norm)
+        return _eased_in_and_out(out, max(1, int(round(EASE_SECONDS * self.fps))), restarts) if ease else out
 
 
 def _eased_in_and_out(change: np.ndarray, width: int, restarts: np.ndarray | None) -> np.ndarray:

@@ -894,7 +894,7 @@ class Environment:
             return
         allowed = self.clearance.allowances(track)  # a helper inside stays as it was, and no further
         for done in range(passes):
-            change = self.clearance.plan(track, restarts, allowed)
+            change = self.clearance.plan(track, restarts, allowed, ease=done == 0)
             if not change.any():
                 break
             track += change
