@@ -715,9 +715,11 @@ class Environment:
             if not len(extra) and not len(h_idx) and np.abs(p_err).max(initial=0.0) < PLANT_TOLERANCE * size:
                 break
             axes2, pivots2 = kin.directions(pose)
-            bones2 = np.concatenate((self.contacts.bones[plant_idx], self.balls.bones[extra], self.contacts.bones[h_idx]))
+            hit_bones = self.balls.bones[extra] if len(extra) else _NONE
+            bones2 = np.concatenate((self.contacts.bones[plant_idx], hit_bones, self.contacts.bones[h_idx]))
             jac2 = kin.jacobian(np.concatenate((p_pts, point2, h_pts)), bones2, axes2, pivots2)
-            masks2 = np.concatenate((self.chain_masks[plant_idx], self.ball_masks[extra], self.chain_masks[h_idx]))
+            hit_masks = self.ball_masks[extra] if len(extra) else np.zeros((0, self.layout.size), dtype=bool)
+            masks2 = np.concatenate((self.chain_masks[plant_idx], hit_masks, self.chain_masks[h_idx]))
             err2 = np.concatenate((p_err, normal2 * (depth2 + margin)[:, None], h_err))
             self.offset += self._ik_step(jac2, kin.falloff(bones2, self.jac_mult), err2, masks2, vertical=len(h_idx),
                                          weights=h_w)
