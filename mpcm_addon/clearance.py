@@ -48,7 +48,8 @@ STEP_LIMIT = 1.0  # radians (or body sizes): the largest DOF change of one round
 # Regularisation of the least-motion solve, relative to moving every joint point: a DOF
 # that moves no point (a twist about a bone's own axis, at its tip) costs this much.
 REGULARISATION = 1e-4
-MOTION_NORM, NORM_FLOOR, NORM_SCALE = 4, 0.05, 0.01  # the objective's norm of the joints' displacements, its floor, least scale (body sizes)
+ROOT_COST = 0.5  # the travelling root's move costs this many times what it moves the joints, on top
+MOTION_NORM, NORM_FLOOR, NORM_SCALE = 2, 0.05, 0.01  # the objective's norm of the joints' displacements, its floor, least scale (body sizes)
 COLD_GAIN = 0.9  # a frame's start from nothing is taken over the frame before's when it moves the joints at most this share
 SHIFT_MOST, SHIFT_STEPS = 0.6, 60  # the shift starts' longest move (body sizes), in as many steps
 SHIFT_WAYS, SHIFT_SHARES = 6, (0.5, 1.0)  # the shift starts' ways out at most, and the shares of the move
@@ -161,6 +162,10 @@ class Clearance:
         # A rotation DOF turns points a body size away by its own value; a location DOF moves them by it.
         self._reg = np.where(layout.is_rotation, self.size ** 2, 1.0) * REGULARISATION * balls.joint_count
         self._scale = np.where(layout.is_rotation, 1.0, 1.0 / self.size)
+        if travel is not None:
+            # The root carries the whole body, planted feet and all: moving it costs as much
+            # again as the joints it moves, so a limb clears an obstacle by itself where it can.
+            self._reg[travel] += ROOT_COST * balls.joint_count
 
     def allowances(self, x: np.ndarray) -> np.ndarray:
         """``(T, K)`` how far in each ball of the poses of DOF values ``x`` ``(T, n)`` may stay:
