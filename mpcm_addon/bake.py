@@ -398,6 +398,7 @@ def bake_iter(
     env = None
     if constraint_settings.active or obstacles:
         env = make_environment(skeleton, layout, motion, constraint_settings, obstacles, bundles.weights, info)
+        env.collide_per_frame = False  # the result is cleared of the obstacles after the loop: Environment.clear
     t1 = time.perf_counter()
     seen = [0.0]  # the loop's progress so far (the metrics' progress holds at least there)
     if env is None or not env.answers_bundles:
@@ -429,9 +430,15 @@ def bake_iter(
                 seen[0] = 0.9 + 0.09 * done
                 yield seen[0]
     else:
+        clearing = env.clearance is not None
         stamps, obs, tracks = yield from _scaled(_run_constrained(steppers, provider, env, restarts,
-                                                                  getattr(info, "joins", None)), 0.0, 1.0, seen)
+                                                                  getattr(info, "joins", None)),
+                                                 0.0, 0.9 if clearing else 1.0, seen)
         cut_frames = crossed(stamps, restarts)  # the output frames where the loop restarted
+        if clearing:
+            for done in env.clear(tracks[0], cut_frames):
+                seen[0] = 0.9 + 0.09 * done
+                yield seen[0]
     frames = len(stamps)
     notes = [] if env is None else push_notes(env, stamps, provider)
     t2 = time.perf_counter()
@@ -856,7 +863,7 @@ def _run_constrained(
         if joined is not None and joined[int(xi + 1e-9) + 1] > joined[int(before + 1e-9) + 1]:
             env.reset()  # a transition: the corrections start again, the bundles smooth the jump
         target = obs[t] = env.target(t, xi, _observed(provider, xi, rate))
-        lags = [s.lag(now, target) for s in steppers] if env.obstacles is not None else None  # collisions only
+        lags = [s.lag(now, target) for s in steppers] if env.collide_per_frame else None  # collisions only
         forces = env.forces(t, [s.perturbation for s in steppers], lags)
         switch = _passed(provider.bone_jumps, before, xi) if provider.bone_jumps else None
         for k, stepper in enumerate(steppers):

@@ -54,7 +54,7 @@ COLD_GAIN = 0.9  # a frame's start from nothing is taken over the frame before's
 SHIFT_MOST, SHIFT_STEPS = 0.6, 60  # the shift starts' longest move (body sizes), in as many steps
 SHIFT_WAYS, SHIFT_SHARES = 6, (0.5, 1.0)  # the shift starts' ways out at most, and the shares of the move
 POLISH_NORM = 8  # ... and polishes its best with this norm
-LEFT_INSIDE = 0.003  # body sizes: an answer leaving a ball no deeper than this is out (the next pass finishes it)
+LEFT_INSIDE = 0.006  # body sizes: an answer leaving a ball no deeper than this (its joint at most 0.1% in) will do; the next pass finishes it
 HARD_SHARE = 1.3  # a frame whose best answer moves a joint this many times the deepest ball's depth tries the shifts
 REACH_WEIGHT, REACH_ROUNDS = 10.0, 4  # the reach start's weight of an inside joint, and its rounds
 EASE_SECONDS = 0.15  # a correction rises this long before a limb reaches an obstacle, and falls after
@@ -373,9 +373,9 @@ class Clearance:
         Each frame is solved from the frame before's answer, from nothing and from each
         joint's own way out (:meth:`reach_start`); a hard frame, whose best answer moves
         a joint ``HARD_SHARE`` times as far as its deepest ball is in, also from the whole
-        body stepped aside (:meth:`shift_starts`), that best polished toward the least
-        largest motion (``POLISH_NORM``), and then from the frame after's answer (a
-        second sweep, backwards). The answer kept moves the joints least and leaves
+        body stepped aside (:meth:`shift_starts`), every start again toward the least
+        largest motion (``POLISH_NORM``, the best so far too), and then from the frame
+        after's answer (a second sweep, backwards). The answer kept moves the joints least and leaves
         nothing inside (the frame before's unless another is markedly better: a limb
         keeps to its side)."""
         out = np.zeros_like(x)
@@ -394,17 +394,42 @@ class Clearance:
                               + allowed[t]).min())
             starts = ([previous] if previous is not None else []) + [None, self.reach_start(x[t])]
             delta, cost = self._best(x[t], allowed[t], starts, previous is not None)
-            if cost[0] > deepest * HARD_SHARE:
+            if ease and cost[0] > deepest * HARD_SHARE:  # (a finishing pass only tops up, near where it is)
                 hard[t] = True
-                delta, cost = self._best(x[t], allowed[t], self.shift_starts(x[t], allowed[t]), False, delta, cost)
-                delta, cost = self._best(x[t], allowed[t], [delta], False, delta, cost, POLISH_NORM)
+                shifts = self.shift_starts(x[t], allowed[t])
+                delta, cost = self._best(x[t], allowed[t], shifts, False, delta, cost)
+                delta, cost = self._best(x[t], allowed[t], [delta, None, starts[-1]] + shifts, False, delta, cost,
+                                         POLISH_NORM)
             out[t], costs[t] = delta, cost
             previous = delta
         for t in np.flatnonzero(hard)[::-1]:  # backwards: from the frame after's answer
             if t + 1 < len(x) and inside[t + 1] and not cut[t + 1]:
                 for norm in (MOTION_NORM, POLISH_NORM):
                     out[t], costs[t] = self._best(x[t], allowed[t], [out[t + 1]], False, out[t], tuple(costs[t]), norm)
-        return _eased_in_and_out(out, max(1, int(round(EASE_SECONDS * self.fps))), restarts) if ease else out
+        if not ease:
+            return out
+        eased = _eased_in_and_out(out, max(1, int(round(EASE_SECONDS * self.fps))), restarts)
+        return self._bounded_ease(x, out, eased)
+
+    def _bounded_ease(self, x: np.ndarray, solved: np.ndarray, eased: np.ndarray) -> np.ndarray:
+        """``eased`` with each frame eased into (not solved itself) scaled so no joint moves
+        more than it does on the solved frames next to it: a limb that swings fast turns
+        the same DOF change into a larger motion elsewhere on its arc, and an ease must
+        never move the body more than the contact it leads to."""
+        added = np.flatnonzero(np.abs(eased - solved).max(axis=1) > 0.0)
+        if not len(added):
+            return eased
+        solved_rows = np.flatnonzero(np.abs(solved).max(axis=1) > 0.0)
+        reach = np.zeros(len(x))  # each solved frame's largest joint motion
+        for t in solved_rows:
+            reach[t] = self._cost(x[t], solved[t], np.zeros(len(self.balls)))[0]
+        out = eased.copy()
+        for t in added:  # the eased frames, a few around each stretch
+            nearest = solved_rows[np.argmin(np.abs(solved_rows - t))]
+            moved = self._cost(x[t], eased[t], np.zeros(len(self.balls)))[0]
+            if moved > reach[nearest] > 0.0:
+                out[t] = eased[t] * (reach[nearest] / moved)
+        return out
 
 
 def _eased_in_and_out(change: np.ndarray, width: int, restarts: np.ndarray | None) -> np.ndarray:

@@ -299,7 +299,9 @@ class Environment:
         for name in settings.capsule_radii:
             bone(name, "a capsule radius")
         self.balls = self.clearance = None
-        self._per_frame_collisions = self.obstacles is not None  # off while a whole take is corrected
+        # Obstacles answered frame by frame (the live preview); a bake clears the whole
+        # result after its loop instead (:meth:`clear`) and turns this off.
+        self.collide_per_frame = self.obstacles is not None
         if self.obstacles is not None:
             # A helper with the body below it (a ground-projected root at the origin) is not
             # body: it stays where it is. One at the end of a chain (a footsteps bone) is
@@ -606,7 +608,7 @@ class Environment:
         """Rows pushing penetrating capsules out along the contact normal, ``margin`` beyond
         the surface; the colliding capsules ``(h,)`` (their normals and depths go to
         ``geometry``, for the reaction force)."""
-        if not self._per_frame_collisions:
+        if not self.collide_per_frame:
             return _NONE
         hit, normal, depth, point = self._collisions(world)
         if len(hit):
@@ -688,7 +690,7 @@ class Environment:
         fade = ~active_dofs
         if self._root is not None:
             fade[self._root] = False
-        released = self._per_frame_collisions and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
+        released = self.collide_per_frame and bool(np.abs(self.offset[fade]).max(initial=0.0) > 1e-3)
         self.offset *= np.where(fade, self.release, 1.0)  # x * 1.0 is x: the same as scaling offset[fade]
         self.offset += delta
         self._snap(fade)
@@ -703,7 +705,7 @@ class Environment:
         kin, size = self.kin, self.size
         for _ in range(COLLISION_PASSES - 1):
             pose = kin.frame(obs[0] + self.offset, directions=False)[0]
-            extra, normal2, depth2, point2 = self._collisions(pose) if self._per_frame_collisions else _NO_HITS
+            extra, normal2, depth2, point2 = self._collisions(pose) if self.collide_per_frame else _NO_HITS
             p_floor = self.ground if self._root is not None else None
             p_pts, p_err = (self._planted_points(pose, plant_idx, p_floor,
                                                  None if heights is None else heights + (self.lift - lifted))
@@ -782,14 +784,6 @@ class Environment:
         (speed 1, no smoothing), so the capture's lowest points tell what is below the
         floor without the FK (when one lift moves the whole body: a single root).
         """
-        self._per_frame_collisions = False  # the obstacles are cleared after: :meth:`clear`
-        try:
-            yield from self._corrections(stamps, obs, restarts, own_frames, central)
-        finally:
-            self._per_frame_collisions = self.obstacles is not None
-
-    def _corrections(self, stamps: np.ndarray, obs: np.ndarray, restarts: np.ndarray | None,
-                     own_frames: bool, central: bool) -> Generator[float, None, None]:
         frames = len(stamps)
         footskate = self.settings.footskate and self.contacts.count
         raw = obs.copy() if footskate and (central or self._root is not None) else None

@@ -150,7 +150,7 @@ class LiveSession:
         target = self._target(t)
         force = None
         if self.constrained:
-            lags = [self.stepper.lag(self._now, target)] if self.env.obstacles is not None else None
+            lags = [self.stepper.lag(self._now, target)] if self.env.collide_per_frame else None
             force = self.env.forces(t, [self.stepper.perturbation], lags)[0]
         if len(bones):
             push = self.env.push_forces(target[0], bones, forces)
