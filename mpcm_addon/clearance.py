@@ -39,7 +39,8 @@ CAPSULE_SAMPLES = 5  # balls along a bone given a radius, its ends included
 CLEAR_MARGIN = 1e-3  # body sizes: a ball is taken this far beyond its radius
 CONTACT_TOLERANCE = 1e-4  # body sizes: a shallower contact is none
 NEAR_BAND = 0.02  # body sizes: balls this near an obstacle join a round's rows (so a step does not push them in)
-SOLVE_ROUNDS = 12  # rounds of the quadratic programme per pose at most
+SOLVE_ROUNDS = 8  # rounds of the quadratic programme per pose at most
+SETTLED = 1e-3  # radians (or body sizes): a round that changes no DOF more than this ends the solve, once out
 LINE_STEPS = 5  # halvings of a round's step the line search tries
 PENALTY = 10.0  # the line search's price of a body size inside, per joint of the body
 GN_DAMPING = 1e-3  # damping of a round, relative to the mean of its normal matrix's diagonal
@@ -55,6 +56,7 @@ SHIFT_MOST, SHIFT_STEPS = 0.6, 60  # the shift starts' longest move (body sizes)
 SHIFT_WAYS, SHIFT_SHARES = 6, (0.5, 1.0)  # the shift starts' ways out at most, and the shares of the move
 POLISH_NORM = 8  # ... and polishes its best with this norm
 LEFT_INSIDE = 0.006  # body sizes: an answer leaving a ball no deeper than this (its joint at most 0.1% in) will do; the next pass finishes it
+EASY = 0.01  # body sizes: a warm answer moving a joint no more than HARD_SHARE times the deepest and this will do
 HARD_SHARE = 1.3  # a frame whose best answer moves a joint this many times the deepest ball's depth tries the shifts
 REACH_WEIGHT, REACH_ROUNDS = 10.0, 4  # the reach start's weight of an inside joint, and its rounds
 EASE_SECONDS = 0.15  # a correction rises this long before a limb reaches an obstacle, and falls after
@@ -179,21 +181,22 @@ class Clearance:
             out[s:s + FK_CHUNK] = np.where(self.balls.helper, np.maximum(0.0, -clear), 0.0)
         return out
 
-    def inside(self, x: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    def inside(self, x: np.ndarray, allowed: np.ndarray, tol: float | None = None) -> np.ndarray:
         """``(T,)`` which poses of DOF values ``x`` ``(T, n)`` have a ball further inside an
-        obstacle than ``allowed`` ``(T, K)``."""
+        obstacle than ``allowed`` ``(T, K)`` (by more than ``tol``, by default ``CONTACT_TOLERANCE``)."""
         out = np.zeros(len(x), dtype=bool)
-        tol = CONTACT_TOLERANCE * self.size
+        tol = CONTACT_TOLERANCE * self.size if tol is None else tol
         for s in range(0, len(x), FK_CHUNK):
             clear = self.balls.signed(self.balls.positions(self.kin.world_many(x[s:s + FK_CHUNK])))[0]
             out[s:s + FK_CHUNK] = (clear + allowed[s:s + FK_CHUNK] < -tol).any(axis=1)
         return out
 
-    def _state(self, x: np.ndarray, delta: np.ndarray, allowance: np.ndarray):
-        """The pose ``x + delta``: its transforms, DOF axes and pivots, ball centres, their
-        clearances (negative inside; ``allowance`` added: how far in a ball may stay)
-        and normals."""
-        world, axes, pivots = self.kin.frame(x + delta)
+    def _state(self, x: np.ndarray, delta: np.ndarray, allowance: np.ndarray, directions: bool = True):
+        """The pose ``x + delta``: its transforms, DOF axes and pivots (None without
+        ``directions``: :meth:`PoseKinematics.directions` adds them while this is the last
+        pose computed), ball centres, their clearances (negative inside; ``allowance``
+        added: how far in a ball may stay) and normals."""
+        world, axes, pivots = self.kin.frame(x + delta, directions=directions)
         centres = self.balls.positions(world)
         clear, normal = self.balls.signed(centres)
         return world, axes, pivots, centres, clear - CLEAR_MARGIN * self.size + allowance, normal
@@ -216,11 +219,12 @@ class Clearance:
         return moved + PENALTY * self.balls.joint_count * inside
 
     def solve(self, x: np.ndarray, allowance: np.ndarray, start: np.ndarray | None = None,
-              norm: float = MOTION_NORM) -> np.ndarray:
+              norm: float = MOTION_NORM, costs: list | None = None) -> np.ndarray:
         """The least-joint-motion DOF change ``(n,)`` that takes every ball of the pose ``x``
         ``(n,)`` out of the obstacles (``CLEAR_MARGIN`` beyond its radius; ``allowance``
         ``(K,)``: how far in a ball may stay, :meth:`allowances`), from ``start`` (a
-        neighbouring frame's answer) or from nothing."""
+        neighbouring frame's answer) or from nothing. ``costs``: receives the answer's
+        :meth:`_cost` (from the solve's last pose, no second look)."""
         kin, balls = self.kin, self.balls
         tol = CONTACT_TOLERANCE * self.size
         band = NEAR_BAND * self.size
@@ -257,7 +261,7 @@ class Clearance:
             for _ in range(LINE_STEPS):
                 trial = delta.copy()
                 trial[sub] += step
-                state = self._state(x, trial, allowance)
+                state = self._state(x, trial, allowance, directions=False)
                 trial_merit = self._merit(state[3], state[4], origin, scale, norm)
                 if trial_merit < merit:
                     break
@@ -265,9 +269,13 @@ class Clearance:
             else:
                 break  # no step lowers it: as good as it gets from here
             delta, merit = trial, trial_merit
-            world, axes, pivots, centres, clear, normal = state
-            if clear.min(initial=np.inf) > -tol and np.abs(step * self._scale[sub]).max(initial=0.0) < 1e-4:
+            world, _, _, centres, clear, normal = state
+            axes, pivots = kin.directions(world)  # the accepted pose is the last one computed
+            if clear.min(initial=np.inf) > -tol and np.abs(step * self._scale[sub]).max(initial=0.0) < SETTLED:
                 break
+        if costs is not None:
+            moved = float(np.linalg.norm(centres[:balls.joint_count] - origin, axis=1).max(initial=0.0))
+            costs[:] = [moved, float(np.maximum(0.0, -(clear + CLEAR_MARGIN * self.size)).max(initial=0.0))]
         return delta
 
     def reach_start(self, x: np.ndarray) -> np.ndarray:
@@ -344,8 +352,9 @@ class Clearance:
         first start is the frame before's answer, which another must beat by ``COLD_GAIN``."""
         ok = LEFT_INSIDE * self.size
         for k, start in enumerate(starts):
-            answer = self.solve(x, allowance, start, norm)
-            moved, left = self._cost(x, answer, allowance)
+            costs: list = []
+            answer = self.solve(x, allowance, start, norm, costs)
+            moved, left = costs
             gain = COLD_GAIN if warm and delta is not None else 1.0
             if delta is None or (left <= max(cost[1], ok) and moved < gain * cost[0]) or (cost[1] > ok and left < cost[1]):
                 delta, cost = answer, (moved, left)
@@ -373,14 +382,15 @@ class Clearance:
         Each frame is solved from the frame before's answer, from nothing and from each
         joint's own way out (:meth:`reach_start`); a hard frame, whose best answer moves
         a joint ``HARD_SHARE`` times as far as its deepest ball is in, also from the whole
-        body stepped aside (:meth:`shift_starts`), every start again toward the least
-        largest motion (``POLISH_NORM``, the best so far too), and then from the frame
+        body stepped aside (:meth:`shift_starts`), the best so far and nothing again
+        toward the least largest motion (``POLISH_NORM``), and then from the frame
         after's answer (a second sweep, backwards). The answer kept moves the joints least and leaves
         nothing inside (the frame before's unless another is markedly better: a limb
         keeps to its side)."""
         out = np.zeros_like(x)
         allowed = self.allowances(x) if allowed is None else allowed
-        inside = self.inside(x, allowed)
+        # A finishing pass takes up only what a pass before left deeper than will do.
+        inside = self.inside(x, allowed, None if ease else LEFT_INSIDE * self.size)
         cut = np.zeros(len(x) + 1, dtype=bool)
         if restarts is not None:
             cut[:min(len(restarts), len(x))] = np.asarray(restarts[:len(x)], dtype=bool)
@@ -392,14 +402,17 @@ class Clearance:
                 previous = None
             deepest = float(-(self.balls.signed(self.balls.positions(self.kin.frame(x[t], directions=False)[0]))[0]
                               + allowed[t]).min())
-            starts = ([previous] if previous is not None else []) + [None, self.reach_start(x[t])]
-            delta, cost = self._best(x[t], allowed[t], starts, previous is not None)
+            # The frame before's answer first; where it will do (as good as a plain frame's),
+            # nothing else is tried.
+            delta, cost = self._best(x[t], allowed[t], [previous], True) if previous is not None else (None, (np.inf, np.inf))
+            starts = [None, self.reach_start(x[t])]
+            if delta is None or cost[1] > LEFT_INSIDE * self.size or cost[0] > deepest * HARD_SHARE + EASY * self.size:
+                delta, cost = self._best(x[t], allowed[t], starts, previous is not None, delta, cost)
             if ease and cost[0] > deepest * HARD_SHARE:  # (a finishing pass only tops up, near where it is)
                 hard[t] = True
                 shifts = self.shift_starts(x[t], allowed[t])
                 delta, cost = self._best(x[t], allowed[t], shifts, False, delta, cost)
-                delta, cost = self._best(x[t], allowed[t], [delta, None, starts[-1]] + shifts, False, delta, cost,
-                                         POLISH_NORM)
+                delta, cost = self._best(x[t], allowed[t], [delta, None], False, delta, cost, POLISH_NORM)
             out[t], costs[t] = delta, cost
             previous = delta
         for t in np.flatnonzero(hard)[::-1]:  # backwards: from the frame after's answer

@@ -51,7 +51,7 @@ from .smoothing import smooth
 CHAIN_LEVELS = 4  # IK moves at most this many joints above a constrained bone
 RELEASE_SECONDS = 0.15  # corrections fade with this time constant once not needed
 ROOT_RETURN_SECONDS = 0.25  # the root's horizontal offset returns to the capture's path this fast
-COLLISION_PASSES = 3  # IK steps per frame at most while a capsule penetrates an obstacle
+COLLISION_PASSES = 2  # IK steps per frame at most while a capsule penetrates an obstacle
 PLANT_TOLERANCE = 0.002  # body sizes: a planted point this near its anchor needs no second IK step
 DAMPING = 0.01  # IK damping, body sizes
 COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
@@ -64,7 +64,7 @@ MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time sta
 LIFT_SECONDS = 0.2  # a planned ground lift rises (and falls) over this long: no pop
 ROOT_PATH_SMOOTHING = 1.0  # strength (smoothing.smooth) of the zero-phase smoothing of footskate's root path
 CLEAR_PASSES = 3  # rounds of Environment.clear at most: the first clears, the others finish what it left
-SETTLE_PASSES = 3  # rounds of Environment.settle: each removes most of what the bundles still slide
+SETTLE_PASSES = 2  # rounds of Environment.settle: each removes most of what the bundles still slide
 # A planted foot's heel is held no higher than the capture's by a soft IK row (this
 # weight against the held points' 1: the reach for the planted point comes first), and
 # out of the floor by a hard one aimed this far above it (body sizes).
@@ -485,7 +485,7 @@ class Environment:
         frac = min(max(xi - i0, 0.0), 1.0)
         return table[i0, plant_idx] * (1.0 - frac) + table[i0 + 1, plant_idx] * frac
 
-    def target(self, t: int, xi: float, obs: np.ndarray) -> np.ndarray:
+    def target(self, t: int, xi: float, obs: np.ndarray, rough: bool = False) -> np.ndarray:
         """The observation ``(2, n)`` at time stamp ``xi``, corrected for the constraints.
 
         Each constraint adds its IK rows (:class:`_Rows`) for this frame's pose: planted
@@ -494,7 +494,8 @@ class Environment:
         the ground's lift (:meth:`_ground_lift`) and the root's return
         (:meth:`_root_return`) move the root directly. One damped step solves the rows
         together (:meth:`_solve`), what no row holds fades (:meth:`_fade`), and a few
-        more steps finish what one linearised step leaves (:meth:`_finish`)."""
+        more steps finish what one linearised step leaves (:meth:`_finish`; not when
+        ``rough``: a first pass that only finds where planted feet take the root)."""
         before = self.offset.copy()
         pos = obs[0] + self.offset
         world, _, _ = self.kin.frame(pos, directions=False)  # directions only if a row needs them
@@ -515,7 +516,7 @@ class Environment:
         pts, bones, jac, falloff, active_dofs = self._solve(rows, world, pushed, delta, heels, heel_w,
                                                             len(plant_idx) + len(hit) + floors)
         released = self._fade(active_dofs, delta)
-        if len(hit) or len(plant_idx) or released:
+        if (len(hit) or len(plant_idx) or released) and not rough:
             self._finish(obs, plant_idx, heights, head_heights, lifted, margin)
 
         if len(hit):
@@ -792,7 +793,7 @@ class Environment:
             # smoothed zero phase, is what the second makes the root travel (the legs pin
             # the feet). Following the feet frame by frame jitters the root where they
             # switch (heel, toe, the other foot), accelerations no ground can supply.
-            for done in self._pass(stamps, obs, restarts, own_frames):
+            for done in self._pass(stamps, obs, restarts, own_frames, rough=True):
                 yield 0.5 * done
             moved = (obs[:, 0, self._root] - raw[:, 0, self._root]) @ self.root_frame.T  # world offsets
             moved[:, self.up] = 0.0
@@ -917,7 +918,7 @@ class Environment:
         return out
 
     def _pass(self, stamps: np.ndarray, obs: np.ndarray, restarts: np.ndarray | None,
-              own_frames: bool) -> Generator[float, None, None]:
+              own_frames: bool, rough: bool = False) -> Generator[float, None, None]:
         """One pass of :meth:`corrections` over the whole take."""
         frames = len(stamps)
         starts = [0] + [int(f) for f in np.flatnonzero(restarts[:frames])] if restarts is not None else [0]
@@ -933,7 +934,7 @@ class Environment:
             while t < b:
                 t = self._quiet_stretch(t, b, stamps, obs, shown, held, lowest)
                 if t < b:
-                    obs[t] = self.target(t, float(stamps[t]), obs[t])
+                    obs[t] = self.target(t, float(stamps[t]), obs[t], rough)
                     t += 1
                     if t % chunk == 0:
                         yield t / frames
