@@ -55,7 +55,7 @@ COLD_GAIN = 0.9  # a frame's start from nothing is taken over the frame before's
 SHIFT_MOST, SHIFT_STEPS = 0.6, 60  # the shift starts' longest move (body sizes), in as many steps
 SHIFT_WAYS, SHIFT_SHARES = 6, (0.5, 1.0)  # the shift starts' ways out at most, and the shares of the move
 POLISH_NORM = 8  # ... and polishes its best with this norm
-LEFT_INSIDE = 0.006  # body sizes: an answer leaving a ball no deeper than this (its joint at most 0.1% in) will do; the next pass finishes it
+LEFT_INSIDE = 0.004  # body sizes: an answer leaving a ball no deeper than this (its joint still out) will do; the next pass finishes it
 EASY = 0.01  # body sizes: a warm answer moving a joint no more than HARD_SHARE times the deepest and this will do
 HARD_SHARE = 1.3  # a frame whose best answer moves a joint this many times the deepest ball's depth tries the shifts
 REACH_WEIGHT, REACH_ROUNDS = 10.0, 4  # the reach start's weight of an inside joint, and its rounds
@@ -274,7 +274,8 @@ class Clearance:
             if clear.min(initial=np.inf) > -tol and np.abs(step * self._scale[sub]).max(initial=0.0) < SETTLED:
                 break
         if costs is not None:
-            moved = float(np.linalg.norm(centres[:balls.joint_count] - origin, axis=1).max(initial=0.0))
+            moved = float(np.linalg.norm(centres[:balls.joint_count] - origin, axis=1).max(initial=0.0)) \
+                + self._root_move(delta)
             costs[:] = [moved, float(np.maximum(0.0, -(clear + CLEAR_MARGIN * self.size)).max(initial=0.0))]
         return delta
 
@@ -360,14 +361,22 @@ class Clearance:
                 delta, cost = answer, (moved, left)
         return delta, cost
 
+    def _root_move(self, delta: np.ndarray) -> float:
+        """What moving the travelling root by ``delta`` adds to an answer's cost: ``ROOT_COST``
+        times the distance (the whole body, planted feet and all, slides that far)."""
+        if self._travel is None:
+            return 0.0
+        return ROOT_COST * float(np.linalg.norm(delta[self._travel]))
+
     def _cost(self, x: np.ndarray, delta: np.ndarray, allowance: np.ndarray) -> tuple[float, float]:
-        """The largest joint displacement of ``x + delta`` from ``x`` and the deepest ball left inside."""
+        """The largest joint displacement of ``x + delta`` from ``x`` (and what moving the root
+        adds, :meth:`_root_move`) and the deepest ball left inside."""
         kin, balls = self.kin, self.balls
         before = balls.positions(kin.frame(x, directions=False)[0])
         world = kin.frame(x + delta, directions=False)[0]
         after = balls.positions(world)
         moved = float(np.linalg.norm(after[:balls.joint_count] - before[:balls.joint_count], axis=1).max())
-        return moved, float(np.maximum(0.0, -(balls.signed(after)[0] + allowance)).max(initial=0.0))
+        return moved + self._root_move(delta), float(np.maximum(0.0, -(balls.signed(after)[0] + allowance)).max(initial=0.0))
 
     def plan(self, x: np.ndarray, restarts: np.ndarray | None = None, allowed: np.ndarray | None = None,
              ease: bool = True) -> np.ndarray:

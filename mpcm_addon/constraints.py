@@ -35,7 +35,9 @@ class ConstraintSettings:
     # Per contact bone, forced planted frame ranges (0-based source frames, inclusive).
     contact_ranges: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
     pushes: list[Push] = field(default_factory=list)
-    capsule_radii: dict[str, float] = field(default_factory=dict)  # per-bone proxy radius overrides
+    # Per-bone collision radii (skeleton units): a bone given one is a capsule against
+    # obstacles, balls of that radius along its length; the others collide at their joints.
+    capsule_radii: dict[str, float] = field(default_factory=dict)
     # Per-bone multipliers of the Jacobian-transpose weights (1 = default falloff).
     jacobian_weights: dict[str, float] = field(default_factory=dict)
     recovery_threshold: float = 0.02  # body sizes: a pushed chain has recovered below this

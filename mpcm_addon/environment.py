@@ -3,31 +3,36 @@
 Two mechanisms act together each frame:
 
 * **Forces** enter the bundle dynamics (``x' = C x + D x_d + b f_env``): user pushes,
-  collision reaction, and the footskate force from a planted contact's drift.
-  Cartesian forces become DOF forces through a weighted Jacobian transpose
-  (``kinematics.PoseKinematics.falloff``: joints nearer the root move less). The
-  matchers do not see these forces, so a push deflects the bundles and they recover
-  with their own dynamics while the time stamp waits.
+  and the footskate force from a planted contact's drift. Cartesian forces become DOF
+  forces through a weighted Jacobian transpose (``kinematics.PoseKinematics.falloff``:
+  joints nearer the root move less). The matchers do not see these forces, so a push
+  deflects the bundles and they recover with their own dynamics while the time stamp
+  waits.
 * **Exact corrections** of the observation the matchers track: the ground lifts the
-  root so no point is below it, a planted contact pins its point (the root follows
-  the planted feet, a damped IK step on the leg removes what is left), and a
-  penetrating capsule is pushed out of the obstacle by IK on its chain. Forces alone
-  leave visible slide and penetration, because the matchers pull the bundles back
-  toward the capture within a few frames; correcting what they track removes both
-  without fighting them. Corrections are warm-started frame to frame (one IK step per
-  frame, a few while a capsule is still inside) and released smoothly.
+  root so no point is below it, and a planted contact pins its point (the root follows
+  the planted feet, a damped IK step on the leg removes what is left). Forces alone
+  leave visible slide, because the matchers pull the bundles back toward the capture
+  within a few frames; correcting what they track removes it without fighting them.
+  Corrections are warm-started frame to frame and released smoothly.
 
-The two do not count the same thing twice: the collision reaction answers only what
-the correction leaves, the residual depth plus what the bundles' lag and perturbation
-would still push in (a reaction to the depth already corrected threw the whole body,
-root included, off the capture). And nothing moves the root for good: its horizontal
-offset returns to the capture's path with ``ROOT_RETURN_SECONDS`` (planted legs absorb
-the return, so the feet stay put), so drift from planted feet stays bounded over a walk.
+Obstacles are kept out of the result itself, after the loop (:meth:`Environment.clear`,
+``clearance``): the least motion of the joints that takes every collision ball out,
+where and as much as a contact needs, eased in before it and out after it. That exact
+correction is what bounds eq. 15-17's reaction (stiffness from depth, along the normal):
+a reaction the bundles answer a frame or two late overshoots, and a limb pushed back
+and forth by it took the whole body, root included, with it. The frame-by-frame
+interface (:meth:`target`, :meth:`forces`) still answers obstacles where nothing can
+wait for the whole take (the live preview, :attr:`collide_per_frame`): the depth left
+after the correction is what the reaction answers.
 
-Where the corrections are computed for the whole take before the bundles run (no pushes,
-no obstacles), the bake also knows what the bundles will make of them: their velocities
-are central differences, as the capture's are (``corrections`` with ``central``), and the
-planted legs' targets are settled so that what the bundles reach, not only what they are
+Nothing moves the root for good: its horizontal offset returns to the capture's path
+with ``ROOT_RETURN_SECONDS`` (planted legs absorb the return, so the feet stay put), so
+drift from planted feet stays bounded over a walk.
+
+Where the corrections are computed for the whole take before the bundles run (no pushes),
+the bake also knows what the bundles will make of them: their velocities are central
+differences, as the capture's are (``corrections`` with ``central``), and the planted
+legs' targets are settled so that what the bundles reach, not only what they are
 shown, holds the planted points (``settle``).
 """
 
@@ -51,7 +56,7 @@ from .smoothing import smooth
 CHAIN_LEVELS = 4  # IK moves at most this many joints above a constrained bone
 RELEASE_SECONDS = 0.15  # corrections fade with this time constant once not needed
 ROOT_RETURN_SECONDS = 0.25  # the root's horizontal offset returns to the capture's path this fast
-COLLISION_PASSES = 2  # IK steps per frame at most while a capsule penetrates an obstacle
+COLLISION_PASSES = 3  # IK steps per frame at most while a ball is inside an obstacle (or a plant is off)
 PLANT_TOLERANCE = 0.002  # body sizes: a planted point this near its anchor needs no second IK step
 DAMPING = 0.01  # IK damping, body sizes
 COLLISION_HZ, FOOTSKATE_HZ = 7.5, 4.0  # stiffness of the reaction forces
@@ -64,7 +69,7 @@ MAX_WAIT_SECONDS = 10.0  # a push that never recovers stops holding the time sta
 LIFT_SECONDS = 0.2  # a planned ground lift rises (and falls) over this long: no pop
 ROOT_PATH_SMOOTHING = 1.0  # strength (smoothing.smooth) of the zero-phase smoothing of footskate's root path
 CLEAR_PASSES = 3  # rounds of Environment.clear at most: the first clears, the others finish what it left
-SETTLE_PASSES = 2  # rounds of Environment.settle: each removes most of what the bundles still slide
+SETTLE_PASSES = 3  # rounds of Environment.settle: each removes most of what the bundles still slide
 # A planted foot's heel is held no higher than the capture's by a soft IK row (this
 # weight against the held points' 1: the reach for the planted point comes first), and
 # out of the floor by a hard one aimed this far above it (body sizes).
@@ -295,9 +300,9 @@ class Environment:
         if self.contacts.count:
             self.chain_masks = self.chain_masks * self._range_weights(motion)
 
-        # The body's capsules against the obstacles, and the whole take's clearance of them.
+        # The body's collision balls against the obstacles, and the whole take's clearance of them.
         for name in settings.capsule_radii:
-            bone(name, "a capsule radius")
+            bone(name, "a collision radius")
         self.balls = self.clearance = None
         # Obstacles answered frame by frame (the live preview); a bake clears the whole
         # result after its loop instead (:meth:`clear`) and turns this off.
@@ -394,7 +399,7 @@ class Environment:
 
     # --- the per-frame interface ---------------------------------------------------
     def _collisions(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Penetrating capsules of the pose ``world``: indices (h,), push-out normals,
+        """Collision balls inside an obstacle in the pose ``world``: indices (h,), push-out normals,
         depths and deepest axis points."""
         return self.balls.contacts(world)
 
@@ -489,7 +494,7 @@ class Environment:
         """The observation ``(2, n)`` at time stamp ``xi``, corrected for the constraints.
 
         Each constraint adds its IK rows (:class:`_Rows`) for this frame's pose: planted
-        contacts (:meth:`_plant_rows`), penetrating capsules (:meth:`_obstacle_rows`),
+        contacts (:meth:`_plant_rows`), balls inside obstacles (:meth:`_obstacle_rows`),
         limbs below the floor (:meth:`_floor_rows`) and raised heels (:meth:`_heel_rows`);
         the ground's lift (:meth:`_ground_lift`) and the root's return
         (:meth:`_root_return`) move the root directly. One damped step solves the rows
@@ -606,8 +611,8 @@ class Environment:
         return heights
 
     def _obstacle_rows(self, rows: "_Rows", world: np.ndarray, geometry: FrameGeometry, margin: float) -> np.ndarray:
-        """Rows pushing penetrating capsules out along the contact normal, ``margin`` beyond
-        the surface; the colliding capsules ``(h,)`` (their normals and depths go to
+        """Rows pushing the balls inside obstacles out along the contact normal, ``margin`` beyond
+        the surface; the balls inside ``(h,)`` (their normals and depths go to
         ``geometry``, for the reaction force)."""
         if not self.collide_per_frame:
             return _NONE
@@ -1022,7 +1027,7 @@ class Environment:
         g = self.geometry
         if g is None or not g.rows:
             return [None for _ in perturbations]
-        # The rows come in order: planted points, colliding capsules, pushed bones.
+        # The rows come in order: planted points, balls inside obstacles, pushed bones.
         plant, collide = slice(0, g.plants), slice(g.plants, g.plants + g.hits)
         push = slice(g.plants + g.hits + g.floors, g.rows)
         quiet = g.rows == g.plants + g.floors  # points kept out of the floor take no force

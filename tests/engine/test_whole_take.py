@@ -50,17 +50,19 @@ def test_whole_take_corrections_are_the_frame_by_frame_ones(clip, speed, footska
     assert not env.answers_bundles
     obs = provider.observe(stamps)
 
-    def frame_by_frame() -> np.ndarray:  # the definition, resetting at the cuts
+    def frame_by_frame(rough: bool = False) -> np.ndarray:  # the definition, resetting at the cuts
         out = np.empty_like(obs)
         for t, xi in enumerate(stamps):
             if t == 0 or cuts[t]:
                 fresh.reset()
-            out[t] = fresh.target(t, float(xi), obs[t])
+            out[t] = fresh.target(t, float(xi), obs[t], rough)
         return out
 
-    one_by_one = frame_by_frame()
-    if footskate and fresh.contacts.count and fresh._root is not None:
-        # Footskate clearing takes two passes: the root then travels the first's path, smoothed.
+    two_passes = footskate and fresh.contacts.count and fresh._root is not None
+    one_by_one = frame_by_frame(rough=bool(two_passes))
+    if two_passes:
+        # Footskate clearing takes two passes: the first (rough: it only finds where the
+        # planted feet take the root) then the root travels its path, smoothed.
         from mpcm_addon.environment import ROOT_PATH_SMOOTHING
         from mpcm_addon.smoothing import smooth
 
