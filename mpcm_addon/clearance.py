@@ -414,8 +414,8 @@ class Clearance:
             # The frame before's answer first; where it will do (as good as a plain frame's),
             # nothing else is tried.
             delta, cost = self._best(x[t], allowed[t], [previous], True) if previous is not None else (None, (np.inf, np.inf))
-            starts = [None, self.reach_start(x[t])]
             if delta is None or cost[1] > LEFT_INSIDE * self.size or cost[0] > deepest * HARD_SHARE + EASY * self.size:
+                starts = [None, self.reach_start(x[t])]
                 delta, cost = self._best(x[t], allowed[t], starts, previous is not None, delta, cost)
             if ease and cost[0] > deepest * HARD_SHARE:  # (a finishing pass only tops up, near where it is)
                 hard[t] = True
