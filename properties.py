@@ -284,7 +284,7 @@ def register() -> None:
     )
     bpy.types.PoseBone.mpcm_radius = FloatProperty(
         name="MPCM Radius",
-        description="Radius of this bone's collision capsule, in world units (0: derived from the skeleton)",
+        description="Radius of this bone's collision capsule, world units (0: none, it collides at its joints)",
         default=0.0, min=0.0, soft_max=1.0, subtype='DISTANCE',
     )
 

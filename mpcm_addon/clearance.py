@@ -34,13 +34,15 @@ from scipy.optimize import nnls
 from .kinematics import PoseKinematics
 from .skeleton import FK_CHUNK, Skeleton
 
+# The proxy.
 BALL_RADIUS = 0.005  # body sizes: a joint's ball, where its bone is given no radius
 CAPSULE_SAMPLES = 5  # balls along a bone given a radius, its ends included
 CLEAR_MARGIN = 1e-3  # body sizes: a ball is taken this far beyond its radius
 CONTACT_TOLERANCE = 1e-4  # body sizes: a shallower contact is none
-NEAR_BAND = 0.02  # body sizes: balls this near an obstacle join a round's rows (so a step does not push them in)
+# The solve of one pose.
+NEAR_BAND = 0.02  # body sizes: balls this near an obstacle join a round's rows (a step does not push them in)
 SOLVE_ROUNDS = 8  # rounds of the quadratic programme per pose at most
-SETTLED = 1e-3  # radians (or body sizes): a round that changes no DOF more than this ends the solve, once out
+SETTLED = 1e-3  # radians (or body sizes): a round that changes no DOF more than this ends it, once out
 LINE_STEPS = 5  # halvings of a round's step the line search tries
 PENALTY = 10.0  # the line search's price of a body size inside, per joint of the body
 GN_DAMPING = 1e-3  # damping of a round, relative to the mean of its normal matrix's diagonal
@@ -49,15 +51,21 @@ STEP_LIMIT = 1.0  # radians (or body sizes): the largest DOF change of one round
 # Regularisation of the least-motion solve, relative to moving every joint point: a DOF
 # that moves no point (a twist about a bone's own axis, at its tip) costs this much.
 REGULARISATION = 1e-4
-ROOT_COST = 0.5  # the travelling root's move costs this many times what it moves the joints, on top
-MOTION_NORM, NORM_FLOOR, NORM_SCALE = 2, 0.05, 0.01  # the objective's norm of the joints' displacements, its floor, least scale (body sizes)
-COLD_GAIN = 0.9  # a frame's start from nothing is taken over the frame before's when it moves the joints at most this share
+ROOT_COST = 0.5  # moving the travelling root costs this many times what it moves the joints, on top
+# The objective's norm of the joints' displacements (2: least squares), its floor and its
+# least scale (body sizes): a higher norm leans to the least largest displacement.
+MOTION_NORM, NORM_FLOOR, NORM_SCALE = 2, 0.05, 0.01
+POLISH_NORM = 8  # the norm a hard frame's answers are polished with
+# The choice among starts, frame by frame.
+COLD_GAIN = 0.9  # another start replaces the frame before's answer when it moves the joints at most this share
+# An answer that leaves a ball no deeper than this (body sizes; its joint is still out)
+# will do: a finishing pass takes up the rest.
+LEFT_INSIDE = 0.004
+# A frame is hard when its best answer moves a joint more than HARD_SHARE times as far as
+# its deepest ball is in, and EASY body sizes: it also tries the whole body stepped aside.
+HARD_SHARE, EASY = 1.3, 0.01
 SHIFT_MOST, SHIFT_STEPS = 0.6, 60  # the shift starts' longest move (body sizes), in as many steps
 SHIFT_WAYS, SHIFT_SHARES = 6, (0.5, 1.0)  # the shift starts' ways out at most, and the shares of the move
-POLISH_NORM = 8  # ... and polishes its best with this norm
-LEFT_INSIDE = 0.004  # body sizes: an answer leaving a ball no deeper than this (its joint still out) will do; the next pass finishes it
-EASY = 0.01  # body sizes: a warm answer moving a joint no more than HARD_SHARE times the deepest and this will do
-HARD_SHARE = 1.3  # a frame whose best answer moves a joint this many times the deepest ball's depth tries the shifts
 REACH_WEIGHT, REACH_ROUNDS = 10.0, 4  # the reach start's weight of an inside joint, and its rounds
 EASE_SECONDS = 0.15  # a correction rises this long before a limb reaches an obstacle, and falls after
 
@@ -214,7 +222,8 @@ class Clearance:
         """What the line search lowers: the joints' squared displacement from ``origin`` and
         a penalty on what is still inside (body sizes)."""
         joints = centres[:self.balls.joint_count]
-        moved = float(np.sum(self._weights(joints, origin, scale, norm) * np.sum((joints - origin) ** 2, axis=1))) / self.size ** 2
+        squared = np.sum((joints - origin) ** 2, axis=1)
+        moved = float(np.sum(self._weights(joints, origin, scale, norm) * squared)) / self.size ** 2
         inside = float(np.maximum(0.0, -clear).sum()) / self.size
         return moved + PENALTY * self.balls.joint_count * inside
 
@@ -250,7 +259,8 @@ class Clearance:
             w.flat[:: len(sub) + 1] += self._reg[sub] + GN_DAMPING * np.trace(w) / len(sub)
             pull = -(jp.T @ ((joints - origin) * weight[:, None]).reshape(-1)) - self._reg[sub] * delta[sub]
             if len(rows):
-                a_rows = np.einsum("ki,kin->kn", normal[rows], kin.jacobian(centres[rows], bones, axes, pivots)[:, :, sub])
+                jr = kin.jacobian(centres[rows], bones, axes, pivots)[:, :, sub]
+                a_rows = np.einsum("ki,kin->kn", normal[rows], jr)
                 step = _least_behind(w, a_rows, -clear[rows], pull)
             else:
                 step = np.linalg.solve(w, pull)
@@ -300,7 +310,8 @@ class Clearance:
         weight = np.sqrt(np.where(inside, REACH_WEIGHT, 1.0))
         sub = np.flatnonzero(kin.dofs_moving(balls.bones[:jc][inside]) & self.movable)
         for _ in range(REACH_ROUNDS):
-            jp = (kin.jacobian(centres, balls.bones[:jc], axes, pivots)[:, :, sub] * weight[:, None, None]).reshape(-1, len(sub))
+            jp = kin.jacobian(centres, balls.bones[:jc], axes, pivots)[:, :, sub] * weight[:, None, None]
+            jp = jp.reshape(-1, len(sub))
             w = jp.T @ jp
             w.flat[:: len(sub) + 1] += self._reg[sub] + 0.01 * np.trace(w) / len(sub)
             step = np.linalg.solve(w, jp.T @ ((target - centres) * weight[:, None]).reshape(-1))
@@ -357,7 +368,8 @@ class Clearance:
             answer = self.solve(x, allowance, start, norm, costs)
             moved, left = costs
             gain = COLD_GAIN if warm and delta is not None else 1.0
-            if delta is None or (left <= max(cost[1], ok) and moved < gain * cost[0]) or (cost[1] > ok and left < cost[1]):
+            better = left <= max(cost[1], ok) and moved < gain * cost[0]
+            if delta is None or better or (cost[1] > ok and left < cost[1]):
                 delta, cost = answer, (moved, left)
         return delta, cost
 
@@ -376,7 +388,8 @@ class Clearance:
         world = kin.frame(x + delta, directions=False)[0]
         after = balls.positions(world)
         moved = float(np.linalg.norm(after[:balls.joint_count] - before[:balls.joint_count], axis=1).max())
-        return moved + self._root_move(delta), float(np.maximum(0.0, -(balls.signed(after)[0] + allowance)).max(initial=0.0))
+        left = float(np.maximum(0.0, -(balls.signed(after)[0] + allowance)).max(initial=0.0))
+        return moved + self._root_move(delta), left
 
     def plan(self, x: np.ndarray, restarts: np.ndarray | None = None, allowed: np.ndarray | None = None,
              ease: bool = True) -> np.ndarray:
@@ -413,7 +426,9 @@ class Clearance:
                               + allowed[t]).min())
             # The frame before's answer first; where it will do (as good as a plain frame's),
             # nothing else is tried.
-            delta, cost = self._best(x[t], allowed[t], [previous], True) if previous is not None else (None, (np.inf, np.inf))
+            delta, cost = None, (np.inf, np.inf)
+            if previous is not None:
+                delta, cost = self._best(x[t], allowed[t], [previous], True)
             if delta is None or cost[1] > LEFT_INSIDE * self.size or cost[0] > deepest * HARD_SHARE + EASY * self.size:
                 starts = [None, self.reach_start(x[t])]
                 delta, cost = self._best(x[t], allowed[t], starts, previous is not None, delta, cost)
