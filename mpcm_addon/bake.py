@@ -425,10 +425,8 @@ def bake_iter(
         clearing = env is not None and env.clearance is not None
         tracks = yield from (_scaled(steps, 0.0, 1.0, seen) if env is None else
                              _scaled(steps, 0.5, 0.4 if clearing else 0.5, seen))
-        if clearing:  # the result, out of the obstacles: the least joint motion, only where it must
-            for done in env.clear(tracks[0], anew):
-                seen[0] = 0.9 + 0.09 * done
-                yield seen[0]
+        if clearing:
+            yield from _cleared(env, tracks[0], anew, seen)
     else:
         clearing = env.clearance is not None
         stamps, obs, tracks = yield from _scaled(_run_constrained(steppers, provider, env, restarts,
@@ -436,9 +434,7 @@ def bake_iter(
                                                  0.0, 0.9 if clearing else 1.0, seen)
         cut_frames = crossed(stamps, restarts)  # the output frames where the loop restarted
         if clearing:
-            for done in env.clear(tracks[0], cut_frames):
-                seen[0] = 0.9 + 0.09 * done
-                yield seen[0]
+            yield from _cleared(env, tracks[0], cut_frames, seen)
     frames = len(stamps)
     notes = [] if env is None else push_notes(env, stamps, provider)
     t2 = time.perf_counter()
@@ -756,6 +752,14 @@ def _finish(steps: Generator):
             next(steps)
         except StopIteration as stop:
             return stop.value
+
+
+def _cleared(env: Environment, track: np.ndarray, restarts: np.ndarray, seen: list[float]) -> Generator:
+    """The result's positions ``track`` out of the obstacles, in place (``Environment.clear``:
+    the least joint motion, only where it must), as the last tenth of the loop's progress."""
+    for done in env.clear(track, restarts):
+        seen[0] = 0.9 + 0.09 * done
+        yield seen[0]
 
 
 def _scaled(steps: Generator, start: float, share: float, seen: list[float] | None = None) -> Generator:

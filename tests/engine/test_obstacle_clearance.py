@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from support import ALL_CLIPS, read_mocap
-from support.obstacles import clip_joints, foot_path_boxes, passage_box
+from support.obstacles import OrientedBox, clip_joints, foot_path_boxes, passage_box
 from mpcm_addon import BakeSettings, bake
 
 NEAR = 0.5  # body sizes: a frame with a joint this near the box's centre is near it
@@ -95,11 +95,15 @@ def test_an_obstacle_on_the_floor_in_a_swinging_foots_way(clip, kind):
     _check(penetration, deepest, changed, ratio, f"{clip}, {kind} at joint {joint}, frame {frame}")
 
 
-def test_a_box_no_joint_reaches_changes_nothing():
-    bvh = read_mocap("cmu/12_01_walk.bvh")
+@ALL_CLIPS
+def test_a_box_no_joint_reaches_changes_nothing(clip):
+    bvh = read_mocap(clip)
     points, size, up, floor = clip_joints(bvh)
-    box, _, _ = passage_box(points, size, up, floor)
-    far = type(box)(box.centre + 3.0 * size * np.eye(3)[(up + 1) % 3], box.axes, box.half)
+    side = (up + 1) % 3  # three body sizes beside everything the clip reaches
+    centre = np.zeros(3)
+    centre[side] = points[..., side].max() + 3.0 * size
+    centre[up] = floor + 0.5 * size
+    far = OrientedBox(centre, np.eye(3), np.full(3, 0.15 * size))
     assert far.depth(points).max() == 0.0
     boxed, _ = _bake_points(bvh, [far.obstacle()])
-    assert np.array_equal(boxed, _free_points("cmu/12_01_walk.bvh", bvh))
+    assert np.array_equal(boxed, _free_points(clip, bvh))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from support import ALL_CLIPS, read_mocap
+from support.cli import run_to_end
 
 
 def _parts(clip: str, speed: float, footskate: bool):
@@ -33,13 +34,6 @@ def _parts(clip: str, speed: float, footskate: bool):
     fresh = make_environment(skeleton, layout, motion, settings.constraints, None, bundles.weights, info)
     return provider, steppers, stamps, cuts, bone_jump_frames(stamps, provider.bone_jumps), env, fresh, motion
 
-
-def _drain(generator):
-    while True:
-        try:
-            next(generator)
-        except StopIteration as stop:
-            return stop.value
 
 
 @ALL_CLIPS
@@ -71,7 +65,7 @@ def test_whole_take_corrections_are_the_frame_by_frame_ones(clip, speed, footska
         fresh.root_path = smooth(moved, ROOT_PATH_SMOOTHING, fresh.fps, cuts)
         one_by_one = frame_by_frame()
     own = speed == 1.0 and len(stamps) == motion.frame_count
-    _drain(env.corrections(stamps, obs, cuts, own_frames=own))
+    run_to_end(env.corrections(stamps, obs, cuts, own_frames=own))
     scale = max(1.0, float(np.abs(one_by_one).max()))
     # Faded corrections let go below 1e-9 (environment.SNAP) and the lifts are summed in
     # closed form: the two agree far below anything visible.
@@ -86,8 +80,8 @@ def test_whole_take_correction_velocities_are_central_differences(clip):
     provider, _, stamps, cuts, _, env, fresh, _ = _parts(clip, 1.0, True)
     raw = provider.observe(stamps)
     plain, central = raw.copy(), raw.copy()
-    _drain(fresh.corrections(stamps, plain, cuts))
-    _drain(env.corrections(stamps, central, cuts, central=True))
+    run_to_end(fresh.corrections(stamps, plain, cuts))
+    run_to_end(env.corrections(stamps, central, cuts, central=True))
     assert np.array_equal(central[:, 0], plain[:, 0]), clip
     offset = central[:, 0] - raw[:, 0]
     bounds = [0] + [int(f) for f in np.flatnonzero(cuts)] + [len(stamps)]
@@ -105,7 +99,7 @@ def test_whole_take_stepping_is_the_frame_by_frame_one(clip, speed):
     obs = provider.observe(stamps)
     for stepper in steppers:
         assert stepper.linear
-        filtered = _drain(stepper.track(obs, cuts, jumps))
+        filtered = run_to_end(stepper.track(obs, cuts, jumps))
         stepper.reset(obs[0])
         stepped = np.empty_like(filtered)
         stepped[0] = obs[0, 0]

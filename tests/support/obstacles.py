@@ -63,13 +63,6 @@ class OrientedBox:
         top = self.centre[up] + np.abs(self.axes[up]) @ self.half
         return np.where(self.depth(points) > 0.0, top - np.asarray(points)[..., up], 0.0)
 
-    def distance(self, points):
-        """``(...)`` how far each point ``(..., 3)`` is from the box (0 inside)."""
-        import numpy as np
-
-        local = (np.asarray(points) - self.centre) @ self.axes
-        return np.linalg.norm(np.maximum(np.abs(local) - self.half, 0.0), axis=-1)
-
 
 def _frame_of(direction, up: int):
     """A right-handed frame ``(3, 3)`` whose first column is ``direction`` (unit) and whose
@@ -95,7 +88,7 @@ def clip_joints(bvh):
     return points, sk.size(), up, floor
 
 
-def _steady_speed(points, fps_frames_trim: bool = True):
+def _steady_speed(points):
     """Per-frame step of every joint ``(F, P)`` (frame f: from f - 1), with cuts and pops (a
     frame whose largest step is over 10x the 90th percentile) and the clip's first tenth
     and last twentieth left out."""
